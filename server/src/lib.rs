@@ -2,4 +2,17 @@
 //!
 //! # Layout
 //! - [`sim`]: the world — geometry, agents, obstacles, ORCA, spatial index, the two-phase step.
+//!   No I/O, no async.
+//! - [`scenarios`]: the paper's offline grid and online continuous scenarios behind one trait.
+//! - [`controllers`]: non-learned obstacle controllers: none, random, heuristic, constructive.
+//! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
+//! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
+//! - [`cli`]: the `envopt` command line.
+
+pub mod cli;
+pub mod completeness;
+pub mod controllers;
+pub mod metrics;
+pub mod runner;
+pub mod scenarios;
 pub mod sim;

@@ -108,7 +108,8 @@ pub fn solve_3d(lines: &[Line], hard: usize, begin_line: usize, radius: f64, mut
         // The result violates line i by more than the current worst violation.
         projected.clear();
         projected.extend_from_slice(&lines[..hard]);
-        for lj in &lines[hard..i] {
+        // Soft lines before i (none when i is itself a hard line, as in RVO2).
+        for lj in &lines[hard.min(i)..i] {
             let determinant = det(li.direction, lj.direction);
             let point = if determinant.abs() <= ORCA_EPSILON {
                 if li.direction.dot(&lj.direction) > 0.0 {

@@ -62,6 +62,8 @@ pub struct StepReport {
     pub agent_obstacle_overlaps: u32,
     /// Agents whose 2-D program was infeasible (the 3-D fallback was used).
     pub infeasible_plans: u32,
+    /// Agents whose move was stopped by an obstacle.
+    pub stopped_agents: u32,
     /// Agents that arrived in this step.
     pub arrived: Vec<usize>,
 }
@@ -150,23 +152,37 @@ impl World {
         }
         let dt = self.config.time_step;
 
-        // Phase 1a: obstacle actuators.
-        let obstacle_velocity: Vec<Vec2> =
+        // Phase 1a: obstacle actuators, and the moves that the bounds or other obstacles stop
+        // (these depend on the obstacles alone, so agents plan with what will really happen).
+        let mut obstacle_velocity: Vec<Vec2> =
             self.obstacles.iter().zip(desired).map(|(o, &d)| o.actuate(d, dt)).collect();
+        self.rebuild_grids();
+        let m = self.obstacles.len();
+        let mut blocked = vec![false; m];
+        let mut stopped = vec![false; self.agents.len()];
+        self.resolve_contacts(&obstacle_velocity, None, &mut blocked, &mut stopped);
+        for (u, &b) in obstacle_velocity.iter_mut().zip(&blocked) {
+            if b {
+                *u = Vec2::zeros();
+            }
+        }
 
         // Phase 1b: agents plan against the frozen state.
-        self.rebuild_indices(&obstacle_velocity);
+        self.rebuild_obstacle_set(&obstacle_velocity);
         self.plan_agents();
 
         // Phase 2: integrate.
-        Ok(self.integrate(&obstacle_velocity))
+        Ok(self.integrate(&obstacle_velocity, blocked))
     }
 
-    fn rebuild_indices(&mut self, obstacle_velocity: &[Vec2]) {
-        let bounds = self.config.bounds;
+    fn rebuild_grids(&mut self) {
         self.agent_grid.rebuild_points(self.agents.iter().map(|a| a.position), self.config.orca.neighbor_dist.max(1e-3));
         let typical = self.obstacles.iter().map(|o| o.rect.half_extents.max() * 2.0).fold(0.0, f64::max);
         self.obstacle_grid.rebuild_boxes(self.obstacles.iter().map(|o| (o.rect.min(), o.rect.max())), typical.max(1.0));
+    }
+
+    fn rebuild_obstacle_set(&mut self, obstacle_velocity: &[Vec2]) {
+        let bounds = self.config.bounds;
         self.obstacle_set.clear();
         self.obstacle_vertex.clear();
         for (j, o) in self.obstacles.iter().enumerate() {
@@ -219,11 +235,11 @@ impl World {
         }
     }
 
-    fn integrate(&mut self, obstacle_velocity: &[Vec2]) -> StepReport {
+    fn integrate(&mut self, obstacle_velocity: &[Vec2], pre_blocked: Vec<bool>) -> StepReport {
         let dt = self.config.time_step;
         let bounds = self.config.bounds;
         let m = self.obstacles.len();
-        let mut report = StepReport { blocked: vec![false; m], obstacle_contacts: vec![0; m], ..Default::default() };
+        let mut report = StepReport { blocked: pre_blocked, obstacle_contacts: vec![0; m], ..Default::default() };
 
         // Proposed agent positions (kept inside the bounds as a last resort).
         let proposed: Vec<Vec2> = self
@@ -238,66 +254,12 @@ impl World {
             .collect();
         report.infeasible_plans = self.new_velocities.iter().filter(|(_, ok)| !ok).count() as u32;
 
-        // Obstacle moves: stopped when they would create or deepen an overlap. Blocking only
-        // ever grows, so iterating to the fixed point gives an order-independent result.
+        let mut stopped = vec![false; self.agents.len()];
+        self.resolve_contacts(obstacle_velocity, Some(&proposed), &mut report.blocked, &mut stopped);
         let current: Vec<Rect> = self.obstacles.iter().map(|o| o.rect).collect();
         let target: Vec<Rect> = current.iter().zip(obstacle_velocity).map(|(r, &u)| r.translated(u * dt)).collect();
-        let moving: Vec<bool> = obstacle_velocity.iter().map(|u| u.norm_squared() > 0.0).collect();
         let max_radius = self.agents.iter().map(|a| a.radius).fold(0.0, f64::max);
-        let mut proposed_grid = UniformGrid::default();
-        proposed_grid.rebuild_points(proposed.iter().copied(), (2.0 * max_radius).max(1e-3));
-        let worse = |before: Option<f64>, after: Option<f64>| match (before, after) {
-            (_, None) => false,
-            (None, Some(_)) => true,
-            (Some(b), Some(a)) => a > b + 1e-12,
-        };
-        let blocked = &mut report.blocked;
-        for j in 0..m {
-            if moving[j] && !bounds.contains_rect(&target[j]) {
-                blocked[j] = true;
-            }
-        }
-        // Agent checks do not depend on other obstacles: do them once.
-        for j in 0..m {
-            if !moving[j] || blocked[j] {
-                continue;
-            }
-            let t = &target[j];
-            let reach = t.half_extents.max() * std::f64::consts::SQRT_2 + max_radius;
-            let mut hit = false;
-            proposed_grid.for_each_near(t.center, reach, |i| {
-                if !hit {
-                    let a = &self.agents[i];
-                    hit = worse(disc_rect_penetration(a.position, a.radius, &current[j]), disc_rect_penetration(proposed[i], a.radius, t));
-                }
-            });
-            blocked[j] = hit;
-        }
-        loop {
-            let mut changed = false;
-            for j in 0..m {
-                if !moving[j] || blocked[j] {
-                    continue;
-                }
-                let t = &target[j];
-                let reach = t.half_extents.max() * 2.0 + (obstacle_velocity[j] * dt).norm();
-                let mut hit = false;
-                self.obstacle_grid.for_each_near(t.center, reach + 2.0 * t.half_extents.max(), |k| {
-                    if hit || k == j {
-                        return;
-                    }
-                    let other = if blocked[k] { &current[k] } else { &target[k] };
-                    hit = worse(rect_rect_penetration(&current[j], &current[k]), rect_rect_penetration(t, other));
-                });
-                if hit {
-                    blocked[j] = true;
-                    changed = true;
-                }
-            }
-            if !changed {
-                break;
-            }
-        }
+        report.stopped_agents = stopped.iter().filter(|&&s| s).count() as u32;
 
         // Apply obstacle moves.
         for (j, o) in self.obstacles.iter_mut().enumerate() {
@@ -319,9 +281,13 @@ impl World {
                 continue;
             }
             let (v, _) = self.new_velocities[i];
-            a.path_length += (proposed[i] - a.position).norm();
-            a.velocity = v;
-            a.position = proposed[i];
+            if stopped[i] {
+                a.velocity = Vec2::zeros();
+            } else {
+                a.path_length += (proposed[i] - a.position).norm();
+                a.velocity = v;
+                a.position = proposed[i];
+            }
             // Advance along the guidance path.
             while a.next_waypoint < a.waypoints.len() && (a.waypoints[a.next_waypoint] - a.position).norm() <= a.goal_tolerance.max(a.max_speed * dt) {
                 a.next_waypoint += 1;
@@ -365,6 +331,86 @@ impl World {
         self.counters.agent_obstacle_overlaps += report.agent_obstacle_overlaps as u64;
         self.counters.infeasible_plans += report.infeasible_plans as u64;
         report
+    }
+
+    /// Contact resolution, to a fixed point. An obstacle move is stopped when it would create
+    /// or deepen an overlap with the bounds, another obstacle or (given `proposed` agent
+    /// positions) an agent; an agent move is stopped when it would create or deepen an overlap
+    /// with an obstacle. Stopping only ever grows, so the result does not depend on body order;
+    /// and from an overlap-free state no agent–obstacle overlap can ever arise.
+    fn resolve_contacts(&self, obstacle_velocity: &[Vec2], proposed: Option<&[Vec2]>, blocked: &mut [bool], stopped: &mut [bool]) {
+        let dt = self.config.time_step;
+        let bounds = self.config.bounds;
+        let m = self.obstacles.len();
+        let current: Vec<Rect> = self.obstacles.iter().map(|o| o.rect).collect();
+        let target: Vec<Rect> = current.iter().zip(obstacle_velocity).map(|(r, &u)| r.translated(u * dt)).collect();
+        let moving: Vec<bool> = obstacle_velocity.iter().map(|u| u.norm_squared() > 0.0).collect();
+        let max_radius = self.agents.iter().map(|a| a.radius).fold(0.0, f64::max);
+        let max_shift = obstacle_velocity.iter().map(|u| u.norm() * dt).fold(0.0, f64::max);
+        let max_half = current.iter().map(|r| r.half_extents.norm()).fold(0.0, f64::max);
+        let agent_reach = proposed.map_or(0.0, |p| self.agents.iter().zip(p).map(|(a, q)| (q - a.position).norm()).fold(0.0, f64::max));
+        let worse = |before: Option<f64>, after: Option<f64>| match (before, after) {
+            (_, None) => false,
+            (None, Some(_)) => true,
+            (Some(b), Some(a)) => a > b + 1e-12,
+        };
+        for j in 0..m {
+            if moving[j] && !bounds.contains_rect(&target[j]) {
+                blocked[j] = true;
+            }
+        }
+        loop {
+            let mut changed = false;
+            for j in 0..m {
+                if !moving[j] || blocked[j] {
+                    continue;
+                }
+                let t = &target[j];
+                let mut hit = false;
+                if let Some(proposed) = proposed {
+                    // Agents, indexed at their old positions.
+                    self.agent_grid.for_each_near(t.center, t.half_extents.norm() + max_radius + agent_reach, |i| {
+                        if !hit {
+                            let a = &self.agents[i];
+                            let at = if stopped[i] { a.position } else { proposed[i] };
+                            hit = worse(disc_rect_penetration(a.position, a.radius, &current[j]), disc_rect_penetration(at, a.radius, t));
+                        }
+                    });
+                }
+                // Other obstacles, indexed at their old rectangles.
+                self.obstacle_grid.for_each_near(t.center, t.half_extents.norm() + max_half + max_shift, |k| {
+                    if !hit && k != j {
+                        let other = if blocked[k] { current[k] } else { target[k] };
+                        hit = worse(rect_rect_penetration(&current[j], &current[k]), rect_rect_penetration(t, &other));
+                    }
+                });
+                if hit {
+                    blocked[j] = true;
+                    changed = true;
+                }
+            }
+            if let Some(proposed) = proposed {
+                for (i, a) in self.agents.iter().enumerate() {
+                    if stopped[i] || a.arrived() {
+                        continue;
+                    }
+                    let mut hit = false;
+                    self.obstacle_grid.for_each_near(proposed[i], a.radius + max_half + max_shift, |k| {
+                        if !hit {
+                            let rect = if blocked[k] { current[k] } else { target[k] };
+                            hit = worse(disc_rect_penetration(a.position, a.radius, &current[k]), disc_rect_penetration(proposed[i], a.radius, &rect));
+                        }
+                    });
+                    if hit {
+                        stopped[i] = true;
+                        changed = true;
+                    }
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
     }
 
     /// A 64-bit FNV-1a hash of every body's exact state (bit patterns of all floats), for

@@ -1,0 +1,322 @@
+//! The `envopt` command line: `simulate`, `compare` and `check`.
+//!
+//! Every bad input ends in one line `error: <field>: <reason>` on stderr and exit code 2.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+use serde_json::json;
+
+use crate::controllers::ControllerKind;
+use crate::metrics::{mean_std, EpisodeMetrics};
+use crate::runner::{run_episode, JsonlRecorder, Recorder, RunError};
+use crate::scenarios::{AnyScenario, ScenarioConfig, ScenarioKind};
+use crate::sim::SimError;
+
+#[derive(Parser, Debug)]
+#[command(name = "envopt", version, about = "Environment optimization for multi-agent navigation")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Run episodes of a scenario under one controller and report the metrics.
+    Simulate(SimulateArgs),
+    /// Run every controller on every scenario and print an SPL / PCTSpeed table.
+    Compare(CompareArgs),
+    /// Evaluate the completeness conditions of Theorems 1 and 2 for a configuration.
+    Check(CheckArgs),
+}
+
+/// Options shared by every command that builds a scenario.
+#[derive(Args, Debug, Clone)]
+pub struct ScenarioArgs {
+    /// TOML file with `[online]`, `[offline]` and `[rewards]` tables (defaults otherwise).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Number of obstacles (overrides the config).
+    #[arg(long)]
+    pub obstacles: Option<usize>,
+    /// Number of agents (overrides the config).
+    #[arg(long)]
+    pub agents: Option<usize>,
+    /// Planner threads (results are identical for any value).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// offline_grid or online_continuous.
+    #[arg(long)]
+    pub scenario: ScenarioKind,
+    #[command(flatten)]
+    pub common: ScenarioArgs,
+    /// Seed of the first episode; episode e uses seed + e.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 1)]
+    pub episodes: u32,
+    /// none, random, heuristic or constructive.
+    #[arg(long, default_value = "none")]
+    pub controller: ControllerKind,
+    /// Print one JSON object per episode, then one summary object.
+    #[arg(long)]
+    pub json: bool,
+    /// Write every body's positions per step to this file (JSON Lines).
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub common: ScenarioArgs,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 20)]
+    pub episodes: u32,
+    /// Print JSON summaries instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct CheckArgs {
+    #[arg(long)]
+    pub scenario: ScenarioKind,
+    #[command(flatten)]
+    pub common: ScenarioArgs,
+    /// Seed of the (random) layout checked.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// A CLI failure: bad input (exit 2) or a failed write (exit 1).
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error("{0}")]
+    Input(#[from] SimError),
+    #[error("{0}: {1}")]
+    File(String, std::io::Error),
+    #[error("{0}")]
+    Run(#[from] RunError),
+}
+
+impl CliError {
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Input(_) | CliError::File(..) | CliError::Run(RunError::Sim(_)) => 2,
+            CliError::Run(RunError::Io(_)) => 1,
+        }
+    }
+}
+
+/// Loads the config file (if any) and applies the command-line overrides.
+pub fn load_config(args: &ScenarioArgs, kind: Option<ScenarioKind>) -> Result<ScenarioConfig, CliError> {
+    let mut config = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| CliError::File(format!("config: {}", path.display()), e))?;
+            ScenarioConfig::from_toml(&text)?
+        }
+        None => ScenarioConfig::default(),
+    };
+    let both = kind.is_none();
+    if both || kind == Some(ScenarioKind::OnlineContinuous) {
+        if let Some(m) = args.obstacles {
+            config.online.obstacles = m;
+        }
+        if let Some(n) = args.agents {
+            config.online.agents = n;
+        }
+        if let Some(t) = args.threads {
+            config.online.threads = t;
+        }
+    }
+    if both || kind == Some(ScenarioKind::OfflineGrid) {
+        if let Some(m) = args.obstacles {
+            config.offline.obstacles = m;
+        }
+        if let Some(n) = args.agents {
+            config.offline.agents = n;
+        }
+        if let Some(t) = args.threads {
+            config.offline.threads = t;
+        }
+    }
+    Ok(config)
+}
+
+fn metrics_json(m: &EpisodeMetrics) -> serde_json::Value {
+    serde_json::to_value(m).expect("metrics serialise")
+}
+
+/// Mean ± std of every metric over episodes, as `<field>_mean` / `<field>_std`.
+pub fn summary_json(scenario: ScenarioKind, controller: ControllerKind, all: &[EpisodeMetrics]) -> serde_json::Value {
+    let mut obj = serde_json::Map::new();
+    obj.insert("summary".into(), json!(true));
+    obj.insert("scenario".into(), json!(scenario.name()));
+    obj.insert("controller".into(), json!(controller.name()));
+    obj.insert("episodes".into(), json!(all.len()));
+    let fields: [(&str, fn(&EpisodeMetrics) -> f64); 8] = [
+        ("success_rate", |m| m.success_rate),
+        ("spl", |m| m.spl),
+        ("pct_speed", |m| m.pct_speed),
+        ("agent_collisions", |m| m.agent_collisions as f64),
+        ("agent_obstacle_collisions", |m| m.agent_obstacle_collisions as f64),
+        ("obstacle_collisions", |m| m.obstacle_collisions as f64),
+        ("obstacle_travel", |m| m.obstacle_travel),
+        ("steps", |m| m.steps as f64),
+    ];
+    for (name, get) in fields {
+        let values: Vec<f64> = all.iter().map(get).collect();
+        let (mean, std) = mean_std(&values);
+        obj.insert(format!("{name}_mean"), json!(mean));
+        obj.insert(format!("{name}_std"), json!(std));
+    }
+    serde_json::Value::Object(obj)
+}
+
+/// Runs `episodes` episodes; `each` sees every episode's metrics as it ends.
+fn run_many<'r>(
+    kind: ScenarioKind,
+    controller: ControllerKind,
+    config: &ScenarioConfig,
+    seed: u64,
+    episodes: u32,
+    mut recorder: Option<&mut (dyn Recorder + 'r)>,
+    mut each: impl FnMut(u32, u64, &EpisodeMetrics),
+) -> Result<Vec<EpisodeMetrics>, CliError> {
+    let mut scenario = AnyScenario::new(kind, config)?;
+    let mut ctrl = controller.build();
+    let mut all = Vec::with_capacity(episodes as usize);
+    for e in 0..episodes {
+        let s = seed.wrapping_add(e as u64);
+        let m = run_episode(&mut scenario, ctrl.as_mut(), e, s, recorder.as_deref_mut())?;
+        each(e, s, &m);
+        all.push(m);
+    }
+    Ok(all)
+}
+
+fn simulate(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let config = load_config(&args.common, Some(args.scenario))?;
+    let mut file = match &args.trajectory {
+        Some(p) => Some(JsonlRecorder::new(BufWriter::new(File::create(p).map_err(|e| CliError::File(format!("trajectory: {}", p.display()), e))?))),
+        None => None,
+    };
+    let json = args.json;
+    let mut write_err = None;
+    let all = run_many(args.scenario, args.controller, &config, args.seed, args.episodes, file.as_mut().map(|r| r as &mut dyn Recorder), |e, s, m| {
+        let line = if json {
+            let mut v = metrics_json(m);
+            v["episode"] = json!(e);
+            v["seed"] = json!(s);
+            v.to_string()
+        } else {
+            format!(
+                "episode {e:>3}  seed {s:>6}  success {:.2}  SPL {:.3}  PCTSpeed {:.3}  collisions a-a {} a-o {} blocked {}  travel {:.2} m  steps {}",
+                m.success_rate, m.spl, m.pct_speed, m.agent_collisions, m.agent_obstacle_collisions, m.obstacle_collisions, m.obstacle_travel, m.steps
+            )
+        };
+        if let Err(err) = writeln!(out, "{line}") {
+            write_err.get_or_insert(err);
+        }
+    })?;
+    if let Some(e) = write_err {
+        return Err(CliError::Run(RunError::Io(e)));
+    }
+    let summary = summary_json(args.scenario, args.controller, &all);
+    if json {
+        writeln!(out, "{summary}").map_err(|e| CliError::Run(RunError::Io(e)))?;
+    } else {
+        writeln!(out, "{}", table_header()).and_then(|_| writeln!(out, "{}", table_row(&summary))).map_err(|e| CliError::Run(RunError::Io(e)))?;
+    }
+    Ok(())
+}
+
+fn table_header() -> String {
+    format!("{:<18} {:<13} {:>8} {:>15} {:>15} {:>8} {:>9} {:>9}", "scenario", "controller", "episodes", "SPL", "PCTSpeed", "success", "blocked", "travel m")
+}
+
+fn table_row(s: &serde_json::Value) -> String {
+    let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+    format!(
+        "{:<18} {:<13} {:>8} {:>15} {:>15} {:>8.2} {:>9.1} {:>9.2}",
+        s["scenario"].as_str().unwrap_or(""),
+        s["controller"].as_str().unwrap_or(""),
+        s["episodes"],
+        format!("{:.3} ± {:.3}", f("spl_mean"), f("spl_std")),
+        format!("{:.3} ± {:.3}", f("pct_speed_mean"), f("pct_speed_std")),
+        f("success_rate_mean"),
+        f("obstacle_collisions_mean"),
+        f("obstacle_travel_mean"),
+    )
+}
+
+fn compare(args: CompareArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let config = load_config(&args.common, None)?;
+    let io = |e| CliError::Run(RunError::Io(e));
+    if !args.json {
+        writeln!(out, "{}", table_header()).map_err(io)?;
+    }
+    for kind in [ScenarioKind::OfflineGrid, ScenarioKind::OnlineContinuous] {
+        for controller in ControllerKind::ALL {
+            let all = run_many(kind, controller, &config, args.seed, args.episodes, None, |_, _, _| {})?;
+            let summary = summary_json(kind, controller, &all);
+            let line = if args.json { summary.to_string() } else { table_row(&summary) };
+            writeln!(out, "{line}").map_err(io)?;
+        }
+    }
+    Ok(())
+}
+
+fn check(args: CheckArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let config = load_config(&args.common, Some(args.scenario))?;
+    let mut scenario = AnyScenario::new(args.scenario, &config)?;
+    scenario.as_dyn_mut().reset(args.seed)?;
+    let regions = scenario.as_dyn().regions();
+    let t1 = regions.theorem1();
+    let t2 = regions.theorem2();
+    let io = |e| CliError::Run(RunError::Io(e));
+    if args.json {
+        let v = json!({"scenario": args.scenario.name(), "seed": args.seed, "theorem1": t1, "theorem2": t2});
+        writeln!(out, "{v}").map_err(io)?;
+    } else {
+        let verdict = |b: bool| if b { "holds" } else { "does not hold" };
+        writeln!(
+            out,
+            "Theorem 1 (offline): free area {:.3} m² vs 2·n·d_max·r̂ = 2·{}·{:.3}·{:.3} = {:.3} m²: {}",
+            t1.free_area, t1.agents, t1.d_max, t1.max_radius, t1.required_area, verdict(t1.holds)
+        )
+        .map_err(io)?;
+        writeln!(
+            out,
+            "Theorem 2 (online): capacity {:.4} m²/s vs 2·n·r̂·|v̂| = 2·{}·{:.3}·{:.3} = {:.4} m²/s, free space {}: {}",
+            t2.capacity,
+            t2.agents,
+            t2.max_radius,
+            t2.max_agent_speed,
+            t2.required_capacity,
+            if t2.free_space_nonempty { "non-empty" } else { "empty" },
+            verdict(t2.holds)
+        )
+        .map_err(io)?;
+    }
+    Ok(())
+}
+
+/// Runs a parsed command line, writing results to `out`.
+pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
+    match cli.command {
+        Command::Simulate(a) => simulate(a, out),
+        Command::Compare(a) => compare(a, out),
+        Command::Check(a) => check(a, out),
+    }
+}

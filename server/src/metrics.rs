@@ -1,0 +1,107 @@
+//! Episode metrics: SPL, PCTSpeed, success, collisions, obstacle travel, length.
+//!
+//! - **SPL** (Anderson et al. 2018): (1/N) Σ_i S_i · l_i / max(p_i, l_i), with S_i = 1 when
+//!   agent i arrived, p_i its travelled distance, and l_i the **straight-line distance from its
+//!   start to its goal**. With movable obstacles the best layout clears the straight line, so
+//!   the obstacle-free shortest path is the fair reference, and it does not depend on the
+//!   layout being evaluated. This choice is fixed for every scenario and controller.
+//! - **PCTSpeed**: (1/N) Σ_i (p_i / (T_i · dt)) / v_max,i, the average speed as a fraction of
+//!   the maximum, with T_i the step at which agent i arrived (the episode length if it did not).
+//! - Collisions: agent–agent and agent–obstacle overlapping pairs summed over steps, and
+//!   obstacle moves that were stopped.
+
+use serde::{Deserialize, Serialize};
+
+use crate::sim::World;
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeMetrics {
+    pub success_rate: f64,
+    pub spl: f64,
+    pub pct_speed: f64,
+    pub agent_collisions: u64,
+    pub agent_obstacle_collisions: u64,
+    pub obstacle_collisions: u64,
+    pub obstacle_travel: f64,
+    pub steps: u32,
+}
+
+/// SPL of one agent: S · l / max(p, l).
+pub fn spl_term(success: bool, shortest: f64, travelled: f64) -> f64 {
+    if !success {
+        return 0.0;
+    }
+    let denom = travelled.max(shortest);
+    if denom <= 0.0 {
+        1.0
+    } else {
+        shortest / denom
+    }
+}
+
+/// PCTSpeed of one agent.
+pub fn pct_speed_term(travelled: f64, steps: u32, time_step: f64, max_speed: f64) -> f64 {
+    if steps == 0 || max_speed <= 0.0 {
+        return 0.0;
+    }
+    (travelled / (steps as f64 * time_step)) / max_speed
+}
+
+impl EpisodeMetrics {
+    /// Metrics of `world` after `steps` navigation steps.
+    pub fn from_world(world: &World, steps: u32) -> Self {
+        let n = world.agents.len().max(1) as f64;
+        let dt = world.config.time_step;
+        let mut m = EpisodeMetrics { steps, ..Default::default() };
+        for a in &world.agents {
+            let success = a.arrived();
+            let shortest = (a.goal - a.start).norm();
+            m.success_rate += success as u8 as f64 / n;
+            m.spl += spl_term(success, shortest, a.path_length) / n;
+            m.pct_speed += pct_speed_term(a.path_length, a.arrived_at.unwrap_or(steps), dt, a.max_speed) / n;
+        }
+        m.agent_collisions = world.counters.agent_agent_overlaps;
+        m.agent_obstacle_collisions = world.counters.agent_obstacle_overlaps;
+        m.obstacle_collisions = world.counters.blocked_moves;
+        m.obstacle_travel = world.obstacles.iter().map(|o| o.travel).sum();
+        m
+    }
+}
+
+/// Mean and (population) standard deviation.
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    if values.is_empty() {
+        return (0.0, 0.0);
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spl_by_hand() {
+        // Arrived along a path 25 % longer than the straight line.
+        assert!((spl_term(true, 4.0, 5.0) - 0.8).abs() < 1e-12);
+        // A path "shorter" than the straight line (goal tolerance) counts as 1.
+        assert_eq!(spl_term(true, 4.0, 3.96), 1.0);
+        assert_eq!(spl_term(false, 4.0, 4.0), 0.0);
+    }
+
+    #[test]
+    fn pct_speed_by_hand() {
+        // 4 m in 50 steps of 1 s at max 0.1 m/s: 0.08 / 0.1 = 0.8.
+        assert!((pct_speed_term(4.0, 50, 1.0, 0.1) - 0.8).abs() < 1e-12);
+        assert_eq!(pct_speed_term(4.0, 0, 1.0, 0.1), 0.0);
+    }
+
+    #[test]
+    fn mean_std_by_hand() {
+        let (m, s) = mean_std(&[1.0, 3.0]);
+        assert_eq!((m, s), (2.0, 1.0));
+    }
+}

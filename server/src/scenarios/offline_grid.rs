@@ -1,0 +1,534 @@
+//! The offline scenario (paper §V-A): an 8×8 grid; obstacles are moved one cell at a time in
+//! rounds *before* the agents move, then the agents navigate the final layout in continuous
+//! space with ORCA.
+//!
+//! Design phase: turn k moves obstacle k mod m by one [`GridMove`]; `rounds × m` turns in all.
+//! A move into another obstacle, a start or goal cell, or off the grid is stopped and counts as
+//! that obstacle's collision. Navigation phase: the agents follow A* paths over the final layout
+//! (8-connected, no corner cutting) with ORCA for at most `max_steps` steps; an agent without a
+//! path heads straight for its goal.
+//!
+//! Rewards: during the design phase the moving obstacle gets β · (−collision_penalty) for a
+//! stopped move; when navigation ends every obstacle gets the team reward SPL + PCTSpeed
+//! (paper: "the sum of the PCTSpeed and the ratio of the shortest distance to the travelled
+//! distance").
+
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+pub use super::grid_path::Cell;
+use super::grid_path::{shortest_path, Occupied};
+use super::online_continuous::{non_negative, positive};
+use super::{Action, RewardConfig, Scenario, ScenarioKind, Transition};
+use crate::completeness::Regions;
+use crate::metrics::EpisodeMetrics;
+use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, Vec2, World, WorldConfig};
+
+/// One design move. As an integer action: 0 stay, 1 +x, 2 −x, 3 +y, 4 −y.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GridMove {
+    Stay,
+    Right,
+    Left,
+    Up,
+    Down,
+}
+
+impl GridMove {
+    pub const ALL: [GridMove; 5] = [GridMove::Stay, GridMove::Right, GridMove::Left, GridMove::Up, GridMove::Down];
+
+    pub fn from_index(i: u32) -> Option<Self> {
+        Self::ALL.get(i as usize).copied()
+    }
+
+    pub fn index(self) -> u32 {
+        Self::ALL.iter().position(|&m| m == self).unwrap() as u32
+    }
+
+    pub fn offset(self) -> (i64, i64) {
+        match self {
+            GridMove::Stay => (0, 0),
+            GridMove::Right => (1, 0),
+            GridMove::Left => (-1, 0),
+            GridMove::Up => (0, 1),
+            GridMove::Down => (0, -1),
+        }
+    }
+}
+
+/// Parameters of the offline scenario. The paper fixes the grid (8×8), the counts (10 obstacles,
+/// 4 agents), the speed limit (0.1 per step) and the episode length (500 steps).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OfflineConfig {
+    /// Grid columns (default: 8).
+    pub width: usize,
+    /// Grid rows (default: 8).
+    pub height: usize,
+    /// Cell edge length (m); an obstacle fills one cell (default: 1.0).
+    pub cell_size: f64,
+    /// Number of agents (default: 4).
+    pub agents: usize,
+    /// Number of obstacles (default: 10).
+    pub obstacles: usize,
+    /// Design rounds; one round is one move per obstacle (default: 2).
+    pub rounds: usize,
+    /// Minimum Manhattan distance between an agent's start and goal cells (default: 4).
+    pub min_start_goal_distance: usize,
+    /// Agent radius (m) (default: 0.25).
+    pub agent_radius: f64,
+    /// Agent speed limit (m/s) (default: 0.1 = 0.1 per step, as in the paper).
+    pub agent_max_speed: f64,
+    /// Agent preferred speed (m/s) (default: 0.1).
+    pub agent_pref_speed: f64,
+    /// Arrival distance (m) (default: 0.05).
+    pub goal_tolerance: f64,
+    /// Obstacle speed limit (m/s), used for Theorem 2's capacity (default: 0.1).
+    pub obstacle_max_speed: f64,
+    /// Navigation length in steps (default: 500).
+    pub max_steps: u32,
+    /// Integration step (s) (default: 1.0).
+    pub time_step: f64,
+    /// The agents' planner (default: neighbour distance 2, 10 neighbours, horizons 5 s / 2 s).
+    pub orca: OrcaParams,
+    /// Planner threads; results are identical for any value (default: 1).
+    pub threads: usize,
+    /// Fixed start cells `[column, row]` instead of random ones (default: none).
+    pub starts: Option<Vec<[usize; 2]>>,
+    /// Fixed goal cells (default: none).
+    pub goals: Option<Vec<[usize; 2]>>,
+    /// Fixed obstacle cells (default: none).
+    pub obstacle_cells: Option<Vec<[usize; 2]>>,
+}
+
+impl Default for OfflineConfig {
+    fn default() -> Self {
+        Self {
+            width: 8,
+            height: 8,
+            cell_size: 1.0,
+            agents: 4,
+            obstacles: 10,
+            rounds: 2,
+            min_start_goal_distance: 4,
+            agent_radius: 0.25,
+            agent_max_speed: 0.1,
+            agent_pref_speed: 0.1,
+            goal_tolerance: 0.05,
+            obstacle_max_speed: 0.1,
+            max_steps: 500,
+            time_step: 1.0,
+            orca: OrcaParams { neighbor_dist: 2.0, max_neighbors: 10, time_horizon: 5.0, time_horizon_obst: 2.0 },
+            threads: 1,
+            starts: None,
+            goals: None,
+            obstacle_cells: None,
+        }
+    }
+}
+
+impl OfflineConfig {
+    pub fn validate(&self) -> Result<(), SimError> {
+        if self.width == 0 || self.height == 0 || self.width > 1024 || self.height > 1024 {
+            return Err(SimError::config("offline.width/height", "must be between 1 and 1024"));
+        }
+        if self.agents == 0 {
+            return Err(SimError::config("offline.agents", "must be at least 1"));
+        }
+        positive("offline.cell_size", self.cell_size)?;
+        positive("offline.agent_radius", self.agent_radius)?;
+        if self.agent_radius * 2.0 > self.cell_size {
+            return Err(SimError::config("offline.agent_radius", format!("an agent of radius {} does not fit in a cell of {}", self.agent_radius, self.cell_size)));
+        }
+        positive("offline.agent_max_speed", self.agent_max_speed)?;
+        positive("offline.agent_pref_speed", self.agent_pref_speed)?;
+        non_negative("offline.goal_tolerance", self.goal_tolerance)?;
+        non_negative("offline.obstacle_max_speed", self.obstacle_max_speed)?;
+        positive("offline.time_step", self.time_step)?;
+        positive("offline.orca.neighbor_dist", self.orca.neighbor_dist)?;
+        positive("offline.orca.time_horizon", self.orca.time_horizon)?;
+        positive("offline.orca.time_horizon_obst", self.orca.time_horizon_obst)?;
+        if self.max_steps == 0 {
+            return Err(SimError::config("offline.max_steps", "must be at least 1"));
+        }
+        let cells = self.width * self.height;
+        if self.obstacles + 2 * self.agents > cells {
+            return Err(SimError::config(
+                "offline.obstacles",
+                format!("{} obstacles and {} start/goal cells do not fit in {} free cells", self.obstacles, 2 * self.agents, cells),
+            ));
+        }
+        let check = |field: &str, list: &Option<Vec<[usize; 2]>>, count: usize| -> Result<(), SimError> {
+            if let Some(l) = list {
+                if l.len() != count {
+                    return Err(SimError::config(field, format!("lists {} cells for {count} bodies", l.len())));
+                }
+                for (i, c) in l.iter().enumerate() {
+                    if c[0] >= self.width || c[1] >= self.height {
+                        return Err(SimError::config(format!("{field}[{i}]"), format!("cell {c:?} is outside the {}×{} grid", self.width, self.height)));
+                    }
+                    if l[..i].contains(c) {
+                        return Err(SimError::config(format!("{field}[{i}]"), format!("cell {c:?} is listed twice (overlapping bodies)")));
+                    }
+                }
+            }
+            Ok(())
+        };
+        check("offline.starts", &self.starts, self.agents)?;
+        check("offline.goals", &self.goals, self.agents)?;
+        check("offline.obstacle_cells", &self.obstacle_cells, self.obstacles)?;
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// Design turn `turn` of `rounds × m`.
+    Design { turn: usize },
+    Navigate,
+}
+
+pub struct OfflineGrid {
+    pub config: OfflineConfig,
+    pub rewards: RewardConfig,
+    world: World,
+    seed: u64,
+    phase: Phase,
+    starts: Vec<Cell>,
+    goals: Vec<Cell>,
+    obstacle_cells: Vec<Cell>,
+    /// Design moves that were stopped.
+    design_collisions: u64,
+    terminated: bool,
+    truncated: bool,
+}
+
+impl OfflineGrid {
+    pub fn new(config: OfflineConfig, rewards: RewardConfig) -> Result<Self, SimError> {
+        config.validate()?;
+        let mut s = Self {
+            config,
+            rewards,
+            world: World::new(WorldConfig::default(), vec![], vec![])?,
+            seed: 0,
+            phase: Phase::Navigate,
+            starts: vec![],
+            goals: vec![],
+            obstacle_cells: vec![],
+            design_collisions: 0,
+            terminated: false,
+            truncated: false,
+        };
+        s.reset(0)?;
+        Ok(s)
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    pub fn starts(&self) -> &[Cell] {
+        &self.starts
+    }
+
+    pub fn goals(&self) -> &[Cell] {
+        &self.goals
+    }
+
+    pub fn obstacle_cells(&self) -> &[Cell] {
+        &self.obstacle_cells
+    }
+
+    /// The obstacle whose turn it is (design phase only).
+    pub fn current_obstacle(&self) -> Option<usize> {
+        match self.phase {
+            Phase::Design { turn } if !self.obstacle_cells.is_empty() => Some(turn % self.obstacle_cells.len()),
+            _ => None,
+        }
+    }
+
+    pub fn cell_rect(&self, c: Cell) -> Rect {
+        let s = self.config.cell_size;
+        Rect::from_corners(Vec2::new(c.0 as f64 * s, c.1 as f64 * s), Vec2::new((c.0 + 1) as f64 * s, (c.1 + 1) as f64 * s))
+    }
+
+    pub fn cell_center(&self, c: Cell) -> Vec2 {
+        self.cell_rect(c).center
+    }
+
+    /// Occupancy by obstacles, row-major.
+    pub fn occupancy(&self) -> Vec<bool> {
+        let mut occ = vec![false; self.config.width * self.config.height];
+        for c in &self.obstacle_cells {
+            occ[c.1 * self.config.width + c.0] = true;
+        }
+        occ
+    }
+
+    /// Cells an obstacle may not enter: starts and goals.
+    pub fn reserved(&self, c: Cell) -> bool {
+        self.starts.contains(&c) || self.goals.contains(&c)
+    }
+
+    /// The design-phase observation: 4 channels × height × width (f32, row-major): obstacles,
+    /// agent starts, goals, the obstacle whose turn it is.
+    pub fn grid_observation(&self) -> Vec<f32> {
+        let (w, h) = (self.config.width, self.config.height);
+        let mut out = vec![0.0f32; 4 * w * h];
+        let mut set = |ch: usize, c: Cell| out[ch * w * h + c.1 * w + c.0] = 1.0;
+        for &c in &self.obstacle_cells {
+            set(0, c);
+        }
+        for &c in &self.starts {
+            set(1, c);
+        }
+        for &c in &self.goals {
+            set(2, c);
+        }
+        if let Some(j) = self.current_obstacle() {
+            set(3, self.obstacle_cells[j]);
+        }
+        out
+    }
+
+    fn target_of(&self, c: Cell, m: GridMove) -> Option<Cell> {
+        let (dx, dy) = m.offset();
+        let (x, y) = (c.0 as i64 + dx, c.1 as i64 + dy);
+        (x >= 0 && y >= 0 && (x as usize) < self.config.width && (y as usize) < self.config.height).then_some((x as usize, y as usize))
+    }
+
+    /// Whether obstacle `j` may make move `m` now.
+    pub fn move_allowed(&self, j: usize, m: GridMove) -> bool {
+        if m == GridMove::Stay {
+            return true;
+        }
+        match self.target_of(self.obstacle_cells[j], m) {
+            Some(t) => !self.reserved(t) && !self.obstacle_cells.contains(&t),
+            None => false,
+        }
+    }
+
+    fn set_obstacle_cell(&mut self, j: usize, c: Cell) {
+        let old = self.obstacle_cells[j];
+        let rect = self.cell_rect(c);
+        let o = &mut self.world.obstacles[j];
+        o.travel += (old.0.abs_diff(c.0) + old.1.abs_diff(c.1)) as f64 * self.config.cell_size;
+        o.rect = rect;
+        self.obstacle_cells[j] = c;
+    }
+
+    fn design_turns(&self) -> usize {
+        self.config.rounds * self.obstacle_cells.len()
+    }
+
+    /// Ends the design phase: plans every agent's guidance path over the final layout.
+    fn begin_navigation(&mut self) {
+        self.phase = Phase::Navigate;
+        let occ = self.occupancy();
+        let (w, h) = (self.config.width, self.config.height);
+        for i in 0..self.starts.len() {
+            let path = shortest_path(w, h, &occ, self.starts[i], self.goals[i], Occupied::Impassable);
+            let waypoints: Vec<Vec2> = match path {
+                // Drop the start cell; the last waypoint is the goal itself.
+                Some(p) => p[1..p.len().saturating_sub(1)].iter().map(|&c| self.cell_center(c)).collect(),
+                None => Vec::new(),
+            };
+            let a = &mut self.world.agents[i];
+            a.waypoints = waypoints;
+            a.next_waypoint = 0;
+        }
+    }
+
+    fn finish_if_over(&mut self) -> Transition {
+        let m = self.obstacle_cells.len();
+        self.terminated = self.world.all_arrived();
+        self.truncated = !self.terminated && self.world.step_index >= self.config.max_steps;
+        let rewards = if self.terminated || self.truncated {
+            let mtr = self.metrics();
+            vec![mtr.spl + mtr.pct_speed; m]
+        } else {
+            vec![0.0; m]
+        };
+        Transition { rewards, terminated: self.terminated, truncated: self.truncated }
+    }
+
+    /// Runs the navigation phase to its end; returns the final transition.
+    pub fn navigate_to_end(&mut self) -> Result<Transition, SimError> {
+        loop {
+            let t = self.step(&Action::Wait)?;
+            if t.terminated || t.truncated {
+                return Ok(t);
+            }
+        }
+    }
+
+    fn validate_layout(&self, cells: &[Cell]) -> Result<(), SimError> {
+        if cells.len() != self.obstacle_cells.len() {
+            return Err(SimError::InvalidAction { obstacle: 0, reason: format!("layout lists {} cells for {} obstacles", cells.len(), self.obstacle_cells.len()) });
+        }
+        for (j, &c) in cells.iter().enumerate() {
+            if c.0 >= self.config.width || c.1 >= self.config.height || self.reserved(c) || cells[..j].contains(&c) {
+                return Err(SimError::InvalidAction { obstacle: j, reason: format!("cell {c:?} is off the grid, reserved or taken") });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Scenario for OfflineGrid {
+    fn kind(&self) -> ScenarioKind {
+        ScenarioKind::OfflineGrid
+    }
+
+    fn reset(&mut self, seed: u64) -> Result<(), SimError> {
+        let c = &self.config;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let all: Vec<Cell> = (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).collect();
+        let to_cells = |l: &Vec<[usize; 2]>| l.iter().map(|c| (c[0], c[1])).collect::<Vec<Cell>>();
+        let mut taken: Vec<Cell> = Vec::new();
+        let starts = match &c.starts {
+            Some(l) => to_cells(l),
+            None => {
+                let mut pool = all.clone();
+                pool.shuffle(&mut rng);
+                pool.truncate(c.agents);
+                pool
+            }
+        };
+        taken.extend(&starts);
+        let goals = match &c.goals {
+            Some(l) => to_cells(l),
+            None => {
+                let mut goals = Vec::with_capacity(c.agents);
+                for &s in &starts {
+                    let mut pool: Vec<Cell> = all.iter().copied().filter(|g| !taken.contains(g) && g.0.abs_diff(s.0) + g.1.abs_diff(s.1) >= c.min_start_goal_distance).collect();
+                    if pool.is_empty() {
+                        return Err(SimError::config("offline.min_start_goal_distance", "no free goal cell is that far from a start"));
+                    }
+                    pool.shuffle(&mut rng);
+                    goals.push(pool[0]);
+                    taken.push(pool[0]);
+                }
+                goals
+            }
+        };
+        if c.goals.is_some() {
+            for (i, g) in goals.iter().enumerate() {
+                if starts.contains(g) {
+                    return Err(SimError::config(format!("offline.goals[{i}]"), "overlaps a start cell"));
+                }
+            }
+            taken.extend(&goals);
+        }
+        let obstacle_cells = match &c.obstacle_cells {
+            Some(l) => {
+                let cells = to_cells(l);
+                if let Some(i) = cells.iter().position(|x| taken.contains(x)) {
+                    return Err(SimError::config(format!("offline.obstacle_cells[{i}]"), "overlaps a start or goal cell"));
+                }
+                cells
+            }
+            None => {
+                let mut pool: Vec<Cell> = all.iter().copied().filter(|x| !taken.contains(x)).collect();
+                pool.shuffle(&mut rng);
+                pool.truncate(c.obstacles);
+                pool
+            }
+        };
+        self.starts = starts;
+        self.goals = goals;
+        self.obstacle_cells = obstacle_cells;
+        let agents = (0..self.starts.len())
+            .map(|i| {
+                let mut a = Agent::new(self.cell_center(self.starts[i]), self.cell_center(self.goals[i]), c.agent_radius, c.agent_max_speed, c.goal_tolerance);
+                a.pref_speed = c.agent_pref_speed.min(c.agent_max_speed);
+                a
+            })
+            .collect();
+        // Obstacles stand still while the agents navigate.
+        let obstacles = self.obstacle_cells.iter().map(|&cell| Obstacle::new(self.cell_rect(cell), 0.0, 0.0)).collect();
+        let bounds = Rect::from_corners(Vec2::zeros(), Vec2::new(c.width as f64 * c.cell_size, c.height as f64 * c.cell_size));
+        let wc = WorldConfig { time_step: c.time_step, bounds, orca: c.orca.clone(), threads: c.threads, walls: true };
+        self.world = World::new(wc, agents, obstacles)?;
+        self.seed = seed;
+        self.design_collisions = 0;
+        self.terminated = false;
+        self.truncated = false;
+        self.phase = Phase::Design { turn: 0 };
+        if self.design_turns() == 0 {
+            self.begin_navigation();
+        }
+        Ok(())
+    }
+
+    fn world(&self) -> &World {
+        &self.world
+    }
+
+    fn step(&mut self, action: &Action) -> Result<Transition, SimError> {
+        if self.done() {
+            return Err(SimError::EpisodeOver);
+        }
+        let m = self.obstacle_cells.len();
+        match (self.phase, action) {
+            (Phase::Design { turn }, Action::Move(mv)) => {
+                let j = turn % m;
+                let mut rewards = vec![0.0; m];
+                if self.move_allowed(j, *mv) {
+                    if let Some(t) = self.target_of(self.obstacle_cells[j], *mv) {
+                        self.set_obstacle_cell(j, t);
+                    }
+                } else {
+                    self.design_collisions += 1;
+                    self.world.obstacles[j].blocked_moves += 1;
+                    rewards[j] = -self.rewards.beta * self.rewards.collision_penalty;
+                }
+                self.phase = Phase::Design { turn: turn + 1 };
+                if turn + 1 >= self.design_turns() {
+                    self.begin_navigation();
+                }
+                Ok(Transition { rewards, terminated: false, truncated: false })
+            }
+            (Phase::Design { .. }, Action::Layout(cells)) => {
+                self.validate_layout(cells)?;
+                for (j, &c) in cells.iter().enumerate() {
+                    self.set_obstacle_cell(j, c);
+                }
+                self.begin_navigation();
+                Ok(Transition { rewards: vec![0.0; m], terminated: false, truncated: false })
+            }
+            (Phase::Navigate, Action::Wait) => {
+                self.world.step(&vec![Vec2::zeros(); m])?;
+                Ok(self.finish_if_over())
+            }
+            (Phase::Design { .. }, _) => Err(SimError::InvalidAction { obstacle: self.current_obstacle().unwrap_or(0), reason: "the design phase takes a grid move".into() }),
+            (Phase::Navigate, _) => Err(SimError::InvalidAction { obstacle: 0, reason: "obstacles do not act while the agents navigate".into() }),
+        }
+    }
+
+    fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+
+    fn metrics(&self) -> EpisodeMetrics {
+        let mut m = EpisodeMetrics::from_world(&self.world, self.world.step_index);
+        m.obstacle_collisions += self.design_collisions;
+        m
+    }
+
+    fn regions(&self) -> Regions {
+        let c = &self.config;
+        Regions {
+            environment: Rect::from_corners(Vec2::zeros(), Vec2::new(c.width as f64 * c.cell_size, c.height as f64 * c.cell_size)),
+            starts: self.starts.iter().map(|&s| self.cell_rect(s)).collect(),
+            goals: self.goals.iter().map(|&g| self.cell_rect(g)).collect(),
+            obstacles: self.obstacle_cells.iter().map(|&o| self.cell_rect(o)).collect(),
+            agent_radii: self.world.agents.iter().map(|a| a.radius).collect(),
+            agent_max_speed: c.agent_max_speed,
+            obstacle_max_speed: c.obstacle_max_speed,
+        }
+    }
+}
