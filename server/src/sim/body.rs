@@ -60,6 +60,10 @@ impl Agent {
     /// Preferred velocity: towards the target at the preferred speed, slowing so as to stop
     /// on the goal rather than overshoot it.
     pub fn preferred_velocity(&self, time_step: f64) -> Vec2 {
+        if self.arrived() {
+            // Hold position at the goal (still making way for others).
+            return clamp_to_goal(self.goal - self.position, self.pref_speed, time_step);
+        }
         let to = self.target() - self.position;
         let dist = to.norm();
         if dist < 1e-12 {
@@ -69,6 +73,11 @@ impl Agent {
         let speed = if final_leg { self.pref_speed.min(dist / time_step) } else { self.pref_speed };
         to * (speed / dist)
     }
+}
+
+/// The velocity that reaches `offset` in one step, at most `speed`.
+fn clamp_to_goal(offset: Vec2, speed: f64, time_step: f64) -> Vec2 {
+    super::geometry::clamp_norm(offset / time_step, speed)
 }
 
 /// A movable rectangular obstacle (axis-aligned; it translates, never rotates).

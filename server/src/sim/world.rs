@@ -277,16 +277,18 @@ impl World {
         // Apply agent moves.
         let step_after = self.step_index + 1;
         for (i, a) in self.agents.iter_mut().enumerate() {
-            if a.arrived() {
-                continue;
-            }
             let (v, _) = self.new_velocities[i];
             if stopped[i] {
                 a.velocity = Vec2::zeros();
             } else {
-                a.path_length += (proposed[i] - a.position).norm();
+                if !a.arrived() {
+                    a.path_length += (proposed[i] - a.position).norm();
+                }
                 a.velocity = v;
                 a.position = proposed[i];
+            }
+            if a.arrived() {
+                continue;
             }
             // Advance along the guidance path.
             while a.next_waypoint < a.waypoints.len() && (a.waypoints[a.next_waypoint] - a.position).norm() <= a.goal_tolerance.max(a.max_speed * dt) {
@@ -294,7 +296,6 @@ impl World {
             }
             if (a.goal - a.position).norm() <= a.goal_tolerance {
                 a.arrived_at = Some(step_after);
-                a.velocity = Vec2::zeros();
                 report.arrived.push(i);
             }
         }
@@ -391,7 +392,7 @@ impl World {
             }
             if let Some(proposed) = proposed {
                 for (i, a) in self.agents.iter().enumerate() {
-                    if stopped[i] || a.arrived() {
+                    if stopped[i] {
                         continue;
                     }
                     let mut hit = false;
@@ -473,10 +474,9 @@ struct PlanContext<'a> {
 
 impl PlanContext<'_> {
     fn plan(&self, i: usize, s: &mut PlanScratch) -> (Vec2, bool) {
+        // Arrived agents keep planning (with a zero preferred velocity) so that they still make
+        // way for others, as in RVO2; a frozen agent would break ORCA's reciprocity.
         let a = &self.agents[i];
-        if a.arrived() {
-            return (Vec2::zeros(), true);
-        }
         let params = &self.config.orca;
         let dt = self.config.time_step;
 
