@@ -1,7 +1,18 @@
+use clap::error::ErrorKind;
 use clap::Parser;
 
 fn main() {
-    let cli = envopt::cli::Cli::parse();
+    let cli = match envopt::cli::Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) => e.exit(),
+        Err(e) => {
+            // One line: clap's message up to its usage hint.
+            let text = e.to_string();
+            let line: Vec<&str> = text.lines().map(str::trim).take_while(|l| !l.is_empty()).collect();
+            eprintln!("{}", line.join(" "));
+            std::process::exit(2);
+        }
+    };
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     if let Err(e) = envopt::cli::run(cli, &mut out) {

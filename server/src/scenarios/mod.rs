@@ -86,7 +86,7 @@ impl ScenarioConfig {
     /// Parses a TOML document; errors name the offending key and line.
     pub fn from_toml(text: &str) -> Result<Self, SimError> {
         toml::from_str(text).map_err(|e| {
-            let msg = e.message().to_string();
+            let msg = e.message().trim().replace('\n', "; ");
             let at = e.span().map(|s| line_of(text, s.start)).map(|l| format!(" (line {l})")).unwrap_or_default();
             SimError::config("config", format!("{msg}{at}"))
         })

@@ -1,0 +1,141 @@
+//! The command line: JSON output, and one-line errors with exit code 2 for bad input.
+
+use std::process::{Command, Output};
+
+fn envopt(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_envopt")).args(args).output().expect("run envopt")
+}
+
+fn temp_config(name: &str, text: &str) -> String {
+    let path = std::env::temp_dir().join(format!("envopt-cli-{}-{name}.toml", std::process::id()));
+    std::fs::write(&path, text).unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+/// Asserts exit code 2 and a single stderr line that mentions every `needle`.
+fn assert_bad_input(args: &[&str], needles: &[&str]) {
+    let out = envopt(args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err}");
+    assert!(err.starts_with("error: "), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    for n in needles {
+        assert!(err.contains(n), "{args:?}: {err:?} does not mention {n:?}");
+    }
+    assert!(out.stdout.is_empty(), "{args:?} printed results despite the error");
+}
+
+#[test]
+fn unknown_scenario() {
+    assert_bad_input(&["simulate", "--scenario", "maze"], &["--scenario", "maze"]);
+}
+
+#[test]
+fn unknown_controller() {
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--controller", "magic"], &["--controller", "magic"]);
+}
+
+#[test]
+fn missing_scenario() {
+    assert_bad_input(&["check"], &["--scenario"]);
+}
+
+#[test]
+fn negative_radius() {
+    let cfg = temp_config("radius", "[online]\nagent_radius = -0.5\n");
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.agent_radius", "-0.5"]);
+}
+
+#[test]
+fn more_obstacles_than_free_cells() {
+    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--obstacles", "60"], &["offline.obstacles", "64"]);
+}
+
+#[test]
+fn more_obstacles_than_fit_online() {
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--obstacles", "200"], &["online.obstacles"]);
+}
+
+#[test]
+fn overlapping_starts() {
+    let cfg = temp_config("starts", "[online]\nagents = 2\nstarts = [[2.0, 1.0], [2.1, 1.0]]\n");
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.starts[1]", "overlaps"]);
+    let cfg = temp_config("cells", "[offline]\nagents = 2\nstarts = [[1, 1], [1, 1]]\n");
+    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--config", &cfg], &["offline.starts[1]"]);
+}
+
+#[test]
+fn malformed_toml() {
+    let cfg = temp_config("malformed", "[online]\nagents = \n");
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["config", "line 2"]);
+    let cfg = temp_config("unknown", "[online]\nagentz = 3\n");
+    assert_bad_input(&["check", "--scenario", "online_continuous", "--config", &cfg], &["agentz"]);
+    let cfg = temp_config("type", "[offline]\nrounds = \"two\"\n");
+    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--config", &cfg], &["config", "line 2"]);
+}
+
+#[test]
+fn missing_config_file() {
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", "/nonexistent/envopt.toml"], &["/nonexistent/envopt.toml"]);
+}
+
+#[test]
+fn json_lines_have_the_documented_fields() {
+    let out = envopt(&["simulate", "--scenario", "online_continuous", "--controller", "heuristic", "--episodes", "3", "--seed", "4", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).expect("one JSON object per line")).collect();
+    assert_eq!(lines.len(), 4);
+    for (e, l) in lines[..3].iter().enumerate() {
+        for field in ["episode", "seed", "success_rate", "spl", "pct_speed", "agent_collisions", "agent_obstacle_collisions", "obstacle_collisions", "obstacle_travel", "steps"] {
+            assert!(l.get(field).is_some(), "episode line lacks {field}: {l}");
+        }
+        assert_eq!(l["episode"], e);
+        assert_eq!(l["seed"], 4 + e);
+    }
+    let summary = &lines[3];
+    assert_eq!(summary["summary"], true);
+    assert_eq!(summary["episodes"], 3);
+    for field in ["spl_mean", "spl_std", "pct_speed_mean", "pct_speed_std", "success_rate_mean", "obstacle_travel_std"] {
+        assert!(summary[field].is_f64(), "summary lacks {field}");
+    }
+    let mean = lines[..3].iter().map(|l| l["spl"].as_f64().unwrap()).sum::<f64>() / 3.0;
+    assert!((summary["spl_mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+}
+
+#[test]
+fn check_reports_both_theorems() {
+    let out = envopt(&["check", "--scenario", "offline_grid", "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["theorem1"]["agents"], 4);
+    assert!(v["theorem1"]["holds"].is_boolean());
+    assert!(v["theorem2"]["capacity"].as_f64().unwrap() > 0.0);
+    // 60 of 64 cells blocked: Theorem 1's area condition must fail.
+    let cfg = temp_config("dense", "[offline]\nagents = 2\nobstacles = 60\n");
+    let out = envopt(&["check", "--scenario", "offline_grid", "--config", &cfg, "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["theorem1"]["holds"], false, "{v}");
+    let human = envopt(&["check", "--scenario", "online_continuous"]);
+    let text = String::from_utf8(human.stdout).unwrap();
+    assert!(text.contains("Theorem 1") && text.contains("Theorem 2"), "{text}");
+}
+
+#[test]
+fn trajectory_file_is_json_lines() {
+    let path = std::env::temp_dir().join(format!("envopt-cli-{}-traj.jsonl", std::process::id()));
+    let out = envopt(&["simulate", "--scenario", "offline_grid", "--controller", "heuristic", "--trajectory", path.to_str().unwrap()]);
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&path).unwrap();
+    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines[0]["type"], "episode");
+    assert_eq!(lines[0]["agent_radius"].as_array().unwrap().len(), 4);
+    let frames: Vec<&serde_json::Value> = lines.iter().filter(|l| l["type"] == "frame").collect();
+    assert!(frames.iter().any(|f| f["phase"] == "design"));
+    assert!(frames.iter().any(|f| f["phase"] == "navigate"));
+    assert_eq!(frames.last().unwrap()["agents"].as_array().unwrap().len(), 4);
+    assert_eq!(frames.last().unwrap()["obstacles"].as_array().unwrap().len(), 10);
+    std::fs::remove_file(path).ok();
+}

@@ -1,0 +1,196 @@
+//! Checks every scenario passes (as VMAS does for its scenario files), and the scenario-specific
+//! behaviour: rewards, observations, invalid actions, and that the baselines help.
+
+use envopt::controllers::ControllerKind;
+use envopt::metrics::mean_std;
+use envopt::runner::run_episode;
+use envopt::scenarios::offline_grid::Phase;
+use envopt::scenarios::{Action, AnyScenario, GridMove, Scenario, ScenarioConfig, ScenarioKind};
+use envopt::sim::{SimError, Vec2};
+
+const ALL: [ScenarioKind; 2] = [ScenarioKind::OfflineGrid, ScenarioKind::OnlineContinuous];
+
+fn scenario(kind: ScenarioKind, config: &ScenarioConfig) -> AnyScenario {
+    AnyScenario::new(kind, config).unwrap()
+}
+
+fn idle_action(s: &AnyScenario) -> Action {
+    match s {
+        AnyScenario::Offline(o) if o.phase() == Phase::Navigate => Action::Wait,
+        AnyScenario::Offline(_) => Action::Move(GridMove::Stay),
+        AnyScenario::Online(o) => Action::Velocities(vec![Vec2::zeros(); o.num_obstacles()]),
+    }
+}
+
+#[test]
+fn every_scenario_runs_to_an_end_with_sane_metrics() {
+    for kind in ALL {
+        let config = ScenarioConfig::default();
+        let mut s = scenario(kind, &config);
+        for seed in 0..5 {
+            s.as_dyn_mut().reset(seed).unwrap();
+            let m = s.as_dyn().num_obstacles();
+            assert_eq!(m, 10, "{kind:?}: paper default is 10 obstacles");
+            assert_eq!(s.as_dyn().world().agents.len(), 4);
+            let mut steps = 0;
+            let mut last = Default::default();
+            while !s.as_dyn().done() {
+                let a = idle_action(&s);
+                last = s.as_dyn_mut().step(&a).unwrap();
+                assert_eq!(last.rewards.len(), m);
+                assert!(last.rewards.iter().all(|r| r.is_finite()));
+                steps += 1;
+                assert!(steps <= 600, "{kind:?} did not end");
+            }
+            assert!(last.terminated ^ last.truncated);
+            let a = idle_action(&s);
+            assert_eq!(s.as_dyn_mut().step(&a), Err(SimError::EpisodeOver));
+            let metrics = s.as_dyn().metrics();
+            for v in [metrics.spl, metrics.pct_speed, metrics.success_rate] {
+                assert!((0.0..=1.0 + 1e-9).contains(&v), "{kind:?}: {metrics:?}");
+            }
+            assert!(metrics.steps <= 500);
+            assert_eq!(metrics.agent_obstacle_collisions, 0);
+        }
+    }
+}
+
+#[test]
+fn invalid_actions_leave_the_state_untouched() {
+    let config = ScenarioConfig::default();
+    let mut online = scenario(ScenarioKind::OnlineContinuous, &config);
+    online.as_dyn_mut().reset(3).unwrap();
+    let before = online.as_dyn().world().state_hash();
+    let m = online.as_dyn().num_obstacles();
+    let mut nan = vec![Vec2::zeros(); m];
+    nan[4] = Vec2::new(f64::NAN, 0.0);
+    assert_eq!(online.as_dyn_mut().step(&Action::Velocities(nan)), Err(SimError::InvalidAction { obstacle: 4, reason: "velocity is not finite".into() }));
+    let mut inf = vec![Vec2::zeros(); m];
+    inf[0] = Vec2::new(0.0, f64::INFINITY);
+    assert!(matches!(online.as_dyn_mut().step(&Action::Velocities(inf)), Err(SimError::InvalidAction { obstacle: 0, .. })));
+    assert_eq!(online.as_dyn_mut().step(&Action::Velocities(vec![Vec2::zeros(); m - 1])), Err(SimError::ActionCount { expected: m, got: m - 1 }));
+    assert!(online.as_dyn_mut().step(&Action::Move(GridMove::Up)).is_err());
+    assert_eq!(online.as_dyn().world().state_hash(), before);
+    assert_eq!(online.as_dyn().world().step_index, 0);
+
+    let mut offline = scenario(ScenarioKind::OfflineGrid, &config);
+    offline.as_dyn_mut().reset(3).unwrap();
+    let before = offline.as_dyn().world().state_hash();
+    assert!(offline.as_dyn_mut().step(&Action::Velocities(vec![Vec2::zeros(); 10])).is_err());
+    assert!(offline.as_dyn_mut().step(&Action::Wait).is_err());
+    assert!(offline.as_dyn_mut().step(&Action::Layout(vec![(0, 0); 10])).is_err());
+    assert_eq!(offline.as_dyn().world().state_hash(), before);
+}
+
+#[test]
+fn online_team_reward_rewards_progress_towards_the_goal() {
+    let mut config = ScenarioConfig::default();
+    config.online.obstacles = 1;
+    let mut s = scenario(ScenarioKind::OnlineContinuous, &config);
+    s.as_dyn_mut().reset(0).unwrap();
+    // First step: agents accelerate straight at their goals (nothing in the way near the start).
+    let t = s.as_dyn_mut().step(&Action::Velocities(vec![Vec2::zeros()])).unwrap();
+    assert!(t.rewards[0] > 0.5, "reward {} for moving towards the goals", t.rewards[0]);
+    assert!(t.rewards[0] <= 1.0 + 1e-9);
+}
+
+#[test]
+fn energy_saving_penalises_obstacle_speed() {
+    let mut plain = ScenarioConfig::default();
+    plain.online.obstacles = 2;
+    let mut saving = plain.clone();
+    saving.rewards.energy_saving = true;
+    let go = Action::Velocities(vec![Vec2::new(0.1, 0.0), Vec2::zeros()]);
+    let mut a = scenario(ScenarioKind::OnlineContinuous, &plain);
+    let mut b = scenario(ScenarioKind::OnlineContinuous, &saving);
+    a.as_dyn_mut().reset(1).unwrap();
+    b.as_dyn_mut().reset(1).unwrap();
+    let ra = a.as_dyn_mut().step(&go).unwrap().rewards;
+    let rb = b.as_dyn_mut().step(&go).unwrap().rewards;
+    // The moving obstacle pays β · speed_penalty · |u|/u_max = 0.5 · 1 · 1; the idle one nothing.
+    assert!((ra[0] - rb[0] - 0.5).abs() < 1e-9, "{ra:?} vs {rb:?}");
+    assert!((ra[1] - rb[1]).abs() < 1e-12);
+}
+
+#[test]
+fn local_observations_are_local_and_padded() {
+    let config = ScenarioConfig::default();
+    let mut s = scenario(ScenarioKind::OnlineContinuous, &config);
+    s.as_dyn_mut().reset(7).unwrap();
+    let AnyScenario::Online(online) = &s else { unreachable!() };
+    let layout = online.config.observation_layout();
+    let radius = online.config.communication_radius;
+    let world = online.world();
+    let mut seen_any = 0;
+    for j in 0..world.obstacles.len() {
+        let obs = online.observe(j);
+        let c = world.obstacles[j].rect.center;
+        // Exactly the bodies within the radius (up to the list sizes), nearest first.
+        let expect: Vec<usize> = (0..world.obstacles.len()).filter(|&k| k != j && (world.obstacles[k].rect.center - c).norm() <= radius).collect();
+        assert_eq!(obs.obstacle_ids.len(), expect.len().min(layout.max_obstacles));
+        assert!(obs.obstacle_ids.iter().all(|k| expect.contains(k)));
+        assert!(obs.agent_ids.iter().all(|&i| (world.agents[i].position - c).norm() <= radius));
+        seen_any += obs.obstacle_ids.len();
+        let mut flat = Vec::new();
+        obs.to_flat(layout, &mut flat);
+        assert_eq!(flat.len(), layout.flat_len());
+        let obstacle_mask = &flat[flat.len() - layout.max_obstacles..];
+        assert_eq!(obstacle_mask.iter().filter(|&&v| v == 1.0).count(), obs.obstacle_ids.len());
+    }
+    assert!(seen_any > 0, "no obstacle saw a neighbour: the test exercised nothing");
+}
+
+/// Mean SPL of a controller over seeded episodes.
+fn mean_spl(kind: ScenarioKind, controller: ControllerKind, obstacles: usize, seeds: std::ops::Range<u64>) -> f64 {
+    let mut config = ScenarioConfig::default();
+    config.online.obstacles = obstacles;
+    config.offline.obstacles = obstacles;
+    let mut s = scenario(kind, &config);
+    let mut c = controller.build();
+    let spl: Vec<f64> = seeds.map(|seed| run_episode(&mut s, c.as_mut(), 0, seed, None).unwrap().spl).collect();
+    mean_std(&spl).0
+}
+
+#[test]
+fn baselines_raise_spl_on_crowded_layouts() {
+    for (kind, obstacles) in [(ScenarioKind::OnlineContinuous, 16), (ScenarioKind::OfflineGrid, 16)] {
+        let none = mean_spl(kind, ControllerKind::None, obstacles, 200..220);
+        let heuristic = mean_spl(kind, ControllerKind::Heuristic, obstacles, 200..220);
+        let constructive = mean_spl(kind, ControllerKind::Constructive, obstacles, 200..220);
+        eprintln!("{kind:?} with {obstacles} obstacles: SPL none {none:.3}, heuristic {heuristic:.3}, constructive {constructive:.3}");
+        assert!(heuristic > none + 0.05, "{kind:?}: heuristic {heuristic:.3} vs none {none:.3}");
+        assert!(constructive > none + 0.05, "{kind:?}: constructive {constructive:.3} vs none {none:.3}");
+    }
+}
+
+#[test]
+fn offline_design_moves_respect_the_grid() {
+    let mut config = ScenarioConfig::default();
+    // Obstacle 0 in the corner, obstacle 1 next to it, a start cell above it.
+    config.offline.obstacles = 2;
+    config.offline.agents = 1;
+    config.offline.obstacle_cells = Some(vec![[0, 0], [1, 0]]);
+    config.offline.starts = Some(vec![[0, 1]]);
+    config.offline.goals = Some(vec![[7, 7]]);
+    config.offline.rounds = 3;
+    let mut s = scenario(ScenarioKind::OfflineGrid, &config);
+    s.as_dyn_mut().reset(0).unwrap();
+    let AnyScenario::Offline(o) = &mut s else { unreachable!() };
+    // Off the grid, into another obstacle, into a start cell: all stopped and penalised.
+    for mv in [GridMove::Left, GridMove::Right, GridMove::Up] {
+        let j = o.current_obstacle().unwrap();
+        let t = o.step(&Action::Move(if j == 0 { mv } else { GridMove::Stay })).unwrap();
+        if j == 0 {
+            assert!(t.rewards[0] < 0.0, "{mv:?} should be penalised");
+            assert_eq!(o.obstacle_cells()[0], (0, 0));
+        }
+    }
+    assert!(o.metrics().obstacle_collisions >= 2);
+    // The grid observation marks obstacles, starts, goals and whose turn it is.
+    let g = o.grid_observation();
+    assert_eq!(g.len(), 4 * 64);
+    assert_eq!(g[..64].iter().sum::<f32>(), 2.0);
+    assert_eq!(g[64 + 8], 1.0); // start (0, 1)
+    assert_eq!(g[128 + 63], 1.0); // goal (7, 7)
+    assert_eq!(g[192..].iter().sum::<f32>(), 1.0);
+}
