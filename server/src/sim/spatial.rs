@@ -9,6 +9,10 @@ use super::geometry::Vec2;
 
 /// At most this many cells per axis; beyond it cells grow instead (sparse, huge worlds).
 const MAX_CELLS_PER_AXIS: usize = 2048;
+/// At most this many cells per item (plus a small floor): a sparse world gets coarser cells
+/// rather than a rebuild cost proportional to its area.
+const MAX_CELLS_PER_ITEM: usize = 4;
+const MIN_CELL_BUDGET: usize = 256;
 
 #[derive(Clone, Debug, Default)]
 pub struct UniformGrid {
@@ -20,12 +24,17 @@ pub struct UniformGrid {
     items: Vec<u32>,
     // Scratch: per item, its cell range (for boxes) or its single cell (for points).
     scratch: Vec<(u32, u32, u32, u32)>,
+    fill: Vec<u32>,
 }
 
 impl UniformGrid {
-    fn layout(&mut self, min: Vec2, max: Vec2, cell: f64) {
+    fn layout(&mut self, min: Vec2, max: Vec2, cell: f64, items: usize) {
         let extent = (max - min).map(|e| e.max(1e-9));
-        let cell = cell.max(extent.x / MAX_CELLS_PER_AXIS as f64).max(extent.y / MAX_CELLS_PER_AXIS as f64);
+        let budget = (items * MAX_CELLS_PER_ITEM).max(MIN_CELL_BUDGET) as f64;
+        let cell = cell
+            .max(extent.x / MAX_CELLS_PER_AXIS as f64)
+            .max(extent.y / MAX_CELLS_PER_AXIS as f64)
+            .max((extent.x * extent.y / budget).sqrt());
         self.origin = min;
         self.cell = cell;
         self.nx = ((extent.x / cell).floor() as usize + 1).min(MAX_CELLS_PER_AXIS + 1);
@@ -34,7 +43,9 @@ impl UniformGrid {
 
     #[inline]
     fn coord(&self, v: f64, origin: f64, n: usize) -> usize {
-        let c = ((v - origin) / self.cell).floor();
+        // Truncation is floor for the non-negative values that reach the cast (and avoids a
+        // libm call without SSE4.1).
+        let c = (v - origin) / self.cell;
         if c <= 0.0 {
             0
         } else {
@@ -57,7 +68,7 @@ impl UniformGrid {
             lo = Vec2::zeros();
             hi = Vec2::zeros();
         }
-        self.layout(lo, hi, cell);
+        self.layout(lo, hi, cell, count);
         self.scratch.clear();
         let cells = self.nx * self.ny;
         self.starts.clear();
@@ -81,7 +92,9 @@ impl UniformGrid {
         }
         self.items.clear();
         self.items.resize(self.starts[cells] as usize, 0);
-        let mut fill: Vec<u32> = self.starts[..cells].to_vec();
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.starts[..cells]);
+        let fill = &mut self.fill;
         for (item, r) in self.scratch.iter().enumerate() {
             for y in r.2..=r.3 {
                 for x in r.0..=r.1 {
@@ -93,9 +106,43 @@ impl UniformGrid {
         }
     }
 
-    /// Rebuilds the index over points.
+    /// Rebuilds the index over points (one cell each; a faster path than boxes).
     pub fn rebuild_points(&mut self, points: impl Iterator<Item = Vec2> + Clone, cell: f64) {
-        self.rebuild_boxes(points.map(|p| (p, p)), cell);
+        let mut lo = Vec2::new(f64::INFINITY, f64::INFINITY);
+        let mut hi = Vec2::new(f64::NEG_INFINITY, f64::NEG_INFINITY);
+        let mut count = 0usize;
+        for p in points.clone() {
+            lo = lo.inf(&p);
+            hi = hi.sup(&p);
+            count += 1;
+        }
+        if count == 0 {
+            lo = Vec2::zeros();
+            hi = Vec2::zeros();
+        }
+        self.layout(lo, hi, cell, count);
+        let cells = self.nx * self.ny;
+        self.starts.clear();
+        self.starts.resize(cells + 1, 0);
+        self.fill.clear();
+        for p in points {
+            let c = (self.coord(p.y, self.origin.y, self.ny) * self.nx + self.coord(p.x, self.origin.x, self.nx)) as u32;
+            self.fill.push(c);
+            self.starts[c as usize + 1] += 1;
+        }
+        for i in 0..cells {
+            self.starts[i + 1] += self.starts[i];
+        }
+        self.items.clear();
+        self.items.resize(count, 0);
+        // `scratch.0` doubles as the per-cell write cursor here.
+        self.scratch.clear();
+        self.scratch.extend(self.starts[..cells].iter().map(|&s| (s, 0, 0, 0)));
+        for (item, &c) in self.fill.iter().enumerate() {
+            let cursor = &mut self.scratch[c as usize].0;
+            self.items[*cursor as usize] = item as u32;
+            *cursor += 1;
+        }
     }
 
     /// Calls `f` with every item listed in a cell overlapping the box `min`–`max`. Items that

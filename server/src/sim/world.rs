@@ -275,6 +275,7 @@ impl World {
         }
 
         // Apply agent moves.
+        let old_positions: Vec<Vec2> = self.agents.iter().map(|a| a.position).collect();
         let step_after = self.step_index + 1;
         for (i, a) in self.agents.iter_mut().enumerate() {
             let (v, _) = self.new_velocities[i];
@@ -301,12 +302,14 @@ impl World {
         }
         self.step_index = step_after;
 
-        // Count overlaps in the new state.
-        self.agent_grid.rebuild_points(self.agents.iter().map(|a| a.position), (2.0 * max_radius).max(1e-3));
-        let typical = self.obstacles.iter().map(|o| o.rect.half_extents.max() * 2.0).fold(0.0, f64::max);
-        self.obstacle_grid.rebuild_boxes(self.obstacles.iter().map(|o| (o.rect.min(), o.rect.max())), typical.max(1.0));
+        // Count overlaps in the new state. The grids still index the old positions; bodies
+        // moved at most `max_move` (agents) and `max_shift` (obstacles), so widening the
+        // queries by that finds every overlapping pair without rebuilding them.
+        let max_move = self.agents.iter().zip(&old_positions).map(|(a, p)| (a.position - p).norm()).fold(0.0, f64::max);
+        let max_shift = self.obstacles.iter().zip(&current).map(|(o, r)| (o.rect.center - r.center).norm()).fold(0.0, f64::max);
+        let mut seen: Vec<usize> = Vec::new();
         for (i, a) in self.agents.iter().enumerate() {
-            self.agent_grid.for_each_near(a.position, a.radius + max_radius, |k| {
+            self.agent_grid.for_each_near(old_positions[i], a.radius + max_radius + 2.0 * max_move, |k| {
                 if k > i {
                     let b = &self.agents[k];
                     if disc_disc_penetration(a.position, a.radius, b.position, b.radius).is_some() {
@@ -314,13 +317,11 @@ impl World {
                     }
                 }
             });
-            let mut last = usize::MAX;
-            let mut seen: Vec<usize> = Vec::new();
-            self.obstacle_grid.for_each_near(a.position, a.radius, |j| {
-                if j == last || seen.contains(&j) {
+            seen.clear();
+            self.obstacle_grid.for_each_near(a.position, a.radius + max_shift, |j| {
+                if seen.contains(&j) {
                     return;
                 }
-                last = j;
                 seen.push(j);
                 if disc_rect_penetration(a.position, a.radius, &self.obstacles[j].rect).is_some() {
                     report.agent_obstacle_overlaps += 1;
