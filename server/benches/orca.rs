@@ -227,9 +227,20 @@ fn json_summary() {
     let mut per_step = Vec::new();
     for agents in [10_000usize, 20_000] {
         let (w, desired) = scale(agents, 1);
-        let t = median((0..7).map(|_| time_once(&w, &|w: &mut World| drop(w.step(&desired).unwrap()))).collect());
+        let (w2, _) = scale(agents, 2);
+        let step = |w: &mut World| (0..STEPS_PER_ITER).for_each(|_| drop(w.step(&desired).unwrap()));
+        let (mut one, mut two) = (Vec::new(), Vec::new());
+        for _ in 0..7 {
+            one.push(time_once(&w, &step) / STEPS_PER_ITER as f64);
+            two.push(time_once(&w2, &step) / STEPS_PER_ITER as f64);
+        }
+        let (t, t2) = (median(one), median(two));
         per_step.push(t);
-        println!("{{\"bench\":\"scale\",\"agents\":{agents},\"obstacles\":{},\"seconds_per_step\":{t:.6}}}", agents / 10);
+        println!(
+            "{{\"bench\":\"scale\",\"agents\":{agents},\"obstacles\":{},\"seconds_per_step\":{t:.6},\"seconds_per_step_2threads\":{t2:.6},\"speedup_2threads\":{:.3}}}",
+            agents / 10,
+            t / t2
+        );
     }
     println!("{{\"bench\":\"scale_doubling\",\"time_ratio_2x_bodies\":{:.3}}}", per_step[1] / per_step[0]);
     let config = online_config();

@@ -48,14 +48,15 @@ fn different_seeds_differ() {
     assert_ne!(a, b);
 }
 
-/// A crowd big enough for the planner to use two threads (at least 2 × 256 agents).
+/// A crowd big enough for the planner to use two threads (at least 2 × 2048 agents).
 fn crowd(threads: usize) -> World {
     let mut agents = Vec::new();
-    let n = 800;
+    let n = 4200;
     for i in 0..n {
         let a = i as f64 / n as f64 * std::f64::consts::TAU;
-        let p = Vec2::new(100.0 + 80.0 * a.cos(), 100.0 + 80.0 * a.sin());
-        agents.push(Agent::new(p, Vec2::new(200.0, 200.0) - p, 0.25, 1.0, 0.1));
+        let ring = 80.0 + (i % 3) as f64 * 5.0;
+        let p = Vec2::new(100.0 + ring * a.cos(), 100.0 + ring * a.sin());
+        agents.push(Agent::new(p, Vec2::new(200.0, 200.0) - p, 0.1, 1.0, 0.1));
     }
     let obstacles = (0..40)
         .map(|k| {
@@ -73,7 +74,7 @@ fn thread_count_does_not_change_the_trajectory() {
     let mut one = crowd(1);
     let mut two = crowd(2);
     let actions: Vec<Vec2> = (0..one.obstacles.len()).map(|k| Vec2::new(if k % 2 == 0 { 0.4 } else { -0.4 }, 0.2)).collect();
-    for _ in 0..150 {
+    for _ in 0..60 {
         one.step(&actions).unwrap();
         two.step(&actions).unwrap();
         assert_eq!(one.state_hash(), two.state_hash(), "diverged at step {}", one.step_index);

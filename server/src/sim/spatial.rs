@@ -25,6 +25,7 @@ pub struct UniformGrid {
     // Scratch: per item, its cell range (for boxes) or its single cell (for points).
     scratch: Vec<(u32, u32, u32, u32)>,
     fill: Vec<u32>,
+    cursor: Vec<u32>,
 }
 
 impl UniformGrid {
@@ -135,11 +136,10 @@ impl UniformGrid {
         }
         self.items.clear();
         self.items.resize(count, 0);
-        // `scratch.0` doubles as the per-cell write cursor here.
-        self.scratch.clear();
-        self.scratch.extend(self.starts[..cells].iter().map(|&s| (s, 0, 0, 0)));
+        self.cursor.clear();
+        self.cursor.extend_from_slice(&self.starts[..cells]);
         for (item, &c) in self.fill.iter().enumerate() {
-            let cursor = &mut self.scratch[c as usize].0;
+            let cursor = &mut self.cursor[c as usize];
             self.items[*cursor as usize] = item as u32;
             *cursor += 1;
         }
