@@ -30,6 +30,8 @@ pub enum Command {
     Compare(CompareArgs),
     /// Evaluate the completeness conditions of Theorems 1 and 2 for a configuration.
     Check(CheckArgs),
+    /// Print the default configuration as TOML (a starting point for --config).
+    Defaults,
 }
 
 /// Options shared by every command that builds a scenario.
@@ -318,5 +320,9 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Simulate(a) => simulate(a, out),
         Command::Compare(a) => compare(a, out),
         Command::Check(a) => check(a, out),
+        Command::Defaults => {
+            let text = toml::to_string(&ScenarioConfig::default()).expect("defaults serialise");
+            out.write_all(text.as_bytes()).map_err(|e| CliError::Run(RunError::Io(e)))
+        }
     }
 }

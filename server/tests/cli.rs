@@ -139,3 +139,13 @@ fn trajectory_file_is_json_lines() {
     assert_eq!(frames.last().unwrap()["obstacles"].as_array().unwrap().len(), 10);
     std::fs::remove_file(path).ok();
 }
+
+#[test]
+fn defaults_round_trip_through_config() {
+    let out = envopt(&["defaults"]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("[online]") && text.contains("communication_radius = 2.0"), "{text}");
+    let parsed = envopt::scenarios::ScenarioConfig::from_toml(&text).unwrap();
+    assert_eq!(parsed, envopt::scenarios::ScenarioConfig::default());
+}

@@ -1,0 +1,54 @@
+# envopt — the README's commands. Everything builds in the release profile only, so `make demo`,
+# `make test` and `make bench` share one set of artifacts.
+
+CARGO ?= cargo
+PYTHON ?= python3
+BIN := target/release/envopt
+EPISODES ?= 20
+FIXTURE_VENV ?= target/fixture-venv
+
+.PHONY: all build demo test examples bench fixtures fixtures-check clean
+
+all: build
+
+build:
+	$(CARGO) build --release --bin envopt
+
+# The main job: every controller on both scenarios, 20 episodes each, SPL / PCTSpeed table.
+demo: build
+	@echo "envopt demo: $(EPISODES) episodes per scenario and controller (seeds 0..$(EPISODES))"
+	$(BIN) compare --episodes $(EPISODES)
+	$(BIN) check --scenario offline_grid
+	$(BIN) check --scenario online_continuous
+
+# Every test, then the runnable examples (so they cannot rot).
+test:
+	$(CARGO) test --release --workspace
+	$(MAKE) --no-print-directory examples
+
+examples:
+	$(CARGO) run --release --example online_heuristic -- 14 1
+	$(CARGO) run --release --example offline_design -- 3
+
+# Criterion report, then one JSON line per measurement with ratios against dodgy_2d.
+bench:
+	$(CARGO) bench --bench orca
+
+# Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.
+fixtures:
+	$(PYTHON) -m venv $(FIXTURE_VENV)
+	$(FIXTURE_VENV)/bin/pip install --quiet pyrvo==0.4.3 numpy
+	$(FIXTURE_VENV)/bin/python server/tests/fixtures/gen_orca_golden.py
+
+# Regenerate into a scratch folder and require byte-identical files.
+fixtures-check:
+	$(PYTHON) -m venv $(FIXTURE_VENV)
+	$(FIXTURE_VENV)/bin/pip install --quiet pyrvo==0.4.3 numpy
+	rm -rf target/fixture-check && mkdir -p target/fixture-check
+	$(FIXTURE_VENV)/bin/python server/tests/fixtures/gen_orca_golden.py --out target/fixture-check
+	cmp target/fixture-check/orca_circle.json server/tests/fixtures/orca_circle.json
+	cmp target/fixture-check/orca_blocks.json server/tests/fixtures/orca_blocks.json
+	@echo "fixtures reproduce byte for byte"
+
+clean:
+	$(CARGO) clean
