@@ -21,6 +21,9 @@ const WALL: usize = usize::MAX;
 /// Below this many agents per thread the planner stays on one thread: measured here, handing
 /// work to a second thread costs more than it saves for ~1 000 agents.
 const MIN_AGENTS_PER_THREAD: usize = 2048;
+/// Agent-grid cell edge, in neighbour distances: a neighbour query then covers at most 2×2
+/// cells (measured faster than 3×3 smaller cells on sparse and dense crowds alike).
+const AGENT_CELL_PER_NEIGHBOR_DIST: f64 = 1.0;
 
 /// Parameters of the world itself.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -78,8 +81,11 @@ pub struct Counters {
     pub infeasible_plans: u64,
 }
 
-/// Per-thread scratch buffers of the planner.
+/// Per-thread scratch buffers of the planner. Aligned to two cache lines so that threads
+/// updating their own buffers' lengths do not invalidate each other's lines (false sharing
+/// cost more than the second thread gained before this).
 #[derive(Default, Clone)]
+#[repr(align(128))]
 struct PlanScratch {
     neighbors: Vec<(f64, usize)>,
     neighbor_states: Vec<Neighbor>,
@@ -177,9 +183,13 @@ impl World {
     }
 
     fn rebuild_grids(&mut self) {
-        self.agent_grid.rebuild_points(self.agents.iter().map(|a| a.position), self.config.orca.neighbor_dist.max(1e-3));
+        self.agent_grid.rebuild_points(self.agents.iter().map(|a| a.position), AGENT_CELL_PER_NEIGHBOR_DIST * self.config.orca.neighbor_dist.max(1e-3));
+        // Cells about as large as the agents' obstacle reach, so that a query covers few cells.
         let typical = self.obstacles.iter().map(|o| o.rect.half_extents.max() * 2.0).fold(0.0, f64::max);
-        self.obstacle_grid.rebuild_boxes(self.obstacles.iter().map(|o| (o.rect.min(), o.rect.max())), typical.max(1.0));
+        let orca = &self.config.orca;
+        let fastest = self.agents.iter().map(|a| a.max_speed).fold(0.0, f64::max) + self.obstacles.iter().map(|o| o.max_speed).fold(0.0, f64::max);
+        let reach = orca.time_horizon_obst * fastest;
+        self.obstacle_grid.rebuild_boxes(self.obstacles.iter().map(|o| (o.rect.min(), o.rect.max())), typical.max(reach).max(1e-3));
     }
 
     fn rebuild_obstacle_set(&mut self, obstacle_velocity: &[Vec2]) {
@@ -306,32 +316,55 @@ impl World {
         // queries by that finds every overlapping pair without rebuilding them.
         let max_move = self.agents.iter().zip(&old_positions).map(|(a, p)| (a.position - p).norm()).fold(0.0, f64::max);
         let max_shift = self.obstacles.iter().zip(&current).map(|(o, r)| (o.rect.center - r.center).norm()).fold(0.0, f64::max);
-        let mut seen: Vec<usize> = Vec::new();
-        for (i, a) in self.agents.iter().enumerate() {
-            self.agent_grid.for_each_near(old_positions[i], a.radius + max_radius + 2.0 * max_move, |k| {
-                if k > i {
-                    let b = &self.agents[k];
-                    if disc_disc_penetration(a.position, a.radius, b.position, b.radius).is_some() {
-                        report.agent_agent_overlaps += 1;
-                    }
-                }
-            });
-            seen.clear();
-            self.obstacle_grid.for_each_near(a.position, a.radius + max_shift, |j| {
-                if seen.contains(&j) {
-                    return;
-                }
-                seen.push(j);
-                if disc_rect_penetration(a.position, a.radius, &self.obstacles[j].rect).is_some() {
-                    report.agent_obstacle_overlaps += 1;
-                    report.obstacle_contacts[j] += 1;
-                }
-            });
+        let reach = Reach { max_radius, max_move, max_shift };
+        let n = self.agents.len();
+        let threads = self.scratch.len().min(n / MIN_AGENTS_PER_THREAD).max(1);
+        let counts: Vec<Overlaps> = if threads == 1 {
+            vec![self.count_overlaps(0..n, &old_positions, reach)]
+        } else {
+            use rayon::prelude::*;
+            let chunk = n.div_ceil(threads);
+            (0..threads).into_par_iter().map(|k| self.count_overlaps(k * chunk..((k + 1) * chunk).min(n), &old_positions, reach)).collect()
+        };
+        // Integer sums: the same in any order.
+        for c in counts {
+            report.agent_agent_overlaps += c.agent_agent;
+            report.agent_obstacle_overlaps += c.obstacle_hits.len() as u32;
+            for j in c.obstacle_hits {
+                report.obstacle_contacts[j] += 1;
+            }
         }
         self.counters.agent_agent_overlaps += report.agent_agent_overlaps as u64;
         self.counters.agent_obstacle_overlaps += report.agent_obstacle_overlaps as u64;
         self.counters.infeasible_plans += report.infeasible_plans as u64;
         report
+    }
+
+    /// Overlaps after the move among agents `range` (against all bodies).
+    fn count_overlaps(&self, range: std::ops::Range<usize>, old_positions: &[Vec2], reach: Reach) -> Overlaps {
+        let mut out = Overlaps::default();
+        let mut seen: Vec<usize> = Vec::new();
+        for i in range {
+            let a = &self.agents[i];
+            self.agent_grid.for_each_near(old_positions[i], a.radius + reach.max_radius + 2.0 * reach.max_move, |k| {
+                if k > i {
+                    let b = &self.agents[k];
+                    if disc_disc_penetration(a.position, a.radius, b.position, b.radius).is_some() {
+                        out.agent_agent += 1;
+                    }
+                }
+            });
+            seen.clear();
+            self.obstacle_grid.for_each_near(a.position, a.radius + reach.max_shift, |j| {
+                if !seen.contains(&j) {
+                    seen.push(j);
+                    if disc_rect_penetration(a.position, a.radius, &self.obstacles[j].rect).is_some() {
+                        out.obstacle_hits.push(j);
+                    }
+                }
+            });
+        }
+        out
     }
 
     /// Contact resolution, to a fixed point. An obstacle move is stopped when it would create
@@ -457,6 +490,21 @@ impl StateHasher {
         self.f64(v.x);
         self.f64(v.y);
     }
+}
+
+/// How far bodies can have moved in a step (bounds the overlap queries on the old grids).
+#[derive(Clone, Copy)]
+struct Reach {
+    max_radius: f64,
+    max_move: f64,
+    max_shift: f64,
+}
+
+#[derive(Default)]
+struct Overlaps {
+    agent_agent: u32,
+    /// Obstacle of every agent–obstacle overlap.
+    obstacle_hits: Vec<usize>,
 }
 
 /// Read-only view of the frozen state shared by the planning threads.
