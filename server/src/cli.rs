@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
 
-use crate::controllers::ControllerKind;
+use crate::controllers::{constructive, ControllerKind};
 use crate::metrics::{mean_std, EpisodeMetrics};
 use crate::runner::{run_episode, JsonlRecorder, Recorder, RunError};
 use crate::scenarios::{AnyScenario, ScenarioConfig, ScenarioKind};
@@ -197,7 +197,7 @@ fn run_many<'r>(
 ) -> Result<Vec<EpisodeMetrics>, CliError> {
     let mut scenario = AnyScenario::new(kind, config)?;
     let mut ctrl = controller.build();
-    let mut all = Vec::with_capacity(episodes as usize);
+    let mut all = Vec::new();
     for e in 0..episodes {
         let s = seed.wrapping_add(e as u64);
         let m = run_episode(&mut scenario, ctrl.as_mut(), e, s, recorder.as_deref_mut())?;
@@ -286,9 +286,20 @@ fn check(args: CheckArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let regions = scenario.as_dyn().regions();
     let t1 = regions.theorem1();
     let t2 = regions.theorem2();
+    // What the proof's construction achieves on this very layout.
+    let construction = match &scenario {
+        AnyScenario::Offline(s) => constructive::offline_layout(s).1,
+        AnyScenario::Online(s) => constructive::online_targets(s).1,
+    };
     let io = |e| CliError::Run(RunError::Io(e));
     if args.json {
-        let v = json!({"scenario": args.scenario.name(), "seed": args.seed, "theorem1": t1, "theorem2": t2});
+        let v = json!({
+            "scenario": args.scenario.name(),
+            "seed": args.seed,
+            "theorem1": t1,
+            "theorem2": t2,
+            "construction": {"displaced": construction.displaced, "placed": construction.placed, "complete": construction.complete()},
+        });
         writeln!(out, "{v}").map_err(io)?;
     } else {
         let verdict = |b: bool| if b { "holds" } else { "does not hold" };
@@ -308,6 +319,14 @@ fn check(args: CheckArgs, out: &mut dyn Write) -> Result<(), CliError> {
             t2.required_capacity,
             if t2.free_space_nonempty { "non-empty" } else { "empty" },
             verdict(t2.holds)
+        )
+        .map_err(io)?;
+        writeln!(
+            out,
+            "Construction (constructive controller): {} obstacles in the agents' corridors, {} relocated outside them: {}",
+            construction.displaced,
+            construction.placed,
+            if construction.complete() { "every agent has a clear corridor" } else { "incomplete, not enough free space" }
         )
         .map_err(io)?;
     }

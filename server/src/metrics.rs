@@ -105,3 +105,48 @@ mod tests {
         assert_eq!((m, s), (2.0, 1.0));
     }
 }
+
+#[cfg(test)]
+mod world_tests {
+    use super::*;
+    use crate::sim::{Agent, Rect, Vec2, World, WorldConfig};
+
+    /// One agent, nothing in the way: 4 m at 0.1 m per step, slowing only to land on the goal,
+    /// arrives after exactly 40 steps along the straight line: SPL 1, PCTSpeed 1.
+    #[test]
+    fn straight_run_by_hand() {
+        let agent = Agent::new(Vec2::new(1.0, 5.0), Vec2::new(5.0, 5.0), 0.2, 0.1, 0.05);
+        let config = WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
+        let mut w = World::new(config, vec![agent], vec![]).unwrap();
+        while !w.all_arrived() {
+            w.step(&[]).unwrap();
+            assert!(w.step_index <= 60);
+        }
+        let m = EpisodeMetrics::from_world(&w, w.step_index);
+        assert_eq!(w.agents[0].arrived_at, Some(40));
+        assert!((w.agents[0].path_length - 4.0).abs() < 1e-9, "{}", w.agents[0].path_length);
+        assert!((m.spl - 1.0).abs() < 1e-9 && (m.pct_speed - 1.0).abs() < 1e-9, "{m:?}");
+        assert_eq!(m.success_rate, 1.0);
+    }
+
+    /// Two agents, one never arrives (its goal is walled off by the bounds it cannot leave):
+    /// success 1/2, SPL = (1 + 0) / 2.
+    #[test]
+    fn partial_success_by_hand() {
+        let ok = Agent::new(Vec2::new(1.0, 1.0), Vec2::new(3.0, 1.0), 0.2, 0.1, 0.05);
+        let mut stuck = Agent::new(Vec2::new(8.0, 8.0), Vec2::new(8.0, 8.0), 0.2, 0.1, 0.05);
+        stuck.goal = Vec2::new(8.0, 20.0); // outside the bounds: unreachable
+        let config = WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
+        let mut w = World::new(config, vec![ok, stuck], vec![]).unwrap();
+        for _ in 0..100 {
+            w.step(&[]).unwrap();
+        }
+        let m = EpisodeMetrics::from_world(&w, 100);
+        assert_eq!(m.success_rate, 0.5);
+        assert!((m.spl - 0.5).abs() < 1e-9, "{m:?}");
+        // Agent 0: 2 m in 20 steps → 1.0; agent 1 pushed against the wall: 1.8 m in 100 steps.
+        let expect = (1.0 + (w.agents[1].path_length / 100.0) / 0.1) / 2.0;
+        assert!((m.pct_speed - expect).abs() < 1e-12);
+        assert!(w.agents[1].position.y <= 10.0 - 0.2 + 1e-9);
+    }
+}

@@ -112,12 +112,15 @@ fn check_reports_both_theorems() {
     assert_eq!(v["theorem1"]["agents"], 4);
     assert!(v["theorem1"]["holds"].is_boolean());
     assert!(v["theorem2"]["capacity"].as_f64().unwrap() > 0.0);
+    assert!(v["construction"]["complete"].is_boolean());
     // 60 of 64 cells blocked: Theorem 1's area condition must fail.
     let cfg = temp_config("dense", "[offline]\nagents = 2\nobstacles = 60\n");
     let out = envopt(&["check", "--scenario", "offline_grid", "--config", &cfg, "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["theorem1"]["holds"], false, "{v}");
+    // ... and the construction cannot clear every corridor.
+    assert_eq!(v["construction"]["complete"], false, "{v}");
     let human = envopt(&["check", "--scenario", "online_continuous"]);
     let text = String::from_utf8(human.stdout).unwrap();
     assert!(text.contains("Theorem 1") && text.contains("Theorem 2"), "{text}");
@@ -148,4 +151,34 @@ fn defaults_round_trip_through_config() {
     assert!(text.contains("[online]") && text.contains("communication_radius = 2.0"), "{text}");
     let parsed = envopt::scenarios::ScenarioConfig::from_toml(&text).unwrap();
     assert_eq!(parsed, envopt::scenarios::ScenarioConfig::default());
+}
+
+#[test]
+fn absurd_counts_are_refused_not_allocated() {
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--agents", "18446744073709551615"], &["online.agents"]);
+    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--agents", "9223372036854775809"], &["offline.agents"]);
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--obstacles", "10000000000"], &["online.obstacles"]);
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--threads", "0"], &["online.threads"]);
+    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--threads", "18446744073709551615"], &["offline.threads"]);
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--agents=-3"], &["--agents", "-3"]);
+}
+
+#[test]
+fn bad_regions_and_rewards_are_refused() {
+    let cfg = temp_config("huge", "[online]\nbounds = { min = [-1e308, 0.0], max = [1e308, 10.0] }\n");
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.bounds"]);
+    let cfg = temp_config("sd", "[online]\ngoal_region = { min = [1.0, 1.0], max = [9.0, 3.0] }\n");
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.goal_region", "start_region"]);
+    let cfg = temp_config("beta", "[rewards]\nbeta = nan\n");
+    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["rewards.beta"]);
+    let cfg = temp_config("rounds", "[offline]\nrounds = 1000000000000000\n");
+    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--config", &cfg], &["offline.rounds"]);
+}
+
+#[test]
+fn partly_fixed_offline_layouts_work_for_every_seed() {
+    let cfg = temp_config("fixed", "[offline]\nobstacles = 3\nobstacle_cells = [[3, 3], [3, 4], [4, 4]]\ngoals = [[7, 7], [0, 7], [7, 0], [5, 5]]\n");
+    let out = envopt(&["simulate", "--scenario", "offline_grid", "--config", &cfg, "--episodes", "30", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 31);
 }

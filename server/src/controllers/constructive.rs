@@ -19,6 +19,8 @@ use crate::sim::{Rect, Vec2};
 
 /// Spacing of candidate target positions online (m).
 const LATTICE: f64 = 0.25;
+/// Candidate target positions per displaced obstacle, at most (about).
+const MAX_CANDIDATES: f64 = 40_000.0;
 /// Clearance kept between relocated obstacles online (m).
 const GAP: f64 = 0.05;
 
@@ -86,15 +88,17 @@ pub fn online_targets(s: &OnlineContinuous) -> (Vec<Vec2>, ConstructiveReport) {
     let mut fixed: Vec<bool> = (0..targets.len()).map(|j| !displaced.contains(&j)).collect();
     let lo = bounds.min();
     let hi = bounds.max();
-    let nx = ((hi.x - lo.x) / LATTICE).floor() as usize;
-    let ny = ((hi.y - lo.y) / LATTICE).floor() as usize;
+    // At most ~MAX_CANDIDATES lattice points: coarser spacing in large worlds.
+    let spacing = LATTICE.max(((hi.x - lo.x) * (hi.y - lo.y) / MAX_CANDIDATES).sqrt());
+    let nx = ((hi.x - lo.x) / spacing).floor() as usize;
+    let ny = ((hi.y - lo.y) / spacing).floor() as usize;
     for j in displaced {
         let half = world.obstacles[j].rect.half_extents;
         let from = world.obstacles[j].rect.center;
         let mut best: Option<(f64, Vec2)> = None;
         for iy in 0..=ny {
             for ix in 0..=nx {
-                let p = Vec2::new(lo.x + ix as f64 * LATTICE, lo.y + iy as f64 * LATTICE);
+                let p = Vec2::new(lo.x + ix as f64 * spacing, lo.y + iy as f64 * spacing);
                 let r = Rect::new(p, half);
                 if !bounds.contains_rect(&r) || in_corridor(&r) || regions.iter().any(|g| r.aabb_near(g, 0.0)) {
                     continue;

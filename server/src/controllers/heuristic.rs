@@ -22,8 +22,10 @@ use crate::scenarios::{Action, AnyScenario, Cell, GridMove, OfflineGrid, OnlineC
 use crate::sim::geometry::capsule_hits_rect;
 use crate::sim::Vec2;
 
-/// Extra cost of crossing an obstacle cell, in tenths of a cell: less than one cell, so it only
-/// breaks ties between equally short paths.
+/// Extra cost of crossing an obstacle cell, in tenths of a cell (a cell step costs 10). A
+/// detour costs at least two cells (20), so this only breaks ties between equally short paths
+/// while a shortest path crosses fewer than 20 obstacles — always on the paper's 8×8 grid,
+/// whose paths are at most 14 cells long.
 const CROSSING_TIE_BREAK: u32 = 1;
 /// Corridor margin beyond the agent's radius (m).
 pub const CORRIDOR_MARGIN: f64 = 0.1;

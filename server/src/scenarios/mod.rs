@@ -67,6 +67,33 @@ pub struct RewardConfig {
     pub speed_penalty: f64,
 }
 
+impl RewardConfig {
+    pub fn validate(&self) -> Result<(), SimError> {
+        if !(self.beta.is_finite() && (0.0..=1.0).contains(&self.beta)) {
+            return Err(SimError::config("rewards.beta", format!("must lie in [0, 1] (paper Eq. 3), got {}", self.beta)));
+        }
+        online_continuous::non_negative("rewards.collision_penalty", self.collision_penalty)?;
+        online_continuous::non_negative("rewards.speed_penalty", self.speed_penalty)
+    }
+}
+
+/// Upper bound on agents and on obstacles per world (a guard against typos such as an extra
+/// zero allocating gigabytes).
+pub const MAX_BODIES: usize = 100_000;
+/// Upper bound on |coordinate| in configs (m).
+pub const MAX_COORDINATE: f64 = 1e6;
+/// Upper bound on planner threads.
+pub const MAX_THREADS: usize = 256;
+
+/// Fails unless `value` lies in `1..=max` (or `0..=max` when `zero_ok`).
+pub(crate) fn count_in_range(field: &str, value: usize, zero_ok: bool, max: usize) -> Result<(), SimError> {
+    let min = if zero_ok { 0 } else { 1 };
+    if value < min || value > max {
+        return Err(SimError::config(field, format!("must lie in {min}..={max}, got {value}")));
+    }
+    Ok(())
+}
+
 impl Default for RewardConfig {
     fn default() -> Self {
         Self { beta: 0.5, collision_penalty: 1.0, energy_saving: false, speed_penalty: 1.0 }

@@ -21,7 +21,10 @@ use serde::{Deserialize, Serialize};
 pub use super::grid_path::Cell;
 use super::grid_path::{shortest_path, Occupied};
 use super::online_continuous::{non_negative, positive};
-use super::{Action, RewardConfig, Scenario, ScenarioKind, Transition};
+use super::{count_in_range, Action, RewardConfig, Scenario, ScenarioKind, Transition, MAX_BODIES, MAX_THREADS};
+
+/// Upper bound on design rounds.
+pub const MAX_ROUNDS: usize = 10_000;
 use crate::completeness::Regions;
 use crate::metrics::EpisodeMetrics;
 use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, Vec2, World, WorldConfig};
@@ -135,9 +138,10 @@ impl OfflineConfig {
         if self.width == 0 || self.height == 0 || self.width > 1024 || self.height > 1024 {
             return Err(SimError::config("offline.width/height", "must be between 1 and 1024"));
         }
-        if self.agents == 0 {
-            return Err(SimError::config("offline.agents", "must be at least 1"));
-        }
+        count_in_range("offline.agents", self.agents, false, MAX_BODIES)?;
+        count_in_range("offline.obstacles", self.obstacles, true, MAX_BODIES)?;
+        count_in_range("offline.threads", self.threads, false, MAX_THREADS)?;
+        count_in_range("offline.rounds", self.rounds, true, MAX_ROUNDS)?;
         positive("offline.cell_size", self.cell_size)?;
         positive("offline.agent_radius", self.agent_radius)?;
         if self.agent_radius * 2.0 > self.cell_size {
@@ -156,6 +160,7 @@ impl OfflineConfig {
         }
         let cells = self.width * self.height;
         if self.obstacles + 2 * self.agents > cells {
+            // (No overflow: both counts are at most MAX_BODIES.)
             return Err(SimError::config(
                 "offline.obstacles",
                 format!("{} obstacles and {} start/goal cells do not fit in {} free cells", self.obstacles, 2 * self.agents, cells),
@@ -209,6 +214,7 @@ pub struct OfflineGrid {
 impl OfflineGrid {
     pub fn new(config: OfflineConfig, rewards: RewardConfig) -> Result<Self, SimError> {
         config.validate()?;
+        rewards.validate()?;
         let mut s = Self {
             config,
             rewards,
@@ -386,53 +392,62 @@ impl Scenario for OfflineGrid {
     fn reset(&mut self, seed: u64) -> Result<(), SimError> {
         let c = &self.config;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let all: Vec<Cell> = (0..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).collect();
+        let (w, h) = (c.width, c.height);
+        let all: Vec<Cell> = (0..h).flat_map(|y| (0..w).map(move |x| (x, y))).collect();
         let to_cells = |l: &Vec<[usize; 2]>| l.iter().map(|c| (c[0], c[1])).collect::<Vec<Cell>>();
-        let mut taken: Vec<Cell> = Vec::new();
-        let starts = match &c.starts {
-            Some(l) => to_cells(l),
+        // Cells already used, as a mask: fixed cells first, so random ones avoid them.
+        let mut taken = vec![false; w * h];
+        let take = |cells: &[Cell], field: &str, taken: &mut Vec<bool>| -> Result<(), SimError> {
+            for (i, &cell) in cells.iter().enumerate() {
+                let k = cell.1 * w + cell.0;
+                if taken[k] {
+                    return Err(SimError::config(format!("{field}[{i}]"), format!("cell {cell:?} is already used by another body")));
+                }
+                taken[k] = true;
+            }
+            Ok(())
+        };
+        let fixed_starts = c.starts.as_ref().map(to_cells);
+        let fixed_goals = c.goals.as_ref().map(to_cells);
+        let fixed_obstacles = c.obstacle_cells.as_ref().map(to_cells);
+        for (cells, field) in [(&fixed_starts, "offline.starts"), (&fixed_goals, "offline.goals"), (&fixed_obstacles, "offline.obstacle_cells")] {
+            if let Some(cells) = cells {
+                take(cells, field, &mut taken)?;
+            }
+        }
+        let starts = match fixed_starts {
+            Some(cells) => cells,
             None => {
-                let mut pool = all.clone();
+                let mut pool: Vec<Cell> = all.iter().copied().filter(|x| !taken[x.1 * w + x.0]).collect();
                 pool.shuffle(&mut rng);
                 pool.truncate(c.agents);
+                if pool.len() < c.agents {
+                    return Err(SimError::config("offline.agents", "not enough free cells for the start cells"));
+                }
+                take(&pool, "offline.starts", &mut taken)?;
                 pool
             }
         };
-        taken.extend(&starts);
-        let goals = match &c.goals {
-            Some(l) => to_cells(l),
+        let goals = match fixed_goals {
+            Some(cells) => cells,
             None => {
-                let mut goals = Vec::with_capacity(c.agents);
+                let mut goals = Vec::new();
                 for &s in &starts {
-                    let mut pool: Vec<Cell> = all.iter().copied().filter(|g| !taken.contains(g) && g.0.abs_diff(s.0) + g.1.abs_diff(s.1) >= c.min_start_goal_distance).collect();
+                    let mut pool: Vec<Cell> = all.iter().copied().filter(|g| !taken[g.1 * w + g.0] && g.0.abs_diff(s.0) + g.1.abs_diff(s.1) >= c.min_start_goal_distance).collect();
                     if pool.is_empty() {
                         return Err(SimError::config("offline.min_start_goal_distance", "no free goal cell is that far from a start"));
                     }
                     pool.shuffle(&mut rng);
                     goals.push(pool[0]);
-                    taken.push(pool[0]);
+                    take(&pool[..1], "offline.goals", &mut taken)?;
                 }
                 goals
             }
         };
-        if c.goals.is_some() {
-            for (i, g) in goals.iter().enumerate() {
-                if starts.contains(g) {
-                    return Err(SimError::config(format!("offline.goals[{i}]"), "overlaps a start cell"));
-                }
-            }
-            taken.extend(&goals);
-        }
-        let obstacle_cells = match &c.obstacle_cells {
-            Some(l) => {
-                let cells = to_cells(l);
-                if let Some(i) = cells.iter().position(|x| taken.contains(x)) {
-                    return Err(SimError::config(format!("offline.obstacle_cells[{i}]"), "overlaps a start or goal cell"));
-                }
-                cells
-            }
+        let obstacle_cells = match fixed_obstacles {
+            Some(cells) => cells,
             None => {
-                let mut pool: Vec<Cell> = all.iter().copied().filter(|x| !taken.contains(x)).collect();
+                let mut pool: Vec<Cell> = all.iter().copied().filter(|x| !taken[x.1 * w + x.0]).collect();
                 pool.shuffle(&mut rng);
                 pool.truncate(c.obstacles);
                 pool

@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::observation::{observe, LocalObservation, ObservationLayout};
 use super::placement::{discs_in_region, rects_in_region, Region};
-use super::{Action, RewardConfig, Scenario, ScenarioKind, Transition};
+use super::{count_in_range, Action, RewardConfig, Scenario, ScenarioKind, Transition, MAX_BODIES, MAX_THREADS};
 use crate::completeness::Regions;
 use crate::metrics::EpisodeMetrics;
 use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, StepReport, Vec2, World, WorldConfig};
@@ -145,9 +145,11 @@ pub(crate) fn check_positions(field: &str, points: &[[f64; 2]], count: usize, ra
 
 impl OnlineConfig {
     pub fn validate(&self) -> Result<(), SimError> {
-        if self.agents == 0 {
-            return Err(SimError::config("online.agents", "must be at least 1"));
-        }
+        count_in_range("online.agents", self.agents, false, MAX_BODIES)?;
+        count_in_range("online.obstacles", self.obstacles, true, MAX_BODIES)?;
+        count_in_range("online.threads", self.threads, false, MAX_THREADS)?;
+        count_in_range("online.max_observed_agents", self.max_observed_agents, true, 1024)?;
+        count_in_range("online.max_observed_obstacles", self.max_observed_obstacles, true, 1024)?;
         self.bounds.validate("online.bounds")?;
         self.start_region.validate("online.start_region")?;
         self.goal_region.validate("online.goal_region")?;
@@ -168,6 +170,9 @@ impl OnlineConfig {
         positive("online.orca.time_horizon_obst", self.orca.time_horizon_obst)?;
         if self.max_steps == 0 {
             return Err(SimError::config("online.max_steps", "must be at least 1"));
+        }
+        if self.start_region.rect().aabb_near(&self.goal_region.rect(), 0.0) {
+            return Err(SimError::config("online.goal_region", "must not overlap online.start_region (the theorems assume S ∩ D = ∅)"));
         }
         let b = self.bounds.rect();
         for (name, r) in [("online.start_region", &self.start_region), ("online.goal_region", &self.goal_region), ("online.obstacle_region", &self.obstacle_region)] {
@@ -202,6 +207,7 @@ pub struct OnlineContinuous {
 impl OnlineContinuous {
     pub fn new(config: OnlineConfig, rewards: RewardConfig) -> Result<Self, SimError> {
         config.validate()?;
+        rewards.validate()?;
         let world = build_world(&config, 0)?;
         Ok(Self { config, rewards, world, seed: 0, terminated: false, truncated: false, last_report: StepReport::default() })
     }

@@ -33,7 +33,7 @@ pub fn discs_in_region(
         return Err(SimError::config(field, format!("region is too small for agents of radius {radius}")));
     }
     let inner = Rect::new(region.center, inner_half);
-    let mut out: Vec<Vec2> = Vec::with_capacity(count);
+    let mut out: Vec<Vec2> = Vec::new();
     for _ in 0..count {
         let mut placed = false;
         for _ in 0..ATTEMPTS_PER_BODY {
@@ -67,7 +67,7 @@ pub fn rects_in_region(
         return Err(SimError::config(field, "obstacles are larger than their region"));
     }
     let inner = Rect::new(region.center, inner_half);
-    let mut out: Vec<Rect> = Vec::with_capacity(count);
+    let mut out: Vec<Rect> = Vec::new();
     for k in 0..count {
         let mut placed = false;
         for _ in 0..ATTEMPTS_PER_BODY {
@@ -104,11 +104,13 @@ impl Region {
 
     /// Fails unless the region is finite and non-empty.
     pub fn validate(&self, field: &str) -> Result<(), SimError> {
-        let ok = self.min.iter().chain(&self.max).all(|v| v.is_finite()) && self.max[0] > self.min[0] && self.max[1] > self.min[1];
+        let ok = self.min.iter().chain(&self.max).all(|v| v.is_finite() && v.abs() <= super::MAX_COORDINATE)
+            && self.max[0] > self.min[0]
+            && self.max[1] > self.min[1];
         if ok {
             Ok(())
         } else {
-            Err(SimError::config(field, format!("needs finite min < max, got min {:?} max {:?}", self.min, self.max)))
+            Err(SimError::config(field, format!("needs min < max with |coordinates| <= {:e}, got min {:?} max {:?}", super::MAX_COORDINATE, self.min, self.max)))
         }
     }
 }

@@ -169,10 +169,14 @@ fn obstacle_lines(agent: &PlanningAgent, edges: &[(f64, usize)], set: &ObstacleS
         let rel1 = o1.point - agent.position;
         let rel2 = o2.point - agent.position;
 
-        // Already covered by an earlier obstacle's half-planes?
+        // Already covered by an earlier obstacle's half-planes? Both cut-off circles must lie
+        // beyond the line, and (for moving obstacles) so must nothing of the cone behind them:
+        // the cone's apex is u, so u must satisfy the line. RVO2 omits the apex test because
+        // for static obstacles u = 0 always satisfies the earlier obstacle lines.
         let covered = lines.iter().any(|l| {
             det(inv_t * rel1 + u - l.point, l.direction) - inv_t * r >= -ORCA_EPSILON
                 && det(inv_t * rel2 + u - l.point, l.direction) - inv_t * r >= -ORCA_EPSILON
+                && det(l.direction, l.point - u) <= 0.0
         });
         if covered {
             continue;

@@ -21,8 +21,8 @@ const WALL: usize = usize::MAX;
 /// Below this many agents per thread the planner stays on one thread: measured here, handing
 /// work to a second thread costs more than it saves for ~1 000 agents.
 const MIN_AGENTS_PER_THREAD: usize = 2048;
-/// Agent-grid cell edge, in neighbour distances: a neighbour query then covers at most 2×2
-/// cells (measured faster than 3×3 smaller cells on sparse and dense crowds alike).
+/// Agent-grid cell edge, in neighbour distances: a neighbour query covers 3×3 cells (larger
+/// cells measured no faster on the benchmarks' crowds).
 const AGENT_CELL_PER_NEIGHBOR_DIST: f64 = 1.0;
 
 /// Parameters of the world itself.
@@ -35,7 +35,9 @@ pub struct WorldConfig {
     pub bounds: Rect,
     /// The agents' planner (default: see [`OrcaParams`]).
     pub orca: OrcaParams,
-    /// Threads used to plan agents; results are identical for any value (default: 1).
+    /// Parallel chunks the planner splits the agents into (run on a pool sized to the
+    /// machine's cores, and only above 2 048 agents per chunk); results are identical for any
+    /// value (default: 1).
     pub threads: usize,
     /// Whether the bounds act as walls in the planner (default: true).
     pub walls: bool,
@@ -127,7 +129,7 @@ impl World {
     /// Builds a world; fails with a named field when a body is malformed.
     pub fn new(config: WorldConfig, agents: Vec<Agent>, obstacles: Vec<Obstacle>) -> Result<Self, SimError> {
         validate_world(&config, &agents, &obstacles)?;
-        let threads = config.threads.max(1);
+        let threads = config.threads;
         Ok(Self {
             config,
             agents,
@@ -370,8 +372,10 @@ impl World {
     /// Contact resolution, to a fixed point. An obstacle move is stopped when it would create
     /// or deepen an overlap with the bounds, another obstacle or (given `proposed` agent
     /// positions) an agent; an agent move is stopped when it would create or deepen an overlap
-    /// with an obstacle. Stopping only ever grows, so the result does not depend on body order;
-    /// and from an overlap-free state no agent–obstacle overlap can ever arise.
+    /// with an obstacle. Each sweep tests every body against the flags of the previous sweep
+    /// (so two obstacles moving into each other are both stopped, whatever their indices), and
+    /// flags only ever get set, so the loop ends after at most bodies + 1 sweeps. From an
+    /// overlap-free state no agent–obstacle overlap can ever arise.
     fn resolve_contacts(&self, obstacle_velocity: &[Vec2], proposed: Option<&[Vec2]>, blocked: &mut [bool], stopped: &mut [bool]) {
         let dt = self.config.time_step;
         let bounds = self.config.bounds;
@@ -394,9 +398,13 @@ impl World {
             }
         }
         loop {
+            // Jacobi sweep: every test reads the flags as they were at the start of the sweep,
+            // so the outcome cannot depend on the order of the bodies.
+            let blocked_then = blocked.to_vec();
+            let stopped_then = stopped.to_vec();
             let mut changed = false;
             for j in 0..m {
-                if !moving[j] || blocked[j] {
+                if !moving[j] || blocked_then[j] {
                     continue;
                 }
                 let t = &target[j];
@@ -406,7 +414,7 @@ impl World {
                     self.agent_grid.for_each_near(t.center, t.half_extents.norm() + max_radius + agent_reach, |i| {
                         if !hit {
                             let a = &self.agents[i];
-                            let at = if stopped[i] { a.position } else { proposed[i] };
+                            let at = if stopped_then[i] { a.position } else { proposed[i] };
                             hit = worse(disc_rect_penetration(a.position, a.radius, &current[j]), disc_rect_penetration(at, a.radius, t));
                         }
                     });
@@ -414,7 +422,7 @@ impl World {
                 // Other obstacles, indexed at their old rectangles.
                 self.obstacle_grid.for_each_near(t.center, t.half_extents.norm() + max_half + max_shift, |k| {
                     if !hit && k != j {
-                        let other = if blocked[k] { current[k] } else { target[k] };
+                        let other = if blocked_then[k] { current[k] } else { target[k] };
                         hit = worse(rect_rect_penetration(&current[j], &current[k]), rect_rect_penetration(t, &other));
                     }
                 });
@@ -425,13 +433,13 @@ impl World {
             }
             if let Some(proposed) = proposed {
                 for (i, a) in self.agents.iter().enumerate() {
-                    if stopped[i] {
+                    if stopped_then[i] {
                         continue;
                     }
                     let mut hit = false;
                     self.obstacle_grid.for_each_near(proposed[i], a.radius + max_half + max_shift, |k| {
                         if !hit {
-                            let rect = if blocked[k] { current[k] } else { target[k] };
+                            let rect = if blocked_then[k] { current[k] } else { target[k] };
                             hit = worse(disc_rect_penetration(a.position, a.radius, &current[k]), disc_rect_penetration(proposed[i], a.radius, &rect));
                         }
                     });
@@ -601,6 +609,9 @@ fn validate_world(config: &WorldConfig, agents: &[Agent], obstacles: &[Obstacle]
         }
     };
     positive("time_step", config.time_step)?;
+    if config.threads == 0 || config.threads > 256 {
+        return Err(SimError::config("threads", format!("must lie in 1..=256, got {}", config.threads)));
+    }
     positive("orca.neighbor_dist", config.orca.neighbor_dist)?;
     positive("orca.time_horizon", config.orca.time_horizon)?;
     positive("orca.time_horizon_obst", config.orca.time_horizon_obst)?;
