@@ -7,7 +7,7 @@ BIN := target/release/envopt
 EPISODES ?= 20
 FIXTURE_VENV ?= target/fixture-venv
 
-.PHONY: all build demo test examples bench fixtures fixtures-check clean
+.PHONY: all build demo test examples lint bench fixtures fixtures-check clean
 
 all: build
 
@@ -25,6 +25,11 @@ demo: build
 test:
 	$(CARGO) test --release --workspace
 	$(MAKE) --no-print-directory examples
+
+# Formatting and clippy, warnings as errors.
+lint:
+	$(CARGO) fmt --all --check
+	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
 
 examples:
 	$(CARGO) run --release --example online_heuristic -- 14 1

@@ -25,7 +25,8 @@ use envopt::sim::spatial::UniformGrid;
 use envopt::sim::{Agent, Obstacle, OrcaParams, Rect, Vec2, World, WorldConfig};
 
 const STEPS_PER_ITER: usize = 10;
-const RVO2_CIRCLE: OrcaParams = OrcaParams { neighbor_dist: 15.0, max_neighbors: 10, time_horizon: 10.0, time_horizon_obst: 10.0 };
+const RVO2_CIRCLE: OrcaParams =
+    OrcaParams { neighbor_dist: 15.0, max_neighbors: 10, time_horizon: 10.0, time_horizon_obst: 10.0 };
 const DT: f64 = 0.25;
 
 /// RVO2's Circle: N agents on a ring (spacing 5 m, radius ≥ 200 m) heading for the antipodes.
@@ -64,7 +65,16 @@ impl DodgySim {
     fn from_world(w: &World) -> Self {
         let v = |p: Vec2| dodgy_2d::Vec2::new(p.x as f32, p.y as f32);
         Self {
-            agents: w.agents.iter().map(|a| dodgy_2d::Agent { position: v(a.position), velocity: v(a.velocity), radius: a.radius as f32, avoidance_responsibility: 1.0 }).collect(),
+            agents: w
+                .agents
+                .iter()
+                .map(|a| dodgy_2d::Agent {
+                    position: v(a.position),
+                    velocity: v(a.velocity),
+                    radius: a.radius as f32,
+                    avoidance_responsibility: 1.0,
+                })
+                .collect(),
             goals: w.agents.iter().map(|a| v(a.goal)).collect(),
             grid: UniformGrid::default(),
             near: Vec::new(),
@@ -73,8 +83,15 @@ impl DodgySim {
 
     fn step(&mut self) {
         let p = RVO2_CIRCLE;
-        let options = dodgy_2d::AvoidanceOptions { obstacle_margin: 0.0, time_horizon: p.time_horizon as f32, obstacle_time_horizon: p.time_horizon_obst as f32 };
-        self.grid.rebuild_points(self.agents.iter().map(|a| Vec2::new(a.position.x as f64, a.position.y as f64)), p.neighbor_dist);
+        let options = dodgy_2d::AvoidanceOptions {
+            obstacle_margin: 0.0,
+            time_horizon: p.time_horizon as f32,
+            obstacle_time_horizon: p.time_horizon_obst as f32,
+        };
+        self.grid.rebuild_points(
+            self.agents.iter().map(|a| Vec2::new(a.position.x as f64, a.position.y as f64)),
+            p.neighbor_dist,
+        );
         let mut new_velocities = Vec::with_capacity(self.agents.len());
         for (i, a) in self.agents.iter().enumerate() {
             let pos = Vec2::new(a.position.x as f64, a.position.y as f64);
@@ -88,7 +105,8 @@ impl DodgySim {
                     insert_sorted(near, d, k, p.max_neighbors, &mut range_sq);
                 }
             });
-            let neighbours: Vec<Cow<'_, dodgy_2d::Agent>> = self.near.iter().map(|&(_, k)| Cow::Borrowed(&self.agents[k])).collect();
+            let neighbours: Vec<Cow<'_, dodgy_2d::Agent>> =
+                self.near.iter().map(|&(_, k)| Cow::Borrowed(&self.agents[k])).collect();
             let to_goal = self.goals[i] - a.position;
             let pref = if to_goal.length_squared() > 1.0 { to_goal.normalize() } else { to_goal };
             new_velocities.push(a.compute_avoiding_velocity(&neighbours, &[], pref, 2.0, DT as f32, &options));
@@ -107,7 +125,10 @@ fn scale(agents: usize, threads: usize) -> (World, Vec<Vec2>) {
     let mut list = Vec::with_capacity(agents);
     for i in 0..agents {
         let p = Vec2::new((i % cols) as f64 * spacing + 2.0, (i / cols) as f64 * spacing + 2.0);
-        let goal = Vec2::new(((i * 7919) % cols) as f64 * spacing + 2.0, (((i * 104_729) / cols) % cols) as f64 * spacing + 2.0);
+        let goal = Vec2::new(
+            ((i * 7919) % cols) as f64 * spacing + 2.0,
+            (((i * 104_729) / cols) % cols) as f64 * spacing + 2.0,
+        );
         list.push(Agent::new(p, goal, 0.5, 1.0, 0.1));
     }
     let side = cols as f64 * spacing + 4.0;
@@ -119,7 +140,8 @@ fn scale(agents: usize, threads: usize) -> (World, Vec<Vec2>) {
             Obstacle::new(Rect::new(c, Vec2::new(0.8, 0.4)), 0.5, 0.5)
         })
         .collect();
-    let desired = (0..obstacles.len()).map(|k| if k % 2 == 0 { Vec2::new(0.3, 0.0) } else { Vec2::new(0.0, -0.3) }).collect();
+    let desired =
+        (0..obstacles.len()).map(|k| if k % 2 == 0 { Vec2::new(0.3, 0.0) } else { Vec2::new(0.0, -0.3) }).collect();
     let config = WorldConfig {
         time_step: DT,
         bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(side, side)),
@@ -138,30 +160,46 @@ fn online_config() -> ScenarioConfig {
 
 fn criterion_benches(c: &mut Criterion) {
     let mut g = c.benchmark_group("circle");
-    g.sample_size(10).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(2));
+    g.sample_size(10)
+        .warm_up_time(std::time::Duration::from_millis(500))
+        .measurement_time(std::time::Duration::from_secs(2));
     for n in [4usize, 100, 1_000, 10_000] {
         g.throughput(Throughput::Elements((n * STEPS_PER_ITER) as u64));
         let w = circle(n, 1);
         g.bench_with_input(BenchmarkId::new("envopt", n), &w, |b, w| {
-            b.iter_batched(|| w.clone(), |mut w| (0..STEPS_PER_ITER).for_each(|_| drop(w.step(&[]).unwrap())), BatchSize::LargeInput)
+            b.iter_batched(
+                || w.clone(),
+                |mut w| (0..STEPS_PER_ITER).for_each(|_| drop(w.step(&[]).unwrap())),
+                BatchSize::LargeInput,
+            )
         });
         if n >= 1_000 {
             let w2 = circle(n, 2);
             g.bench_with_input(BenchmarkId::new("envopt_2threads", n), &w2, |b, w| {
-                b.iter_batched(|| w.clone(), |mut w| (0..STEPS_PER_ITER).for_each(|_| drop(w.step(&[]).unwrap())), BatchSize::LargeInput)
+                b.iter_batched(
+                    || w.clone(),
+                    |mut w| (0..STEPS_PER_ITER).for_each(|_| drop(w.step(&[]).unwrap())),
+                    BatchSize::LargeInput,
+                )
             });
         }
         let d = DodgySim::from_world(&w);
-        g.bench_with_input(BenchmarkId::new("dodgy_2d", n), &d, |b, d| b.iter_batched(|| d.clone(), |mut d| (0..STEPS_PER_ITER).for_each(|_| d.step()), BatchSize::LargeInput));
+        g.bench_with_input(BenchmarkId::new("dodgy_2d", n), &d, |b, d| {
+            b.iter_batched(|| d.clone(), |mut d| (0..STEPS_PER_ITER).for_each(|_| d.step()), BatchSize::LargeInput)
+        });
     }
     g.finish();
 
     let mut g = c.benchmark_group("scale");
-    g.sample_size(10).warm_up_time(std::time::Duration::from_millis(500)).measurement_time(std::time::Duration::from_secs(3));
+    g.sample_size(10)
+        .warm_up_time(std::time::Duration::from_millis(500))
+        .measurement_time(std::time::Duration::from_secs(3));
     for agents in [10_000usize, 20_000] {
         let (w, desired) = scale(agents, 1);
         g.throughput(Throughput::Elements((agents + agents / 10) as u64));
-        g.bench_with_input(BenchmarkId::new("step", agents + agents / 10), &(w, desired), |b, (w, d)| b.iter_batched(|| w.clone(), |mut w| drop(w.step(d).unwrap()), BatchSize::LargeInput));
+        g.bench_with_input(BenchmarkId::new("step", agents + agents / 10), &(w, desired), |b, (w, d)| {
+            b.iter_batched(|| w.clone(), |mut w| drop(w.step(d).unwrap()), BatchSize::LargeInput)
+        });
     }
     g.finish();
 

@@ -47,6 +47,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("after the design rounds:\n{}\n", draw(grid));
     grid.navigate_to_end()?;
     let m = grid.metrics();
-    println!("success {:.2}, SPL {:.3}, PCTSpeed {:.3}, {} steps, obstacle travel {:.1} m", m.success_rate, m.spl, m.pct_speed, m.steps, m.obstacle_travel);
+    println!(
+        "success {:.2}, SPL {:.3}, PCTSpeed {:.3}, {} steps, obstacle travel {:.1} m",
+        m.success_rate, m.spl, m.pct_speed, m.steps, m.obstacle_travel
+    );
     Ok(())
 }

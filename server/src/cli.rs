@@ -124,33 +124,26 @@ impl CliError {
 pub fn load_config(args: &ScenarioArgs, kind: Option<ScenarioKind>) -> Result<ScenarioConfig, CliError> {
     let mut config = match &args.config {
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| CliError::File(format!("config: {}", path.display()), e))?;
+            let text =
+                std::fs::read_to_string(path).map_err(|e| CliError::File(format!("config: {}", path.display()), e))?;
             ScenarioConfig::from_toml(&text)?
         }
         None => ScenarioConfig::default(),
     };
-    let both = kind.is_none();
-    if both || kind == Some(ScenarioKind::OnlineContinuous) {
-        if let Some(m) = args.obstacles {
-            config.online.obstacles = m;
+    let overrides = |obstacles: &mut usize, agents: &mut usize, threads: &mut usize| {
+        for (field, value) in [(obstacles, args.obstacles), (agents, args.agents), (threads, args.threads)] {
+            if let Some(v) = value {
+                *field = v;
+            }
         }
-        if let Some(n) = args.agents {
-            config.online.agents = n;
-        }
-        if let Some(t) = args.threads {
-            config.online.threads = t;
-        }
+    };
+    if kind != Some(ScenarioKind::OfflineGrid) {
+        let c = &mut config.online;
+        overrides(&mut c.obstacles, &mut c.agents, &mut c.threads);
     }
-    if both || kind == Some(ScenarioKind::OfflineGrid) {
-        if let Some(m) = args.obstacles {
-            config.offline.obstacles = m;
-        }
-        if let Some(n) = args.agents {
-            config.offline.agents = n;
-        }
-        if let Some(t) = args.threads {
-            config.offline.threads = t;
-        }
+    if kind != Some(ScenarioKind::OnlineContinuous) {
+        let c = &mut config.offline;
+        overrides(&mut c.obstacles, &mut c.agents, &mut c.threads);
     }
     Ok(config)
 }
@@ -166,7 +159,8 @@ pub fn summary_json(scenario: ScenarioKind, controller: ControllerKind, all: &[E
     obj.insert("scenario".into(), json!(scenario.name()));
     obj.insert("controller".into(), json!(controller.name()));
     obj.insert("episodes".into(), json!(all.len()));
-    let fields: [(&str, fn(&EpisodeMetrics) -> f64); 8] = [
+    type Getter = fn(&EpisodeMetrics) -> f64;
+    let fields: [(&str, Getter); 8] = [
         ("success_rate", |m| m.success_rate),
         ("spl", |m| m.spl),
         ("pct_speed", |m| m.pct_speed),
@@ -210,27 +204,37 @@ fn run_many<'r>(
 fn simulate(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let config = load_config(&args.common, Some(args.scenario))?;
     let mut file = match &args.trajectory {
-        Some(p) => Some(JsonlRecorder::new(BufWriter::new(File::create(p).map_err(|e| CliError::File(format!("trajectory: {}", p.display()), e))?))),
+        Some(p) => Some(JsonlRecorder::new(BufWriter::new(
+            File::create(p).map_err(|e| CliError::File(format!("trajectory: {}", p.display()), e))?,
+        ))),
         None => None,
     };
     let json = args.json;
     let mut write_err = None;
-    let all = run_many(args.scenario, args.controller, &config, args.seed, args.episodes, file.as_mut().map(|r| r as &mut dyn Recorder), |e, s, m| {
-        let line = if json {
-            let mut v = metrics_json(m);
-            v["episode"] = json!(e);
-            v["seed"] = json!(s);
-            v.to_string()
-        } else {
-            format!(
+    let all = run_many(
+        args.scenario,
+        args.controller,
+        &config,
+        args.seed,
+        args.episodes,
+        file.as_mut().map(|r| r as &mut dyn Recorder),
+        |e, s, m| {
+            let line = if json {
+                let mut v = metrics_json(m);
+                v["episode"] = json!(e);
+                v["seed"] = json!(s);
+                v.to_string()
+            } else {
+                format!(
                 "episode {e:>3}  seed {s:>6}  success {:.2}  SPL {:.3}  PCTSpeed {:.3}  collisions a-a {} a-o {} blocked {}  travel {:.2} m  steps {}",
                 m.success_rate, m.spl, m.pct_speed, m.agent_collisions, m.agent_obstacle_collisions, m.obstacle_collisions, m.obstacle_travel, m.steps
             )
-        };
-        if let Err(err) = writeln!(out, "{line}") {
-            write_err.get_or_insert(err);
-        }
-    })?;
+            };
+            if let Err(err) = writeln!(out, "{line}") {
+                write_err.get_or_insert(err);
+            }
+        },
+    )?;
     if let Some(e) = write_err {
         return Err(CliError::Run(RunError::Io(e)));
     }
@@ -238,13 +242,18 @@ fn simulate(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
     if json {
         writeln!(out, "{summary}").map_err(|e| CliError::Run(RunError::Io(e)))?;
     } else {
-        writeln!(out, "{}", table_header()).and_then(|_| writeln!(out, "{}", table_row(&summary))).map_err(|e| CliError::Run(RunError::Io(e)))?;
+        writeln!(out, "{}", table_header())
+            .and_then(|_| writeln!(out, "{}", table_row(&summary)))
+            .map_err(|e| CliError::Run(RunError::Io(e)))?;
     }
     Ok(())
 }
 
 fn table_header() -> String {
-    format!("{:<18} {:<13} {:>8} {:>15} {:>15} {:>8} {:>9} {:>9}", "scenario", "controller", "episodes", "SPL", "PCTSpeed", "success", "blocked", "travel m")
+    format!(
+        "{:<18} {:<13} {:>8} {:>15} {:>15} {:>8} {:>9} {:>9}",
+        "scenario", "controller", "episodes", "SPL", "PCTSpeed", "success", "blocked", "travel m"
+    )
 }
 
 fn table_row(s: &serde_json::Value) -> String {
@@ -306,7 +315,12 @@ fn check(args: CheckArgs, out: &mut dyn Write) -> Result<(), CliError> {
         writeln!(
             out,
             "Theorem 1 (offline): free area {:.3} m² vs 2·n·d_max·r̂ = 2·{}·{:.3}·{:.3} = {:.3} m²: {}",
-            t1.free_area, t1.agents, t1.d_max, t1.max_radius, t1.required_area, verdict(t1.holds)
+            t1.free_area,
+            t1.agents,
+            t1.d_max,
+            t1.max_radius,
+            t1.required_area,
+            verdict(t1.holds)
         )
         .map_err(io)?;
         writeln!(

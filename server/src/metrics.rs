@@ -116,7 +116,8 @@ mod world_tests {
     #[test]
     fn straight_run_by_hand() {
         let agent = Agent::new(Vec2::new(1.0, 5.0), Vec2::new(5.0, 5.0), 0.2, 0.1, 0.05);
-        let config = WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
+        let config =
+            WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
         let mut w = World::new(config, vec![agent], vec![]).unwrap();
         while !w.all_arrived() {
             w.step(&[]).unwrap();
@@ -136,7 +137,8 @@ mod world_tests {
         let ok = Agent::new(Vec2::new(1.0, 1.0), Vec2::new(3.0, 1.0), 0.2, 0.1, 0.05);
         let mut stuck = Agent::new(Vec2::new(8.0, 8.0), Vec2::new(8.0, 8.0), 0.2, 0.1, 0.05);
         stuck.goal = Vec2::new(8.0, 20.0); // outside the bounds: unreachable
-        let config = WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
+        let config =
+            WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
         let mut w = World::new(config, vec![ok, stuck], vec![]).unwrap();
         for _ in 0..100 {
             w.step(&[]).unwrap();

@@ -33,7 +33,10 @@ fn unknown_scenario() {
 
 #[test]
 fn unknown_controller() {
-    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--controller", "magic"], &["--controller", "magic"]);
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--controller", "magic"],
+        &["--controller", "magic"],
+    );
 }
 
 #[test]
@@ -44,7 +47,10 @@ fn missing_scenario() {
 #[test]
 fn negative_radius() {
     let cfg = temp_config("radius", "[online]\nagent_radius = -0.5\n");
-    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.agent_radius", "-0.5"]);
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--config", &cfg],
+        &["online.agent_radius", "-0.5"],
+    );
 }
 
 #[test]
@@ -60,7 +66,10 @@ fn more_obstacles_than_fit_online() {
 #[test]
 fn overlapping_starts() {
     let cfg = temp_config("starts", "[online]\nagents = 2\nstarts = [[2.0, 1.0], [2.1, 1.0]]\n");
-    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.starts[1]", "overlaps"]);
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--config", &cfg],
+        &["online.starts[1]", "overlaps"],
+    );
     let cfg = temp_config("cells", "[offline]\nagents = 2\nstarts = [[1, 1], [1, 1]]\n");
     assert_bad_input(&["simulate", "--scenario", "offline_grid", "--config", &cfg], &["offline.starts[1]"]);
 }
@@ -77,18 +86,44 @@ fn malformed_toml() {
 
 #[test]
 fn missing_config_file() {
-    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", "/nonexistent/envopt.toml"], &["/nonexistent/envopt.toml"]);
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--config", "/nonexistent/envopt.toml"],
+        &["/nonexistent/envopt.toml"],
+    );
 }
 
 #[test]
 fn json_lines_have_the_documented_fields() {
-    let out = envopt(&["simulate", "--scenario", "online_continuous", "--controller", "heuristic", "--episodes", "3", "--seed", "4", "--json"]);
+    let out = envopt(&[
+        "simulate",
+        "--scenario",
+        "online_continuous",
+        "--controller",
+        "heuristic",
+        "--episodes",
+        "3",
+        "--seed",
+        "4",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8(out.stdout).unwrap();
-    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).expect("one JSON object per line")).collect();
+    let lines: Vec<serde_json::Value> =
+        text.lines().map(|l| serde_json::from_str(l).expect("one JSON object per line")).collect();
     assert_eq!(lines.len(), 4);
     for (e, l) in lines[..3].iter().enumerate() {
-        for field in ["episode", "seed", "success_rate", "spl", "pct_speed", "agent_collisions", "agent_obstacle_collisions", "obstacle_collisions", "obstacle_travel", "steps"] {
+        for field in [
+            "episode",
+            "seed",
+            "success_rate",
+            "spl",
+            "pct_speed",
+            "agent_collisions",
+            "agent_obstacle_collisions",
+            "obstacle_collisions",
+            "obstacle_travel",
+            "steps",
+        ] {
             assert!(l.get(field).is_some(), "episode line lacks {field}: {l}");
         }
         assert_eq!(l["episode"], e);
@@ -97,7 +132,8 @@ fn json_lines_have_the_documented_fields() {
     let summary = &lines[3];
     assert_eq!(summary["summary"], true);
     assert_eq!(summary["episodes"], 3);
-    for field in ["spl_mean", "spl_std", "pct_speed_mean", "pct_speed_std", "success_rate_mean", "obstacle_travel_std"] {
+    for field in ["spl_mean", "spl_std", "pct_speed_mean", "pct_speed_std", "success_rate_mean", "obstacle_travel_std"]
+    {
         assert!(summary[field].is_f64(), "summary lacks {field}");
     }
     let mean = lines[..3].iter().map(|l| l["spl"].as_f64().unwrap()).sum::<f64>() / 3.0;
@@ -129,7 +165,15 @@ fn check_reports_both_theorems() {
 #[test]
 fn trajectory_file_is_json_lines() {
     let path = std::env::temp_dir().join(format!("envopt-cli-{}-traj.jsonl", std::process::id()));
-    let out = envopt(&["simulate", "--scenario", "offline_grid", "--controller", "heuristic", "--trajectory", path.to_str().unwrap()]);
+    let out = envopt(&[
+        "simulate",
+        "--scenario",
+        "offline_grid",
+        "--controller",
+        "heuristic",
+        "--trajectory",
+        path.to_str().unwrap(),
+    ]);
     assert!(out.status.success());
     let text = std::fs::read_to_string(&path).unwrap();
     let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
@@ -155,11 +199,23 @@ fn defaults_round_trip_through_config() {
 
 #[test]
 fn absurd_counts_are_refused_not_allocated() {
-    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--agents", "18446744073709551615"], &["online.agents"]);
-    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--agents", "9223372036854775809"], &["offline.agents"]);
-    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--obstacles", "10000000000"], &["online.obstacles"]);
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--agents", "18446744073709551615"],
+        &["online.agents"],
+    );
+    assert_bad_input(
+        &["simulate", "--scenario", "offline_grid", "--agents", "9223372036854775809"],
+        &["offline.agents"],
+    );
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--obstacles", "10000000000"],
+        &["online.obstacles"],
+    );
     assert_bad_input(&["simulate", "--scenario", "online_continuous", "--threads", "0"], &["online.threads"]);
-    assert_bad_input(&["simulate", "--scenario", "offline_grid", "--threads", "18446744073709551615"], &["offline.threads"]);
+    assert_bad_input(
+        &["simulate", "--scenario", "offline_grid", "--threads", "18446744073709551615"],
+        &["offline.threads"],
+    );
     assert_bad_input(&["simulate", "--scenario", "online_continuous", "--agents=-3"], &["--agents", "-3"]);
 }
 
@@ -168,7 +224,10 @@ fn bad_regions_and_rewards_are_refused() {
     let cfg = temp_config("huge", "[online]\nbounds = { min = [-1e308, 0.0], max = [1e308, 10.0] }\n");
     assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.bounds"]);
     let cfg = temp_config("sd", "[online]\ngoal_region = { min = [1.0, 1.0], max = [9.0, 3.0] }\n");
-    assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["online.goal_region", "start_region"]);
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--config", &cfg],
+        &["online.goal_region", "start_region"],
+    );
     let cfg = temp_config("beta", "[rewards]\nbeta = nan\n");
     assert_bad_input(&["simulate", "--scenario", "online_continuous", "--config", &cfg], &["rewards.beta"]);
     let cfg = temp_config("rounds", "[offline]\nrounds = 1000000000000000\n");

@@ -21,7 +21,8 @@ struct Case {
 fn case() -> impl Strategy<Value = Case> {
     let obstacle = (1.5..18.5f64, 1.5..18.5f64, 0.3..1.5f64, 0.3..1.5f64, -0.3..0.3f64, -0.3..0.3f64);
     let agent = (0.5..19.5f64, 0.5..19.5f64, 0.5..19.5f64, 0.5..19.5f64);
-    (prop::collection::vec(obstacle, 0..10), prop::collection::vec(agent, 2..14), any::<bool>()).prop_map(|(obstacles, agents, moving)| Case { obstacles, agents, moving })
+    (prop::collection::vec(obstacle, 0..10), prop::collection::vec(agent, 2..14), any::<bool>())
+        .prop_map(|(obstacles, agents, moving)| Case { obstacles, agents, moving })
 }
 
 /// Builds a world from the case, dropping bodies that would overlap at the start.
@@ -71,7 +72,12 @@ fn agents_never_overlap_obstacles_and_feasible_runs_are_collision_free() {
                 stopped += report.stopped_agents;
                 infeasible += report.infeasible_plans;
                 agent_overlaps += report.agent_agent_overlaps;
-                prop_assert_eq!(report.agent_obstacle_overlaps, 0, "an agent entered an obstacle at step {}", world.step_index);
+                prop_assert_eq!(
+                    report.agent_obstacle_overlaps,
+                    0,
+                    "an agent entered an obstacle at step {}",
+                    world.step_index
+                );
                 for a in &world.agents {
                     prop_assert!(world.config.bounds.contains_disc(a.position, a.radius), "agent left the bounds");
                     for o in &world.obstacles {
@@ -92,7 +98,12 @@ fn agents_never_overlap_obstacles_and_feasible_runs_are_collision_free() {
             Ok(())
         })
         .unwrap();
-    eprintln!("{} runs, {} fully feasible, {} with moving obstacles", runs.get(), feasible_runs.get(), moving_runs.get());
+    eprintln!(
+        "{} runs, {} fully feasible, {} with moving obstacles",
+        runs.get(),
+        feasible_runs.get(),
+        moving_runs.get()
+    );
     // The property must have been exercised, not skipped.
     assert!(runs.get() >= 160, "only {} usable cases", runs.get());
     assert!(feasible_runs.get() >= 40, "only {} fully feasible runs", feasible_runs.get());

@@ -5,7 +5,7 @@ use std::process::Command;
 
 use envopt::controllers::ControllerKind;
 use envopt::runner::{run_episode, JsonlRecorder};
-use envopt::scenarios::{AnyScenario, Scenario, ScenarioConfig, ScenarioKind};
+use envopt::scenarios::{AnyScenario, ScenarioConfig, ScenarioKind};
 use envopt::sim::{Agent, Obstacle, Rect, Vec2, World, WorldConfig};
 
 /// Runs one episode and returns the hash of the final state and the hash after every step.
@@ -20,7 +20,9 @@ fn episode_hashes(kind: ScenarioKind, controller: ControllerKind, seed: u64, thr
     let mut hashes = vec![scenario.as_dyn().world().state_hash()];
     while !scenario.as_dyn().done() {
         let action = match &scenario {
-            AnyScenario::Offline(o) if o.phase() == envopt::scenarios::offline_grid::Phase::Navigate => envopt::scenarios::Action::Wait,
+            AnyScenario::Offline(o) if o.phase() == envopt::scenarios::offline_grid::Phase::Navigate => {
+                envopt::scenarios::Action::Wait
+            }
             _ => ctrl.act(&scenario),
         };
         scenario.as_dyn_mut().step(&action).unwrap();
@@ -60,12 +62,21 @@ fn crowd(threads: usize) -> World {
     }
     let obstacles = (0..40)
         .map(|k| {
-            let mut o = Obstacle::new(Rect::new(Vec2::new(60.0 + (k % 8) as f64 * 10.0, 60.0 + (k / 8) as f64 * 16.0), Vec2::new(1.0, 0.5)), 0.5, 0.5);
+            let mut o = Obstacle::new(
+                Rect::new(Vec2::new(60.0 + (k % 8) as f64 * 10.0, 60.0 + (k / 8) as f64 * 16.0), Vec2::new(1.0, 0.5)),
+                0.5,
+                0.5,
+            );
             o.velocity = Vec2::new(0.1, 0.0);
             o
         })
         .collect();
-    let config = WorldConfig { time_step: 0.25, bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(200.0, 200.0)), threads, ..Default::default() };
+    let config = WorldConfig {
+        time_step: 0.25,
+        bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(200.0, 200.0)),
+        threads,
+        ..Default::default()
+    };
     World::new(config, agents, obstacles).unwrap()
 }
 
@@ -73,7 +84,8 @@ fn crowd(threads: usize) -> World {
 fn thread_count_does_not_change_the_trajectory() {
     let mut one = crowd(1);
     let mut two = crowd(2);
-    let actions: Vec<Vec2> = (0..one.obstacles.len()).map(|k| Vec2::new(if k % 2 == 0 { 0.4 } else { -0.4 }, 0.2)).collect();
+    let actions: Vec<Vec2> =
+        (0..one.obstacles.len()).map(|k| Vec2::new(if k % 2 == 0 { 0.4 } else { -0.4 }, 0.2)).collect();
     for _ in 0..60 {
         one.step(&actions).unwrap();
         two.step(&actions).unwrap();
@@ -107,7 +119,18 @@ fn two_processes_write_identical_trajectories() {
         for run in 0..2 {
             let path = dir.join(format!("{kind}-{run}.jsonl"));
             let out = Command::new(env!("CARGO_BIN_EXE_envopt"))
-                .args(["simulate", "--scenario", kind, "--controller", controller, "--seed", "5", "--episodes", "2", "--trajectory"])
+                .args([
+                    "simulate",
+                    "--scenario",
+                    kind,
+                    "--controller",
+                    controller,
+                    "--seed",
+                    "5",
+                    "--episodes",
+                    "2",
+                    "--trajectory",
+                ])
                 .arg(&path)
                 .output()
                 .expect("run envopt");

@@ -10,7 +10,9 @@
 //! line points moves their intersection by ~1e-5.
 
 use envopt::sim::geometry::Vec2;
-use envopt::sim::orca::{insert_sorted, plan_velocity, push_obstacle_neighbor, Neighbor, ObstacleSet, OrcaParams, PlanningAgent};
+use envopt::sim::orca::{
+    insert_sorted, plan_velocity, push_obstacle_neighbor, Neighbor, ObstacleSet, OrcaParams, PlanningAgent,
+};
 use serde::Deserialize;
 
 const TOLERANCE: f64 = 1e-5;
@@ -93,14 +95,24 @@ fn check(path: &str) -> Outcome {
             }
             let neighbors: Vec<Neighbor> = near
                 .iter()
-                .map(|&(_, k)| Neighbor { position: v(snap.agents[k].position), velocity: v(snap.agents[k].velocity), radius: p.radius })
+                .map(|&(_, k)| Neighbor {
+                    position: v(snap.agents[k].position),
+                    velocity: v(snap.agents[k].velocity),
+                    radius: p.radius,
+                })
                 .collect();
             let reach = p.time_horizon_obst * p.max_speed + p.radius;
             let mut edges = Vec::new();
             for vertex in 0..set.vertices.len() {
                 push_obstacle_neighbor(&mut edges, &set, vertex, pos, reach * reach);
             }
-            let me = PlanningAgent { position: pos, velocity: v(a.velocity), pref_velocity: v(a.pref_velocity), radius: p.radius, max_speed: p.max_speed };
+            let me = PlanningAgent {
+                position: pos,
+                velocity: v(a.velocity),
+                pref_velocity: v(a.pref_velocity),
+                radius: p.radius,
+                max_speed: p.max_speed,
+            };
             let plan = plan_velocity(&me, &neighbors, &edges, &set, &params, p.time_step, &mut lines);
             let expected = v(a.new_velocity);
             let err = (plan.velocity - expected).norm();
@@ -116,11 +128,23 @@ fn check(path: &str) -> Outcome {
                 out.beyond += 1;
             }
             if err > HARD_TOLERANCE {
-                failures.push(format!("step {} agent {i}: got {:?}, RVO2 {:?} (|Δ| = {err:.3e}, feasible = {})", snap.step, plan.velocity.as_slice(), a.new_velocity, plan.feasible));
+                failures.push(format!(
+                    "step {} agent {i}: got {:?}, RVO2 {:?} (|Δ| = {err:.3e}, feasible = {})",
+                    snap.step,
+                    plan.velocity.as_slice(),
+                    a.new_velocity,
+                    plan.feasible
+                ));
             }
         }
     }
-    assert!(failures.is_empty(), "{} of {} agents differ from RVO2:\n{}", failures.len(), out.checked, failures[..failures.len().min(20)].join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {} agents differ from RVO2:\n{}",
+        failures.len(),
+        out.checked,
+        failures[..failures.len().min(20)].join("\n")
+    );
     let within = 1.0 - out.beyond as f64 / out.checked as f64;
     assert!(within >= MIN_FRACTION_WITHIN, "only {:.2} % of agent-steps within {TOLERANCE:e} of RVO2", within * 100.0);
     out
@@ -133,7 +157,10 @@ fn fixture(name: &str) -> String {
 #[test]
 fn circle_matches_rvo2() {
     let o = check(&fixture("orca_circle.json"));
-    eprintln!("circle: {} agent-steps, {} constrained, {} beyond 1e-5, max |Δv| = {:.3e}", o.checked, o.constrained, o.beyond, o.max_error);
+    eprintln!(
+        "circle: {} agent-steps, {} constrained, {} beyond 1e-5, max |Δv| = {:.3e}",
+        o.checked, o.constrained, o.beyond, o.max_error
+    );
     // The comparison means something only if many agents were actually deflected.
     assert!(o.constrained > 1000, "only {} constrained agents", o.constrained);
 }

@@ -34,7 +34,8 @@ fn a_follower_is_stopped_with_its_leader() {
     let b = Obstacle::new(Rect::from_corners(Vec2::new(7.9, 4.0), Vec2::new(8.9, 5.0)), 0.1, 0.1);
     for order in [[0usize, 1], [1, 0]] {
         let bodies = [a.clone(), b.clone()];
-        let config = WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
+        let config =
+            WorldConfig { bounds: Rect::from_corners(Vec2::zeros(), Vec2::new(10.0, 10.0)), ..Default::default() };
         let mut w = World::new(config, vec![], order.iter().map(|&k| bodies[k].clone()).collect()).unwrap();
         let r = w.step(&[Vec2::new(0.1, 0.0), Vec2::new(0.1, 0.0)]).unwrap();
         assert_eq!(r.blocked, vec![true, true], "order {order:?}");

@@ -64,11 +64,20 @@ fn invalid_actions_leave_the_state_untouched() {
     let m = online.as_dyn().num_obstacles();
     let mut nan = vec![Vec2::zeros(); m];
     nan[4] = Vec2::new(f64::NAN, 0.0);
-    assert_eq!(online.as_dyn_mut().step(&Action::Velocities(nan)), Err(SimError::InvalidAction { obstacle: 4, reason: "velocity is not finite".into() }));
+    assert_eq!(
+        online.as_dyn_mut().step(&Action::Velocities(nan)),
+        Err(SimError::InvalidAction { obstacle: 4, reason: "velocity is not finite".into() })
+    );
     let mut inf = vec![Vec2::zeros(); m];
     inf[0] = Vec2::new(0.0, f64::INFINITY);
-    assert!(matches!(online.as_dyn_mut().step(&Action::Velocities(inf)), Err(SimError::InvalidAction { obstacle: 0, .. })));
-    assert_eq!(online.as_dyn_mut().step(&Action::Velocities(vec![Vec2::zeros(); m - 1])), Err(SimError::ActionCount { expected: m, got: m - 1 }));
+    assert!(matches!(
+        online.as_dyn_mut().step(&Action::Velocities(inf)),
+        Err(SimError::InvalidAction { obstacle: 0, .. })
+    ));
+    assert_eq!(
+        online.as_dyn_mut().step(&Action::Velocities(vec![Vec2::zeros(); m - 1])),
+        Err(SimError::ActionCount { expected: m, got: m - 1 })
+    );
     assert!(online.as_dyn_mut().step(&Action::Move(GridMove::Up)).is_err());
     assert_eq!(online.as_dyn().world().state_hash(), before);
     assert_eq!(online.as_dyn().world().step_index, 0);
@@ -126,7 +135,9 @@ fn local_observations_are_local_and_padded() {
         let obs = online.observe(j);
         let c = world.obstacles[j].rect.center;
         // Exactly the bodies within the radius (up to the list sizes), nearest first.
-        let expect: Vec<usize> = (0..world.obstacles.len()).filter(|&k| k != j && (world.obstacles[k].rect.center - c).norm() <= radius).collect();
+        let expect: Vec<usize> = (0..world.obstacles.len())
+            .filter(|&k| k != j && (world.obstacles[k].rect.center - c).norm() <= radius)
+            .collect();
         assert_eq!(obs.obstacle_ids.len(), expect.len().min(layout.max_obstacles));
         assert!(obs.obstacle_ids.iter().all(|k| expect.contains(k)));
         assert!(obs.agent_ids.iter().all(|&i| (world.agents[i].position - c).norm() <= radius));

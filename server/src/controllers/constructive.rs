@@ -52,7 +52,10 @@ pub fn offline_layout(s: &OfflineGrid) -> (Vec<Cell>, ConstructiveReport) {
     let r_hat = s.world().agents.iter().map(|a| a.radius).fold(0.0, f64::max);
     let in_corridor = |c: Cell| {
         let rect = s.cell_rect(c);
-        s.starts().iter().zip(s.goals()).any(|(&a, &b)| capsule_hits_rect(s.cell_center(a), s.cell_center(b), r_hat, &rect))
+        s.starts()
+            .iter()
+            .zip(s.goals())
+            .any(|(&a, &b)| capsule_hits_rect(s.cell_center(a), s.cell_center(b), r_hat, &rect))
     };
     let mut layout: Vec<Cell> = s.obstacle_cells().to_vec();
     let mut report = ConstructiveReport::default();
@@ -103,7 +106,9 @@ pub fn online_targets(s: &OnlineContinuous) -> (Vec<Vec2>, ConstructiveReport) {
                 if !bounds.contains_rect(&r) || in_corridor(&r) || regions.iter().any(|g| r.aabb_near(g, 0.0)) {
                     continue;
                 }
-                if (0..targets.len()).any(|k| k != j && fixed[k] && r.aabb_near(&Rect::new(targets[k], world.obstacles[k].rect.half_extents), GAP)) {
+                if (0..targets.len()).any(|k| {
+                    k != j && fixed[k] && r.aabb_near(&Rect::new(targets[k], world.obstacles[k].rect.half_extents), GAP)
+                }) {
                     continue;
                 }
                 let d = (p - from).norm_squared();

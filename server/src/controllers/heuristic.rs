@@ -47,7 +47,9 @@ pub fn cells_on_paths(s: &OfflineGrid) -> Vec<Cell> {
     let occ = s.occupancy();
     let mut out = Vec::new();
     for (&from, &to) in s.starts().iter().zip(s.goals()) {
-        if let Some(p) = shortest_path(s.config.width, s.config.height, &occ, from, to, Occupied::Penalty(CROSSING_TIE_BREAK)) {
+        if let Some(p) =
+            shortest_path(s.config.width, s.config.height, &occ, from, to, Occupied::Penalty(CROSSING_TIE_BREAK))
+        {
             out.extend(p);
         }
     }

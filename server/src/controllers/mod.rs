@@ -30,7 +30,8 @@ pub enum ControllerKind {
 }
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 4] = [ControllerKind::None, ControllerKind::Random, ControllerKind::Heuristic, ControllerKind::Constructive];
+    pub const ALL: [ControllerKind; 4] =
+        [ControllerKind::None, ControllerKind::Random, ControllerKind::Heuristic, ControllerKind::Constructive];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -54,10 +55,12 @@ impl ControllerKind {
 impl std::str::FromStr for ControllerKind {
     type Err = SimError;
     fn from_str(s: &str) -> Result<Self, SimError> {
-        Self::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| SimError::config("controller", format!("unknown controller {s:?} (expected none, random, heuristic or constructive)")))
+        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
+            SimError::config(
+                "controller",
+                format!("unknown controller {s:?} (expected none, random, heuristic or constructive)"),
+            )
+        })
     }
 }
 

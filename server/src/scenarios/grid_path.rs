@@ -21,10 +21,19 @@ pub enum Occupied {
 }
 
 /// Shortest path from `from` to `to` (both included) on a `width × height` grid, or `None`.
-pub fn shortest_path(width: usize, height: usize, occupied: &[bool], from: Cell, to: Cell, mode: Occupied) -> Option<Vec<Cell>> {
+pub fn shortest_path(
+    width: usize,
+    height: usize,
+    occupied: &[bool],
+    from: Cell,
+    to: Cell,
+    mode: Occupied,
+) -> Option<Vec<Cell>> {
     let idx = |c: Cell| c.1 * width + c.0;
     let n = width * height;
-    let free = |x: i64, y: i64| x >= 0 && y >= 0 && (x as usize) < width && (y as usize) < height && !occupied[y as usize * width + x as usize];
+    let free = |x: i64, y: i64| {
+        x >= 0 && y >= 0 && (x as usize) < width && (y as usize) < height && !occupied[y as usize * width + x as usize]
+    };
     let inside = |x: i64, y: i64| x >= 0 && y >= 0 && (x as usize) < width && (y as usize) < height;
     let h = |c: Cell| {
         let dx = c.0.abs_diff(to.0) as u32;

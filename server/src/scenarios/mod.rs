@@ -47,7 +47,10 @@ impl std::str::FromStr for ScenarioKind {
         match s {
             "offline_grid" => Ok(ScenarioKind::OfflineGrid),
             "online_continuous" => Ok(ScenarioKind::OnlineContinuous),
-            other => Err(SimError::config("scenario", format!("unknown scenario {other:?} (expected offline_grid or online_continuous)"))),
+            other => Err(SimError::config(
+                "scenario",
+                format!("unknown scenario {other:?} (expected offline_grid or online_continuous)"),
+            )),
         }
     }
 }
@@ -70,7 +73,10 @@ pub struct RewardConfig {
 impl RewardConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         if !(self.beta.is_finite() && (0.0..=1.0).contains(&self.beta)) {
-            return Err(SimError::config("rewards.beta", format!("must lie in [0, 1] (paper Eq. 3), got {}", self.beta)));
+            return Err(SimError::config(
+                "rewards.beta",
+                format!("must lie in [0, 1] (paper Eq. 3), got {}", self.beta),
+            ));
         }
         online_continuous::non_negative("rewards.collision_penalty", self.collision_penalty)?;
         online_continuous::non_negative("rewards.speed_penalty", self.speed_penalty)
@@ -175,8 +181,12 @@ pub enum AnyScenario {
 impl AnyScenario {
     pub fn new(kind: ScenarioKind, config: &ScenarioConfig) -> Result<Self, SimError> {
         Ok(match kind {
-            ScenarioKind::OfflineGrid => AnyScenario::Offline(OfflineGrid::new(config.offline.clone(), config.rewards.clone())?),
-            ScenarioKind::OnlineContinuous => AnyScenario::Online(OnlineContinuous::new(config.online.clone(), config.rewards.clone())?),
+            ScenarioKind::OfflineGrid => {
+                AnyScenario::Offline(OfflineGrid::new(config.offline.clone(), config.rewards.clone())?)
+            }
+            ScenarioKind::OnlineContinuous => {
+                AnyScenario::Online(OnlineContinuous::new(config.online.clone(), config.rewards.clone())?)
+            }
         })
     }
 

@@ -87,14 +87,30 @@ pub fn observe(world: &World, j: usize, radius: f64, layout: ObservationLayout) 
     nearest(&mut obstacles, layout.max_obstacles);
     let rel = |p: Vec2| p - c;
     LocalObservation {
-        own: [c.x as f32, c.y as f32, me.velocity.x as f32, me.velocity.y as f32, me.rect.half_extents.x as f32, me.rect.half_extents.y as f32],
+        own: [
+            c.x as f32,
+            c.y as f32,
+            me.velocity.x as f32,
+            me.velocity.y as f32,
+            me.rect.half_extents.x as f32,
+            me.rect.half_extents.y as f32,
+        ],
         agents: agents
             .iter()
             .map(|&(_, i)| {
                 let a = &world.agents[i];
                 let d = rel(a.position);
                 let g = a.goal - a.position;
-                [d.x as f32, d.y as f32, a.velocity.x as f32, a.velocity.y as f32, g.x as f32, g.y as f32, a.radius as f32, a.arrived() as u8 as f32]
+                [
+                    d.x as f32,
+                    d.y as f32,
+                    a.velocity.x as f32,
+                    a.velocity.y as f32,
+                    g.x as f32,
+                    g.y as f32,
+                    a.radius as f32,
+                    a.arrived() as u8 as f32,
+                ]
             })
             .collect(),
         obstacles: obstacles
@@ -102,7 +118,14 @@ pub fn observe(world: &World, j: usize, radius: f64, layout: ObservationLayout) 
             .map(|&(_, k)| {
                 let o = &world.obstacles[k];
                 let d = rel(o.rect.center);
-                [d.x as f32, d.y as f32, o.velocity.x as f32, o.velocity.y as f32, o.rect.half_extents.x as f32, o.rect.half_extents.y as f32]
+                [
+                    d.x as f32,
+                    d.y as f32,
+                    o.velocity.x as f32,
+                    o.velocity.y as f32,
+                    o.rect.half_extents.x as f32,
+                    o.rect.half_extents.y as f32,
+                ]
             })
             .collect(),
         agent_ids: agents.iter().map(|&(_, i)| i).collect(),

@@ -145,7 +145,10 @@ impl OfflineConfig {
         positive("offline.cell_size", self.cell_size)?;
         positive("offline.agent_radius", self.agent_radius)?;
         if self.agent_radius * 2.0 > self.cell_size {
-            return Err(SimError::config("offline.agent_radius", format!("an agent of radius {} does not fit in a cell of {}", self.agent_radius, self.cell_size)));
+            return Err(SimError::config(
+                "offline.agent_radius",
+                format!("an agent of radius {} does not fit in a cell of {}", self.agent_radius, self.cell_size),
+            ));
         }
         positive("offline.agent_max_speed", self.agent_max_speed)?;
         positive("offline.agent_pref_speed", self.agent_pref_speed)?;
@@ -163,7 +166,12 @@ impl OfflineConfig {
             // (No overflow: both counts are at most MAX_BODIES.)
             return Err(SimError::config(
                 "offline.obstacles",
-                format!("{} obstacles and {} start/goal cells do not fit in {} free cells", self.obstacles, 2 * self.agents, cells),
+                format!(
+                    "{} obstacles and {} start/goal cells do not fit in {} free cells",
+                    self.obstacles,
+                    2 * self.agents,
+                    cells
+                ),
             ));
         }
         let check = |field: &str, list: &Option<Vec<[usize; 2]>>, count: usize| -> Result<(), SimError> {
@@ -173,10 +181,16 @@ impl OfflineConfig {
                 }
                 for (i, c) in l.iter().enumerate() {
                     if c[0] >= self.width || c[1] >= self.height {
-                        return Err(SimError::config(format!("{field}[{i}]"), format!("cell {c:?} is outside the {}×{} grid", self.width, self.height)));
+                        return Err(SimError::config(
+                            format!("{field}[{i}]"),
+                            format!("cell {c:?} is outside the {}×{} grid", self.width, self.height),
+                        ));
                     }
                     if l[..i].contains(c) {
-                        return Err(SimError::config(format!("{field}[{i}]"), format!("cell {c:?} is listed twice (overlapping bodies)")));
+                        return Err(SimError::config(
+                            format!("{field}[{i}]"),
+                            format!("cell {c:?} is listed twice (overlapping bodies)"),
+                        ));
                     }
                 }
             }
@@ -192,7 +206,9 @@ impl OfflineConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Phase {
     /// Design turn `turn` of `rounds × m`.
-    Design { turn: usize },
+    Design {
+        turn: usize,
+    },
     Navigate,
 }
 
@@ -258,7 +274,10 @@ impl OfflineGrid {
 
     pub fn cell_rect(&self, c: Cell) -> Rect {
         let s = self.config.cell_size;
-        Rect::from_corners(Vec2::new(c.0 as f64 * s, c.1 as f64 * s), Vec2::new((c.0 + 1) as f64 * s, (c.1 + 1) as f64 * s))
+        Rect::from_corners(
+            Vec2::new(c.0 as f64 * s, c.1 as f64 * s),
+            Vec2::new((c.0 + 1) as f64 * s, (c.1 + 1) as f64 * s),
+        )
     }
 
     pub fn cell_center(&self, c: Cell) -> Vec2 {
@@ -303,7 +322,8 @@ impl OfflineGrid {
     fn target_of(&self, c: Cell, m: GridMove) -> Option<Cell> {
         let (dx, dy) = m.offset();
         let (x, y) = (c.0 as i64 + dx, c.1 as i64 + dy);
-        (x >= 0 && y >= 0 && (x as usize) < self.config.width && (y as usize) < self.config.height).then_some((x as usize, y as usize))
+        (x >= 0 && y >= 0 && (x as usize) < self.config.width && (y as usize) < self.config.height)
+            .then_some((x as usize, y as usize))
     }
 
     /// Whether obstacle `j` may make move `m` now.
@@ -373,11 +393,17 @@ impl OfflineGrid {
 
     fn validate_layout(&self, cells: &[Cell]) -> Result<(), SimError> {
         if cells.len() != self.obstacle_cells.len() {
-            return Err(SimError::InvalidAction { obstacle: 0, reason: format!("layout lists {} cells for {} obstacles", cells.len(), self.obstacle_cells.len()) });
+            return Err(SimError::InvalidAction {
+                obstacle: 0,
+                reason: format!("layout lists {} cells for {} obstacles", cells.len(), self.obstacle_cells.len()),
+            });
         }
         for (j, &c) in cells.iter().enumerate() {
             if c.0 >= self.config.width || c.1 >= self.config.height || self.reserved(c) || cells[..j].contains(&c) {
-                return Err(SimError::InvalidAction { obstacle: j, reason: format!("cell {c:?} is off the grid, reserved or taken") });
+                return Err(SimError::InvalidAction {
+                    obstacle: j,
+                    reason: format!("cell {c:?} is off the grid, reserved or taken"),
+                });
             }
         }
         Ok(())
@@ -401,7 +427,10 @@ impl Scenario for OfflineGrid {
             for (i, &cell) in cells.iter().enumerate() {
                 let k = cell.1 * w + cell.0;
                 if taken[k] {
-                    return Err(SimError::config(format!("{field}[{i}]"), format!("cell {cell:?} is already used by another body")));
+                    return Err(SimError::config(
+                        format!("{field}[{i}]"),
+                        format!("cell {cell:?} is already used by another body"),
+                    ));
                 }
                 taken[k] = true;
             }
@@ -410,17 +439,26 @@ impl Scenario for OfflineGrid {
         let fixed_starts = c.starts.as_ref().map(to_cells);
         let fixed_goals = c.goals.as_ref().map(to_cells);
         let fixed_obstacles = c.obstacle_cells.as_ref().map(to_cells);
-        for (cells, field) in [(&fixed_starts, "offline.starts"), (&fixed_goals, "offline.goals"), (&fixed_obstacles, "offline.obstacle_cells")] {
+        for (cells, field) in [
+            (&fixed_starts, "offline.starts"),
+            (&fixed_goals, "offline.goals"),
+            (&fixed_obstacles, "offline.obstacle_cells"),
+        ] {
             if let Some(cells) = cells {
                 take(cells, field, &mut taken)?;
             }
         }
+        // `count` random cells not yet taken.
+        let random_free = |taken: &[bool], count: usize, rng: &mut ChaCha8Rng| {
+            let mut pool: Vec<Cell> = all.iter().copied().filter(|x| !taken[x.1 * w + x.0]).collect();
+            pool.shuffle(rng);
+            pool.truncate(count);
+            pool
+        };
         let starts = match fixed_starts {
             Some(cells) => cells,
             None => {
-                let mut pool: Vec<Cell> = all.iter().copied().filter(|x| !taken[x.1 * w + x.0]).collect();
-                pool.shuffle(&mut rng);
-                pool.truncate(c.agents);
+                let pool = random_free(&taken, c.agents, &mut rng);
                 if pool.len() < c.agents {
                     return Err(SimError::config("offline.agents", "not enough free cells for the start cells"));
                 }
@@ -433,9 +471,18 @@ impl Scenario for OfflineGrid {
             None => {
                 let mut goals = Vec::new();
                 for &s in &starts {
-                    let mut pool: Vec<Cell> = all.iter().copied().filter(|g| !taken[g.1 * w + g.0] && g.0.abs_diff(s.0) + g.1.abs_diff(s.1) >= c.min_start_goal_distance).collect();
+                    let mut pool: Vec<Cell> = all
+                        .iter()
+                        .copied()
+                        .filter(|g| {
+                            !taken[g.1 * w + g.0] && g.0.abs_diff(s.0) + g.1.abs_diff(s.1) >= c.min_start_goal_distance
+                        })
+                        .collect();
                     if pool.is_empty() {
-                        return Err(SimError::config("offline.min_start_goal_distance", "no free goal cell is that far from a start"));
+                        return Err(SimError::config(
+                            "offline.min_start_goal_distance",
+                            "no free goal cell is that far from a start",
+                        ));
                     }
                     pool.shuffle(&mut rng);
                     goals.push(pool[0]);
@@ -446,26 +493,28 @@ impl Scenario for OfflineGrid {
         };
         let obstacle_cells = match fixed_obstacles {
             Some(cells) => cells,
-            None => {
-                let mut pool: Vec<Cell> = all.iter().copied().filter(|x| !taken[x.1 * w + x.0]).collect();
-                pool.shuffle(&mut rng);
-                pool.truncate(c.obstacles);
-                pool
-            }
+            None => random_free(&taken, c.obstacles, &mut rng),
         };
         self.starts = starts;
         self.goals = goals;
         self.obstacle_cells = obstacle_cells;
         let agents = (0..self.starts.len())
             .map(|i| {
-                let mut a = Agent::new(self.cell_center(self.starts[i]), self.cell_center(self.goals[i]), c.agent_radius, c.agent_max_speed, c.goal_tolerance);
+                let mut a = Agent::new(
+                    self.cell_center(self.starts[i]),
+                    self.cell_center(self.goals[i]),
+                    c.agent_radius,
+                    c.agent_max_speed,
+                    c.goal_tolerance,
+                );
                 a.pref_speed = c.agent_pref_speed.min(c.agent_max_speed);
                 a
             })
             .collect();
         // Obstacles stand still while the agents navigate.
         let obstacles = self.obstacle_cells.iter().map(|&cell| Obstacle::new(self.cell_rect(cell), 0.0, 0.0)).collect();
-        let bounds = Rect::from_corners(Vec2::zeros(), Vec2::new(c.width as f64 * c.cell_size, c.height as f64 * c.cell_size));
+        let bounds =
+            Rect::from_corners(Vec2::zeros(), Vec2::new(c.width as f64 * c.cell_size, c.height as f64 * c.cell_size));
         let wc = WorldConfig { time_step: c.time_step, bounds, orca: c.orca.clone(), threads: c.threads, walls: true };
         self.world = World::new(wc, agents, obstacles)?;
         self.seed = seed;
@@ -519,8 +568,14 @@ impl Scenario for OfflineGrid {
                 self.world.step(&vec![Vec2::zeros(); m])?;
                 Ok(self.finish_if_over())
             }
-            (Phase::Design { .. }, _) => Err(SimError::InvalidAction { obstacle: self.current_obstacle().unwrap_or(0), reason: "the design phase takes a grid move".into() }),
-            (Phase::Navigate, _) => Err(SimError::InvalidAction { obstacle: 0, reason: "obstacles do not act while the agents navigate".into() }),
+            (Phase::Design { .. }, _) => Err(SimError::InvalidAction {
+                obstacle: self.current_obstacle().unwrap_or(0),
+                reason: "the design phase takes a grid move".into(),
+            }),
+            (Phase::Navigate, _) => Err(SimError::InvalidAction {
+                obstacle: 0,
+                reason: "obstacles do not act while the agents navigate".into(),
+            }),
         }
     }
 
@@ -537,7 +592,10 @@ impl Scenario for OfflineGrid {
     fn regions(&self) -> Regions {
         let c = &self.config;
         Regions {
-            environment: Rect::from_corners(Vec2::zeros(), Vec2::new(c.width as f64 * c.cell_size, c.height as f64 * c.cell_size)),
+            environment: Rect::from_corners(
+                Vec2::zeros(),
+                Vec2::new(c.width as f64 * c.cell_size, c.height as f64 * c.cell_size),
+            ),
             starts: self.starts.iter().map(|&s| self.cell_rect(s)).collect(),
             goals: self.goals.iter().map(|&g| self.cell_rect(g)).collect(),
             obstacles: self.obstacle_cells.iter().map(|&o| self.cell_rect(o)).collect(),

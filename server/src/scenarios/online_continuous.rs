@@ -125,14 +125,23 @@ pub(crate) fn non_negative(field: &str, v: f64) -> Result<(), SimError> {
 }
 
 /// Checks explicit positions: inside `region` (with the agent's radius) and not overlapping.
-pub(crate) fn check_positions(field: &str, points: &[[f64; 2]], count: usize, radius: f64, region: &Rect) -> Result<Vec<Vec2>, SimError> {
+pub(crate) fn check_positions(
+    field: &str,
+    points: &[[f64; 2]],
+    count: usize,
+    radius: f64,
+    region: &Rect,
+) -> Result<Vec<Vec2>, SimError> {
     if points.len() != count {
         return Err(SimError::config(field, format!("lists {} positions for {count} agents", points.len())));
     }
     let pts: Vec<Vec2> = points.iter().map(|p| Vec2::new(p[0], p[1])).collect();
     for (i, p) in pts.iter().enumerate() {
-        if !(p.x.is_finite() && p.y.is_finite()) || !region.contains_disc(*p, radius) {
-            return Err(SimError::config(format!("{field}[{i}]"), format!("({}, {}) does not lie inside its region", p.x, p.y)));
+        if !(p.x.is_finite() && p.y.is_finite() && region.contains_disc(*p, radius)) {
+            return Err(SimError::config(
+                format!("{field}[{i}]"),
+                format!("({}, {}) does not lie inside its region", p.x, p.y),
+            ));
         }
         for (k, q) in pts[..i].iter().enumerate() {
             if (p - q).norm() < 2.0 * radius {
@@ -172,10 +181,17 @@ impl OnlineConfig {
             return Err(SimError::config("online.max_steps", "must be at least 1"));
         }
         if self.start_region.rect().aabb_near(&self.goal_region.rect(), 0.0) {
-            return Err(SimError::config("online.goal_region", "must not overlap online.start_region (the theorems assume S ∩ D = ∅)"));
+            return Err(SimError::config(
+                "online.goal_region",
+                "must not overlap online.start_region (the theorems assume S ∩ D = ∅)",
+            ));
         }
         let b = self.bounds.rect();
-        for (name, r) in [("online.start_region", &self.start_region), ("online.goal_region", &self.goal_region), ("online.obstacle_region", &self.obstacle_region)] {
+        for (name, r) in [
+            ("online.start_region", &self.start_region),
+            ("online.goal_region", &self.goal_region),
+            ("online.obstacle_region", &self.obstacle_region),
+        ] {
             if !b.contains_rect(&r.rect()) {
                 return Err(SimError::config(name, "must lie inside online.bounds"));
             }
@@ -209,7 +225,15 @@ impl OnlineContinuous {
         config.validate()?;
         rewards.validate()?;
         let world = build_world(&config, 0)?;
-        Ok(Self { config, rewards, world, seed: 0, terminated: false, truncated: false, last_report: StepReport::default() })
+        Ok(Self {
+            config,
+            rewards,
+            world,
+            seed: 0,
+            terminated: false,
+            truncated: false,
+            last_report: StepReport::default(),
+        })
     }
 
     pub fn seed(&self) -> u64 {
@@ -255,15 +279,39 @@ fn build_world(config: &OnlineConfig, seed: u64) -> Result<World, SimError> {
     // region's boundary, i.e. centres 4r̂ apart.
     let starts = match &config.starts {
         Some(s) => check_positions("online.starts", s, config.agents, r, &config.start_region.rect())?,
-        None => discs_in_region(&mut rng, &config.start_region.rect(), config.agents, r, 2.0 * r, 4.0 * r, "online.start_region")?,
+        None => discs_in_region(
+            &mut rng,
+            &config.start_region.rect(),
+            config.agents,
+            r,
+            2.0 * r,
+            4.0 * r,
+            "online.start_region",
+        )?,
     };
     let goals = match &config.goals {
         Some(g) => check_positions("online.goals", g, config.agents, r, &config.goal_region.rect())?,
-        None => discs_in_region(&mut rng, &config.goal_region.rect(), config.agents, r, 2.0 * r, 4.0 * r, "online.goal_region")?,
+        None => discs_in_region(
+            &mut rng,
+            &config.goal_region.rect(),
+            config.agents,
+            r,
+            2.0 * r,
+            4.0 * r,
+            "online.goal_region",
+        )?,
     };
     let half = Vec2::new(config.obstacle_size[0], config.obstacle_size[1]) * 0.5;
     let avoid = [config.start_region.rect(), config.goal_region.rect()];
-    let rects = rects_in_region(&mut rng, &config.obstacle_region.rect(), config.obstacles, half, config.obstacle_gap, &avoid, "online.obstacles")?;
+    let rects = rects_in_region(
+        &mut rng,
+        &config.obstacle_region.rect(),
+        config.obstacles,
+        half,
+        config.obstacle_gap,
+        &avoid,
+        "online.obstacles",
+    )?;
     let agents = starts
         .iter()
         .zip(&goals)
@@ -273,8 +321,17 @@ fn build_world(config: &OnlineConfig, seed: u64) -> Result<World, SimError> {
             a
         })
         .collect();
-    let obstacles = rects.into_iter().map(|rect| Obstacle::new(rect, config.obstacle_max_speed, config.obstacle_max_accel)).collect();
-    let wc = WorldConfig { time_step: config.time_step, bounds: config.bounds.rect(), orca: config.orca.clone(), threads: config.threads, walls: true };
+    let obstacles = rects
+        .into_iter()
+        .map(|rect| Obstacle::new(rect, config.obstacle_max_speed, config.obstacle_max_accel))
+        .collect();
+    let wc = WorldConfig {
+        time_step: config.time_step,
+        bounds: config.bounds.rect(),
+        orca: config.orca.clone(),
+        threads: config.threads,
+        walls: true,
+    };
     World::new(wc, agents, obstacles)
 }
 
@@ -301,7 +358,10 @@ impl Scenario for OnlineContinuous {
             return Err(SimError::EpisodeOver);
         }
         let Action::Velocities(desired) = action else {
-            return Err(SimError::InvalidAction { obstacle: 0, reason: "the online scenario takes one desired velocity per obstacle".into() });
+            return Err(SimError::InvalidAction {
+                obstacle: 0,
+                reason: "the online scenario takes one desired velocity per obstacle".into(),
+            });
         };
         let before: Vec<(Vec2, bool)> = self.world.agents.iter().map(|a| (a.position, a.arrived())).collect();
         let report = self.world.step(desired)?;

@@ -45,7 +45,10 @@ pub fn discs_in_region(
             }
         }
         if !placed {
-            return Err(SimError::config(field, format!("could not place {count} agents {spacing} m apart in the region")));
+            return Err(SimError::config(
+                field,
+                format!("could not place {count} agents {spacing} m apart in the region"),
+            ));
         }
     }
     Ok(out)
@@ -79,7 +82,10 @@ pub fn rects_in_region(
             }
         }
         if !placed {
-            return Err(SimError::config(field, format!("could not place obstacle {} of {count} without overlap: too many for the region", k + 1)));
+            return Err(SimError::config(
+                field,
+                format!("could not place obstacle {} of {count} without overlap: too many for the region", k + 1),
+            ));
         }
     }
     Ok(out)
@@ -110,7 +116,15 @@ impl Region {
         if ok {
             Ok(())
         } else {
-            Err(SimError::config(field, format!("needs min < max with |coordinates| <= {:e}, got min {:?} max {:?}", super::MAX_COORDINATE, self.min, self.max)))
+            Err(SimError::config(
+                field,
+                format!(
+                    "needs min < max with |coordinates| <= {:e}, got min {:?} max {:?}",
+                    super::MAX_COORDINATE,
+                    self.min,
+                    self.max
+                ),
+            ))
         }
     }
 }

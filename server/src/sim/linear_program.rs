@@ -18,13 +18,7 @@ pub struct Line {
 
 /// Optimises along constraint `line_no`, bounded by the disc of `radius` and by the lines
 /// before it. Returns `None` when the line has no feasible point.
-fn solve_on_line(
-    lines: &[Line],
-    line_no: usize,
-    radius: f64,
-    opt: Vec2,
-    direction_opt: bool,
-) -> Option<Vec2> {
+fn solve_on_line(lines: &[Line], line_no: usize, radius: f64, opt: Vec2, direction_opt: bool) -> Option<Vec2> {
     let line = lines[line_no];
     let dot = line.point.dot(&line.direction);
     let discriminant = dot * dot + radius * radius - line.point.norm_squared();

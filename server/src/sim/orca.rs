@@ -156,7 +156,13 @@ fn legs(rel: Vec2, dist_sq: f64, radius: f64) -> (Vec2, Vec2) {
 }
 
 /// Appends the half-planes of the visible obstacle edges (full responsibility).
-fn obstacle_lines(agent: &PlanningAgent, edges: &[(f64, usize)], set: &ObstacleSet, params: &OrcaParams, lines: &mut Vec<Line>) {
+fn obstacle_lines(
+    agent: &PlanningAgent,
+    edges: &[(f64, usize)],
+    set: &ObstacleSet,
+    params: &OrcaParams,
+    lines: &mut Vec<Line>,
+) {
     let inv_t = 1.0 / params.time_horizon_obst;
     let r = agent.radius;
     let r_sq = r * r;
@@ -272,15 +278,18 @@ fn obstacle_lines(agent: &PlanningAgent, edges: &[(f64, usize)], set: &ObstacleS
         }
 
         // Project on the left leg, the right leg or the cut-off line, whichever is closest.
-        let dist_sq_cutoff = if t < 0.0 || t > 1.0 || same_vertex {
+        let dist_sq_cutoff = if !(0.0..=1.0).contains(&t) || same_vertex {
             f64::INFINITY
         } else {
             (velocity - (left_cutoff + t * cutoff_vec)).norm_squared()
         };
         let dist_sq_left =
             if t_left < 0.0 { f64::INFINITY } else { (velocity - (left_cutoff + t_left * left_leg)).norm_squared() };
-        let dist_sq_right =
-            if t_right < 0.0 { f64::INFINITY } else { (velocity - (right_cutoff + t_right * right_leg)).norm_squared() };
+        let dist_sq_right = if t_right < 0.0 {
+            f64::INFINITY
+        } else {
+            (velocity - (right_cutoff + t_right * right_leg)).norm_squared()
+        };
 
         if dist_sq_cutoff <= dist_sq_left && dist_sq_cutoff <= dist_sq_right {
             // The cut-off line.
@@ -304,7 +313,13 @@ fn obstacle_lines(agent: &PlanningAgent, edges: &[(f64, usize)], set: &ObstacleS
 }
 
 /// Appends the reciprocal half-planes towards neighbouring agents (half the effort each).
-fn agent_lines(agent: &PlanningAgent, neighbors: &[Neighbor], params: &OrcaParams, time_step: f64, lines: &mut Vec<Line>) {
+fn agent_lines(
+    agent: &PlanningAgent,
+    neighbors: &[Neighbor],
+    params: &OrcaParams,
+    time_step: f64,
+    lines: &mut Vec<Line>,
+) {
     let inv_t = 1.0 / params.time_horizon;
     for other in neighbors {
         let rel_pos = other.position - agent.position;

@@ -127,7 +127,8 @@ impl UniformGrid {
         self.starts.resize(cells + 1, 0);
         self.fill.clear();
         for p in points {
-            let c = (self.coord(p.y, self.origin.y, self.ny) * self.nx + self.coord(p.x, self.origin.x, self.nx)) as u32;
+            let c =
+                (self.coord(p.y, self.origin.y, self.ny) * self.nx + self.coord(p.x, self.origin.x, self.nx)) as u32;
             self.fill.push(c);
             self.starts[c as usize + 1] += 1;
         }

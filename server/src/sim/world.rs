@@ -11,10 +11,15 @@ use serde::{Deserialize, Serialize};
 
 use super::body::{Agent, Obstacle};
 use super::error::SimError;
-use super::geometry::{disc_disc_penetration, disc_rect_penetration, rect_rect_penetration, Rect, Vec2};
+use super::geometry::{Rect, Vec2};
 use super::linear_program::Line;
-use super::orca::{insert_sorted, plan_velocity, push_obstacle_neighbor, Neighbor, ObstacleSet, OrcaParams, PlanningAgent};
+use super::orca::{
+    insert_sorted, plan_velocity, push_obstacle_neighbor, Neighbor, ObstacleSet, OrcaParams, PlanningAgent,
+};
 use super::spatial::UniformGrid;
+
+mod contacts;
+use contacts::{Overlaps, Reach};
 
 /// Owner id of the wall polygon's vertices.
 const WALL: usize = usize::MAX;
@@ -185,13 +190,18 @@ impl World {
     }
 
     fn rebuild_grids(&mut self) {
-        self.agent_grid.rebuild_points(self.agents.iter().map(|a| a.position), AGENT_CELL_PER_NEIGHBOR_DIST * self.config.orca.neighbor_dist.max(1e-3));
+        self.agent_grid.rebuild_points(
+            self.agents.iter().map(|a| a.position),
+            AGENT_CELL_PER_NEIGHBOR_DIST * self.config.orca.neighbor_dist.max(1e-3),
+        );
         // Cells about as large as the agents' obstacle reach, so that a query covers few cells.
         let typical = self.obstacles.iter().map(|o| o.rect.half_extents.max() * 2.0).fold(0.0, f64::max);
         let orca = &self.config.orca;
-        let fastest = self.agents.iter().map(|a| a.max_speed).fold(0.0, f64::max) + self.obstacles.iter().map(|o| o.max_speed).fold(0.0, f64::max);
+        let fastest = self.agents.iter().map(|a| a.max_speed).fold(0.0, f64::max)
+            + self.obstacles.iter().map(|o| o.max_speed).fold(0.0, f64::max);
         let reach = orca.time_horizon_obst * fastest;
-        self.obstacle_grid.rebuild_boxes(self.obstacles.iter().map(|o| (o.rect.min(), o.rect.max())), typical.max(reach).max(1e-3));
+        self.obstacle_grid
+            .rebuild_boxes(self.obstacles.iter().map(|o| (o.rect.min(), o.rect.max())), typical.max(reach).max(1e-3));
     }
 
     fn rebuild_obstacle_set(&mut self, obstacle_velocity: &[Vec2]) {
@@ -238,11 +248,13 @@ impl World {
             use rayon::prelude::*;
             let chunk = n.div_ceil(threads);
             let ctx = &ctx;
-            self.new_velocities.par_chunks_mut(chunk).zip(self.scratch.par_iter_mut()).enumerate().for_each(|(k, (outs, scratch))| {
-                for (off, out) in outs.iter_mut().enumerate() {
-                    *out = ctx.plan(k * chunk + off, scratch);
-                }
-            });
+            self.new_velocities.par_chunks_mut(chunk).zip(self.scratch.par_iter_mut()).enumerate().for_each(
+                |(k, (outs, scratch))| {
+                    for (off, out) in outs.iter_mut().enumerate() {
+                        *out = ctx.plan(k * chunk + off, scratch);
+                    }
+                },
+            );
         }
     }
 
@@ -303,7 +315,9 @@ impl World {
                 continue;
             }
             // Advance along the guidance path.
-            while a.next_waypoint < a.waypoints.len() && (a.waypoints[a.next_waypoint] - a.position).norm() <= a.goal_tolerance.max(a.max_speed * dt) {
+            while a.next_waypoint < a.waypoints.len()
+                && (a.waypoints[a.next_waypoint] - a.position).norm() <= a.goal_tolerance.max(a.max_speed * dt)
+            {
                 a.next_waypoint += 1;
             }
             if (a.goal - a.position).norm() <= a.goal_tolerance {
@@ -317,7 +331,8 @@ impl World {
         // moved at most `max_move` (agents) and `max_shift` (obstacles), so widening the
         // queries by that finds every overlapping pair without rebuilding them.
         let max_move = self.agents.iter().zip(&old_positions).map(|(a, p)| (a.position - p).norm()).fold(0.0, f64::max);
-        let max_shift = self.obstacles.iter().zip(&current).map(|(o, r)| (o.rect.center - r.center).norm()).fold(0.0, f64::max);
+        let max_shift =
+            self.obstacles.iter().zip(&current).map(|(o, r)| (o.rect.center - r.center).norm()).fold(0.0, f64::max);
         let reach = Reach { max_radius, max_move, max_shift };
         let n = self.agents.len();
         let threads = self.scratch.len().min(n / MIN_AGENTS_PER_THREAD).max(1);
@@ -326,7 +341,10 @@ impl World {
         } else {
             use rayon::prelude::*;
             let chunk = n.div_ceil(threads);
-            (0..threads).into_par_iter().map(|k| self.count_overlaps(k * chunk..((k + 1) * chunk).min(n), &old_positions, reach)).collect()
+            (0..threads)
+                .into_par_iter()
+                .map(|k| self.count_overlaps(k * chunk..((k + 1) * chunk).min(n), &old_positions, reach))
+                .collect()
         };
         // Integer sums: the same in any order.
         for c in counts {
@@ -340,119 +358,6 @@ impl World {
         self.counters.agent_obstacle_overlaps += report.agent_obstacle_overlaps as u64;
         self.counters.infeasible_plans += report.infeasible_plans as u64;
         report
-    }
-
-    /// Overlaps after the move among agents `range` (against all bodies).
-    fn count_overlaps(&self, range: std::ops::Range<usize>, old_positions: &[Vec2], reach: Reach) -> Overlaps {
-        let mut out = Overlaps::default();
-        let mut seen: Vec<usize> = Vec::new();
-        for i in range {
-            let a = &self.agents[i];
-            self.agent_grid.for_each_near(old_positions[i], a.radius + reach.max_radius + 2.0 * reach.max_move, |k| {
-                if k > i {
-                    let b = &self.agents[k];
-                    if disc_disc_penetration(a.position, a.radius, b.position, b.radius).is_some() {
-                        out.agent_agent += 1;
-                    }
-                }
-            });
-            seen.clear();
-            self.obstacle_grid.for_each_near(a.position, a.radius + reach.max_shift, |j| {
-                if !seen.contains(&j) {
-                    seen.push(j);
-                    if disc_rect_penetration(a.position, a.radius, &self.obstacles[j].rect).is_some() {
-                        out.obstacle_hits.push(j);
-                    }
-                }
-            });
-        }
-        out
-    }
-
-    /// Contact resolution, to a fixed point. An obstacle move is stopped when it would create
-    /// or deepen an overlap with the bounds, another obstacle or (given `proposed` agent
-    /// positions) an agent; an agent move is stopped when it would create or deepen an overlap
-    /// with an obstacle. Each sweep tests every body against the flags of the previous sweep
-    /// (so two obstacles moving into each other are both stopped, whatever their indices), and
-    /// flags only ever get set, so the loop ends after at most bodies + 1 sweeps. From an
-    /// overlap-free state no agent–obstacle overlap can ever arise.
-    fn resolve_contacts(&self, obstacle_velocity: &[Vec2], proposed: Option<&[Vec2]>, blocked: &mut [bool], stopped: &mut [bool]) {
-        let dt = self.config.time_step;
-        let bounds = self.config.bounds;
-        let m = self.obstacles.len();
-        let current: Vec<Rect> = self.obstacles.iter().map(|o| o.rect).collect();
-        let target: Vec<Rect> = current.iter().zip(obstacle_velocity).map(|(r, &u)| r.translated(u * dt)).collect();
-        let moving: Vec<bool> = obstacle_velocity.iter().map(|u| u.norm_squared() > 0.0).collect();
-        let max_radius = self.agents.iter().map(|a| a.radius).fold(0.0, f64::max);
-        let max_shift = obstacle_velocity.iter().map(|u| u.norm() * dt).fold(0.0, f64::max);
-        let max_half = current.iter().map(|r| r.half_extents.norm()).fold(0.0, f64::max);
-        let agent_reach = proposed.map_or(0.0, |p| self.agents.iter().zip(p).map(|(a, q)| (q - a.position).norm()).fold(0.0, f64::max));
-        let worse = |before: Option<f64>, after: Option<f64>| match (before, after) {
-            (_, None) => false,
-            (None, Some(_)) => true,
-            (Some(b), Some(a)) => a > b + 1e-12,
-        };
-        for j in 0..m {
-            if moving[j] && !bounds.contains_rect(&target[j]) {
-                blocked[j] = true;
-            }
-        }
-        loop {
-            // Jacobi sweep: every test reads the flags as they were at the start of the sweep,
-            // so the outcome cannot depend on the order of the bodies.
-            let blocked_then = blocked.to_vec();
-            let stopped_then = stopped.to_vec();
-            let mut changed = false;
-            for j in 0..m {
-                if !moving[j] || blocked_then[j] {
-                    continue;
-                }
-                let t = &target[j];
-                let mut hit = false;
-                if let Some(proposed) = proposed {
-                    // Agents, indexed at their old positions.
-                    self.agent_grid.for_each_near(t.center, t.half_extents.norm() + max_radius + agent_reach, |i| {
-                        if !hit {
-                            let a = &self.agents[i];
-                            let at = if stopped_then[i] { a.position } else { proposed[i] };
-                            hit = worse(disc_rect_penetration(a.position, a.radius, &current[j]), disc_rect_penetration(at, a.radius, t));
-                        }
-                    });
-                }
-                // Other obstacles, indexed at their old rectangles.
-                self.obstacle_grid.for_each_near(t.center, t.half_extents.norm() + max_half + max_shift, |k| {
-                    if !hit && k != j {
-                        let other = if blocked_then[k] { current[k] } else { target[k] };
-                        hit = worse(rect_rect_penetration(&current[j], &current[k]), rect_rect_penetration(t, &other));
-                    }
-                });
-                if hit {
-                    blocked[j] = true;
-                    changed = true;
-                }
-            }
-            if let Some(proposed) = proposed {
-                for (i, a) in self.agents.iter().enumerate() {
-                    if stopped_then[i] {
-                        continue;
-                    }
-                    let mut hit = false;
-                    self.obstacle_grid.for_each_near(proposed[i], a.radius + max_half + max_shift, |k| {
-                        if !hit {
-                            let rect = if blocked_then[k] { current[k] } else { target[k] };
-                            hit = worse(disc_rect_penetration(a.position, a.radius, &current[k]), disc_rect_penetration(proposed[i], a.radius, &rect));
-                        }
-                    });
-                    if hit {
-                        stopped[i] = true;
-                        changed = true;
-                    }
-                }
-            }
-            if !changed {
-                break;
-            }
-        }
     }
 
     /// A 64-bit FNV-1a hash of every body's exact state (bit patterns of all floats), for
@@ -498,21 +403,6 @@ impl StateHasher {
         self.f64(v.x);
         self.f64(v.y);
     }
-}
-
-/// How far bodies can have moved in a step (bounds the overlap queries on the old grids).
-#[derive(Clone, Copy)]
-struct Reach {
-    max_radius: f64,
-    max_move: f64,
-    max_shift: f64,
-}
-
-#[derive(Default)]
-struct Overlaps {
-    agent_agent: u32,
-    /// Obstacle of every agent–obstacle overlap.
-    obstacle_hits: Vec<usize>,
 }
 
 /// Read-only view of the frozen state shared by the planning threads.
