@@ -1,0 +1,227 @@
+//! The frame format (see `protocol/README.md` for the byte layout):
+//!
+//! ```text
+//! 0   2  magic "EO"
+//! 2   2  protocol version, u16 little-endian
+//! 4   4  header length H, u32 little-endian
+//! 8   H  header: UTF-8 JSON {"v", "world", "episode", "step", "body": {"kind", …}, "arrays": [...]}
+//! …      zero padding to a multiple of 8, then each array's bytes (little-endian), each
+//!        starting at a multiple of 8; "arrays" lists name, dtype, shape, offset (from byte 0)
+//!        and nbytes
+//! ```
+//!
+//! Decoding checks every length and offset before touching the bytes: it never panics, and a
+//! bad frame is a typed [`DecodeError`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::DecodeError;
+use crate::message::{Body, DType, Header};
+use crate::PROTOCOL_VERSION;
+
+pub const MAGIC: [u8; 2] = *b"EO";
+pub const PREFIX_BYTES: usize = 8;
+/// Largest accepted frame (64 MiB: 256 worlds of 18 obstacles are ~0.5 MiB).
+pub const MAX_FRAME_BYTES: usize = 64 << 20;
+/// Largest accepted JSON header.
+pub const MAX_HEADER_BYTES: usize = 1 << 20;
+const ALIGN: usize = 8;
+
+/// A named numeric array (little-endian bytes).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Array {
+    pub name: String,
+    pub dtype: DType,
+    pub shape: Vec<u32>,
+    pub data: Vec<u8>,
+}
+
+impl Array {
+    pub fn f32(name: &str, shape: &[u32], values: &[f32]) -> Self {
+        debug_assert_eq!(shape.iter().map(|&d| d as usize).product::<usize>(), values.len());
+        let mut data = Vec::with_capacity(values.len() * 4);
+        for v in values {
+            data.extend_from_slice(&v.to_le_bytes());
+        }
+        Self { name: name.into(), dtype: DType::F32, shape: shape.to_vec(), data }
+    }
+
+    pub fn u8(name: &str, shape: &[u32], values: &[u8]) -> Self {
+        Self { name: name.into(), dtype: DType::U8, shape: shape.to_vec(), data: values.to_vec() }
+    }
+
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.data.len() / self.dtype.size()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// The values as f32 (fails unless the dtype is f32).
+    pub fn to_f32(&self) -> Result<Vec<f32>, DecodeError> {
+        if self.dtype != DType::F32 {
+            return Err(DecodeError::Array {
+                name: self.name.clone(),
+                reason: format!("expected f32, got {:?}", self.dtype),
+            });
+        }
+        Ok(self.data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+    }
+}
+
+/// A decoded message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub header: Header,
+    pub arrays: Vec<Array>,
+}
+
+impl Frame {
+    /// A frame of this protocol version.
+    pub fn new(world: &str, episode: u64, step: u64, body: Body) -> Self {
+        Self { header: Header { v: PROTOCOL_VERSION, world: world.into(), episode, step, body }, arrays: Vec::new() }
+    }
+
+    pub fn with(mut self, array: Array) -> Self {
+        self.arrays.push(array);
+        self
+    }
+
+    pub fn array(&self, name: &str) -> Result<&Array, DecodeError> {
+        self.arrays.iter().find(|a| a.name == name).ok_or_else(|| DecodeError::MissingArray(name.into()))
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ArrayMeta {
+    name: String,
+    dtype: DType,
+    shape: Vec<u32>,
+    offset: u64,
+    nbytes: u64,
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct WireHeader {
+    v: u16,
+    world: String,
+    episode: u64,
+    step: u64,
+    body: Body,
+    #[serde(default)]
+    arrays: Vec<ArrayMeta>,
+}
+
+fn align(n: usize) -> usize {
+    n.div_ceil(ALIGN) * ALIGN
+}
+
+/// Encodes a frame. Array offsets depend on the header's length, which depends on the offsets'
+/// digits: iterate until stable (twice at most in practice).
+pub fn encode(frame: &Frame) -> Vec<u8> {
+    let h = &frame.header;
+    let mut header_len_guess = 0usize;
+    loop {
+        let mut offset = align(PREFIX_BYTES + header_len_guess);
+        let metas: Vec<ArrayMeta> = frame
+            .arrays
+            .iter()
+            .map(|a| {
+                let m = ArrayMeta {
+                    name: a.name.clone(),
+                    dtype: a.dtype,
+                    shape: a.shape.clone(),
+                    offset: offset as u64,
+                    nbytes: a.data.len() as u64,
+                };
+                offset = align(offset + a.data.len());
+                m
+            })
+            .collect();
+        let wire = WireHeader {
+            v: h.v,
+            world: h.world.clone(),
+            episode: h.episode,
+            step: h.step,
+            body: h.body.clone(),
+            arrays: metas,
+        };
+        let json = serde_json::to_vec(&wire).expect("headers serialise");
+        if json.len() != header_len_guess {
+            header_len_guess = json.len();
+            continue;
+        }
+        let mut out = Vec::with_capacity(offset);
+        out.extend_from_slice(&MAGIC);
+        out.extend_from_slice(&h.v.to_le_bytes());
+        out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        out.extend_from_slice(&json);
+        for a in &frame.arrays {
+            out.resize(align(out.len()), 0);
+            out.extend_from_slice(&a.data);
+        }
+        return out;
+    }
+}
+
+/// Decodes a frame; a version other than [`PROTOCOL_VERSION`] is a
+/// [`DecodeError::VersionMismatch`] naming both versions.
+pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
+    if bytes.len() < PREFIX_BYTES {
+        return Err(DecodeError::TooShort(bytes.len()));
+    }
+    if bytes.len() > MAX_FRAME_BYTES {
+        return Err(DecodeError::TooLarge(bytes.len()));
+    }
+    let magic = [bytes[0], bytes[1]];
+    if magic != MAGIC {
+        return Err(DecodeError::BadMagic(magic));
+    }
+    let version = u16::from_le_bytes([bytes[2], bytes[3]]);
+    if version != PROTOCOL_VERSION {
+        return Err(DecodeError::VersionMismatch { peer: version, ours: PROTOCOL_VERSION });
+    }
+    let header_len = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) as usize;
+    let available = bytes.len() - PREFIX_BYTES;
+    if header_len > available || header_len > MAX_HEADER_BYTES {
+        return Err(DecodeError::HeaderOutOfBounds { declared: header_len, available });
+    }
+    let header_end = PREFIX_BYTES + header_len;
+    let wire: WireHeader =
+        serde_json::from_slice(&bytes[PREFIX_BYTES..header_end]).map_err(|e| DecodeError::Header(e.to_string()))?;
+    if wire.v != version {
+        return Err(DecodeError::Header(format!("header version {} differs from prefix version {version}", wire.v)));
+    }
+    let mut arrays = Vec::with_capacity(wire.arrays.len().min(64));
+    for m in wire.arrays {
+        let bad = |reason: String| DecodeError::Array { name: m.name.clone(), reason };
+        let elements = m
+            .shape
+            .iter()
+            .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64))
+            .ok_or_else(|| bad("shape overflows".into()))?;
+        let expect = elements.checked_mul(m.dtype.size() as u64).ok_or_else(|| bad("shape overflows".into()))?;
+        if expect != m.nbytes {
+            return Err(bad(format!(
+                "shape {:?} of {:?} needs {expect} bytes, header says {}",
+                m.shape, m.dtype, m.nbytes
+            )));
+        }
+        let end = m.offset.checked_add(m.nbytes).ok_or_else(|| bad("offset overflows".into()))?;
+        if m.offset < header_end as u64 || end > bytes.len() as u64 {
+            return Err(bad(format!(
+                "bytes {}..{end} lie outside the frame's data ({header_end}..{})",
+                m.offset,
+                bytes.len()
+            )));
+        }
+        let data = bytes[m.offset as usize..end as usize].to_vec();
+        arrays.push(Array { name: m.name, dtype: m.dtype, shape: m.shape, data });
+    }
+    let header = Header { v: wire.v, world: wire.world, episode: wire.episode, step: wire.step, body: wire.body };
+    Ok(Frame { header, arrays })
+}

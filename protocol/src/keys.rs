@@ -1,0 +1,125 @@
+//! Key expressions. Every key lives under `envopt/<namespace>/…`:
+//!
+//! | key | kind | content |
+//! |---|---|---|
+//! | `envopt/<ns>/ctl` | queryable | hello, create, batched step over worlds, list |
+//! | `envopt/<ns>/<world>/ctl` | queryable | reset, step, spec, close of one world |
+//! | `envopt/<ns>/<world>/obs/<obstacle>` | put | one obstacle's local observation after each step (decentralized mode) |
+//! | `envopt/<ns>/<world>/act/<obstacle>` | put | one obstacle's action, tagged with the step it answers |
+//! | `envopt/<ns>/<world>/state` | put | full world state after each step |
+//! | `envopt/<ns>/<world>/episode` | put | one summary per finished episode |
+//! | `envopt/<ns>/<world>/events` | put | rejected actions, deadline defaults (decentralized mode) |
+//! | `envopt/<ns>/daemon` | liveliness | the daemon is up |
+//!
+//! Ids are 1–64 characters of ASCII letters, digits, `-`, `_` and `.`; anything that zenoh
+//! treats specially (`*`, `$`, `/`, `?`, `#`, whitespace) is refused.
+
+use crate::error::KeyError;
+
+pub const ROOT: &str = "envopt";
+pub const MAX_ID_LEN: usize = 64;
+/// World ids that would collide with a namespace-level key.
+pub const RESERVED_WORLD_IDS: [&str; 2] = ["ctl", "daemon"];
+
+fn validate(what: &'static str, id: &str) -> Result<(), KeyError> {
+    if id.is_empty() {
+        return Err(KeyError::Empty { what });
+    }
+    if id.chars().count() > MAX_ID_LEN {
+        return Err(KeyError::TooLong { what, id: id.to_string(), max: MAX_ID_LEN });
+    }
+    if let Some(ch) = id.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
+        return Err(KeyError::BadChar { what, id: id.to_string(), ch });
+    }
+    Ok(())
+}
+
+/// A validated namespace id.
+pub fn namespace(id: &str) -> Result<&str, KeyError> {
+    validate("namespace", id).map(|_| id)
+}
+
+/// A validated world id (also refuses the reserved ids).
+pub fn world(id: &str) -> Result<&str, KeyError> {
+    validate("world", id)?;
+    if RESERVED_WORLD_IDS.contains(&id) {
+        return Err(KeyError::Reserved { what: "world", id: id.to_string() });
+    }
+    Ok(id)
+}
+
+pub fn namespace_ctl(ns: &str) -> String {
+    format!("{ROOT}/{ns}/ctl")
+}
+
+pub fn world_ctl(ns: &str, world: &str) -> String {
+    format!("{ROOT}/{ns}/{world}/ctl")
+}
+
+/// Matches every world's control key of a namespace.
+pub fn all_world_ctl(ns: &str) -> String {
+    format!("{ROOT}/{ns}/*/ctl")
+}
+
+pub fn observation(ns: &str, world: &str, obstacle: u32) -> String {
+    format!("{ROOT}/{ns}/{world}/obs/{obstacle}")
+}
+
+pub fn action(ns: &str, world: &str, obstacle: u32) -> String {
+    format!("{ROOT}/{ns}/{world}/act/{obstacle}")
+}
+
+/// Matches every obstacle's action key of every world of a namespace.
+pub fn all_actions(ns: &str) -> String {
+    format!("{ROOT}/{ns}/*/act/*")
+}
+
+pub fn state(ns: &str, world: &str) -> String {
+    format!("{ROOT}/{ns}/{world}/state")
+}
+
+pub fn episode(ns: &str, world: &str) -> String {
+    format!("{ROOT}/{ns}/{world}/episode")
+}
+
+pub fn events(ns: &str, world: &str) -> String {
+    format!("{ROOT}/{ns}/{world}/events")
+}
+
+pub fn daemon_token(ns: &str) -> String {
+    format!("{ROOT}/{ns}/daemon")
+}
+
+/// Splits `envopt/<ns>/<world>/<rest…>` into its parts (`None` for another shape).
+pub fn parse(key: &str) -> Option<(&str, &str, Vec<&str>)> {
+    let mut parts = key.split('/');
+    if parts.next()? != ROOT {
+        return None;
+    }
+    let ns = parts.next()?;
+    let world = parts.next()?;
+    Some((ns, world, parts.collect()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refuses_wildcards_and_reserved_characters() {
+        for bad in ["", "a*", "a/b", "$x", "q?", "h#", "a b", "**", "ü"] {
+            assert!(namespace(bad).is_err(), "{bad:?} accepted");
+            assert!(world(bad).is_err(), "{bad:?} accepted");
+        }
+        assert!(world("ctl").is_err());
+        assert!(namespace(&"x".repeat(65)).is_err());
+        assert_eq!(world("w-1_a.b"), Ok("w-1_a.b"));
+    }
+
+    #[test]
+    fn builds_and_parses_keys() {
+        assert_eq!(observation("ns", "w", 3), "envopt/ns/w/obs/3");
+        assert_eq!(parse("envopt/ns/w/act/7"), Some(("ns", "w", vec!["act", "7"])));
+        assert_eq!(parse("other/ns/w"), None);
+    }
+}

@@ -1,0 +1,261 @@
+//! The messages. A [`Frame`](crate::Frame) is a [`Header`] (common fields + one [`Body`]) and
+//! named numeric arrays; which arrays a body comes with is listed on each variant.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::ErrorCode;
+
+/// Fields every message carries. For namespace-level messages (hello, create, batched step)
+/// `world` is empty and the body names the worlds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Header {
+    /// Protocol version of the sender (also in the frame prefix).
+    pub v: u16,
+    pub world: String,
+    /// Episode id: incremented by every reset of the world (0 before the first).
+    pub episode: u64,
+    /// Step index within the episode.
+    pub step: u64,
+    pub body: Body,
+}
+
+/// How a world is driven.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Actions arrive in step requests on the control key (learners).
+    #[default]
+    Centralized,
+    /// Each obstacle's action arrives on its own key; the world steps when all have arrived
+    /// or the deadline passed.
+    Lockstep,
+    /// Each obstacle's action arrives on its own key; the world steps at a fixed rate, the
+    /// latest action wins.
+    Realtime,
+}
+
+/// One world within a batched request.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldRef {
+    pub world: String,
+    pub episode: u64,
+    /// The step index the actions answer (the world's current step).
+    pub step: u64,
+}
+
+/// What one world's step produced (its observation rows and rewards are in the reply's arrays).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldOutcome {
+    pub world: String,
+    pub episode: u64,
+    /// Step index after the step.
+    pub step: u64,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub info: StepInfo,
+}
+
+/// Per-step diagnostics.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StepInfo {
+    /// Obstacles whose move was stopped by contact.
+    pub blocked: Vec<u32>,
+    pub agent_agent_overlaps: u32,
+    pub agent_obstacle_overlaps: u32,
+    /// Agents that arrived in this step.
+    pub arrived: Vec<u32>,
+    /// Decentralized lockstep: obstacles whose action missed the deadline (default applied).
+    pub timed_out: Vec<u32>,
+    /// Present when the episode ended in this step.
+    pub episode: Option<EpisodeSummary>,
+}
+
+/// Metrics of a finished episode.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeSummary {
+    pub seed: u64,
+    pub success_rate: f64,
+    pub spl: f64,
+    pub pct_speed: f64,
+    pub agent_collisions: u64,
+    pub agent_obstacle_collisions: u64,
+    pub obstacle_collisions: u64,
+    pub obstacle_travel: f64,
+    pub steps: u32,
+}
+
+/// Element type of an array.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DType {
+    F32,
+    U8,
+    U32,
+}
+
+impl DType {
+    pub fn size(self) -> usize {
+        match self {
+            DType::F32 | DType::U32 => 4,
+            DType::U8 => 1,
+        }
+    }
+}
+
+/// Shape, type and bounds of observations or actions.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpaceSpec {
+    /// Rows per world (one per obstacle online; one offline, for the obstacle whose turn it is).
+    pub rows: u32,
+    /// Values per row.
+    pub width: u32,
+    pub dtype: DType,
+    /// Per-value bounds; `None` (JSON null) when unbounded (JSON has no infinities).
+    pub low: Option<f32>,
+    pub high: Option<f32>,
+    /// Discrete actions: number of choices (the row holds the index as f32). `None`: continuous.
+    pub discrete: Option<u32>,
+}
+
+/// What a world looks like to a learner.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Spec {
+    pub scenario: String,
+    pub mode: Mode,
+    pub agents: u32,
+    pub obstacles: u32,
+    pub observation: SpaceSpec,
+    pub action: SpaceSpec,
+    pub max_steps: u32,
+    pub time_step: f64,
+    pub communication_radius: f64,
+    /// Padded list sizes of the online observation (see the server's observation layout).
+    pub max_observed_agents: u32,
+    pub max_observed_obstacles: u32,
+}
+
+/// Why an action was rejected or replaced (decentralized mode), published on `…/events`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Event {
+    Rejected { obstacle: u32, code: ErrorCode, message: String },
+    TimedOut { obstacles: Vec<u32>, default_action: String },
+}
+
+/// Every message. Arrays that come with a body are named in its doc.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Body {
+    /// Version and capability handshake (namespace ctl).
+    Hello {
+        client: String,
+        capabilities: Vec<String>,
+    },
+    HelloReply {
+        daemon: String,
+        capabilities: Vec<String>,
+        namespace: String,
+        worlds: Vec<String>,
+    },
+    /// Create a world (namespace ctl). `config` is TOML text as for `envopt --config`.
+    Create {
+        world: String,
+        scenario: String,
+        #[serde(default)]
+        config: Option<String>,
+        #[serde(default)]
+        mode: Mode,
+        /// Lockstep deadline (ms) before the default action is applied.
+        #[serde(default)]
+        deadline_ms: Option<u64>,
+        /// Realtime step period (ms).
+        #[serde(default)]
+        period_ms: Option<u64>,
+    },
+    Created {
+        spec: Spec,
+    },
+    /// Start an episode (world ctl). Reply: `ResetReply` with array `observations`.
+    Reset {
+        seed: u64,
+    },
+    /// Arrays: `observations` f32 [rows, width].
+    ResetReply {
+        spec: Spec,
+    },
+    /// Step worlds (world ctl: one; namespace ctl: many, batched). Arrays: `actions` f32
+    /// [Σ action rows, action width], worlds in the order listed.
+    Step {
+        worlds: Vec<WorldRef>,
+    },
+    /// Arrays: `observations` f32 [Σ rows, width], `rewards` f32 [Σ obstacles].
+    StepReply {
+        worlds: Vec<WorldOutcome>,
+    },
+    Spec,
+    SpecReply {
+        spec: Spec,
+    },
+    Close,
+    Closed,
+    /// List the namespace's worlds.
+    List,
+    ListReply {
+        worlds: Vec<String>,
+    },
+    Error {
+        code: ErrorCode,
+        message: String,
+    },
+    /// One obstacle's local observation (decentralized). Arrays: `observation` f32 [width].
+    Observation {
+        obstacle: u32,
+    },
+    /// One obstacle's action for step `header.step` (decentralized). Arrays: `action` f32 [width].
+    Action {
+        obstacle: u32,
+    },
+    /// A finished episode.
+    Episode {
+        summary: EpisodeSummary,
+    },
+    /// Full world state. Arrays: `agents` f32 [n, 7] (x, y, vx, vy, radius, goal x, goal y),
+    /// `obstacles` f32 [m, 6] (x, y, vx, vy, half width, half height).
+    State,
+    Event(Event),
+}
+
+impl Body {
+    /// The `kind` tag, for logs and errors.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Body::Hello { .. } => "hello",
+            Body::HelloReply { .. } => "hello_reply",
+            Body::Create { .. } => "create",
+            Body::Created { .. } => "created",
+            Body::Reset { .. } => "reset",
+            Body::ResetReply { .. } => "reset_reply",
+            Body::Step { .. } => "step",
+            Body::StepReply { .. } => "step_reply",
+            Body::Spec => "spec",
+            Body::SpecReply { .. } => "spec_reply",
+            Body::Close => "close",
+            Body::Closed => "closed",
+            Body::List => "list",
+            Body::ListReply { .. } => "list_reply",
+            Body::Error { .. } => "error",
+            Body::Observation { .. } => "observation",
+            Body::Action { .. } => "action",
+            Body::Episode { .. } => "episode",
+            Body::State => "state",
+            Body::Event(_) => "event",
+        }
+    }
+}

@@ -1,0 +1,177 @@
+//! Codec round trips, the golden files in `testdata/`, and decoders that never panic.
+
+use envopt_protocol::*;
+use proptest::prelude::*;
+
+fn step_reply() -> Frame {
+    let outcome = WorldOutcome {
+        world: "w0".into(),
+        episode: 3,
+        step: 18,
+        terminated: false,
+        truncated: true,
+        info: StepInfo { blocked: vec![1], timed_out: vec![2], ..Default::default() },
+    };
+    Frame::new("w0", 3, 18, Body::StepReply { worlds: vec![outcome] })
+        .with(Array::f32("observations", &[2, 3], &[0.0, 1.5, -2.25, 3.0, 1e-3, f32::MAX]))
+        .with(Array::f32("rewards", &[2], &[0.5, -1.0]))
+}
+
+#[test]
+fn round_trip() {
+    let f = step_reply();
+    let bytes = encode(&f);
+    assert_eq!(&bytes[..2], b"EO");
+    assert_eq!(decode(&bytes).unwrap(), f);
+    // Arrays start at multiples of 8.
+    let h = u32::from_le_bytes(bytes[4..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + h]).unwrap();
+    for a in header["arrays"].as_array().unwrap() {
+        assert_eq!(a["offset"].as_u64().unwrap() % 8, 0);
+    }
+}
+
+#[test]
+fn version_mismatch_names_both_versions() {
+    let mut bytes = encode(&Frame::new("", 0, 0, Body::Hello { client: "t".into(), capabilities: vec![] }));
+    bytes[2..4].copy_from_slice(&7u16.to_le_bytes());
+    let e = decode(&bytes).unwrap_err();
+    assert_eq!(e, DecodeError::VersionMismatch { peer: 7, ours: PROTOCOL_VERSION });
+    let text = e.to_string();
+    assert!(text.contains('7') && text.contains(&PROTOCOL_VERSION.to_string()), "{text}");
+}
+
+#[test]
+fn malformed_frames_are_typed_errors() {
+    let good = encode(&step_reply());
+    assert!(matches!(decode(&good[..5]), Err(DecodeError::TooShort(5))));
+    assert!(matches!(decode(b"XX\x01\x00\x00\x00\x00\x00"), Err(DecodeError::BadMagic(_))));
+    // Truncated: the arrays' bytes are missing.
+    assert!(matches!(decode(&good[..good.len() - 4]), Err(DecodeError::Array { .. })));
+    // Header length beyond the frame.
+    let mut long = good.clone();
+    long[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
+    assert!(matches!(decode(&long), Err(DecodeError::HeaderOutOfBounds { .. })));
+    // Wrong types in the header.
+    let json = br#"{"v":1,"world":5,"episode":0,"step":0,"body":{"kind":"close"}}"#;
+    let mut bad = b"EO\x01\x00".to_vec();
+    bad.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    bad.extend_from_slice(json);
+    assert!(matches!(decode(&bad), Err(DecodeError::Header(_))));
+    // Unknown message kind.
+    let json = br#"{"v":1,"world":"w","episode":0,"step":0,"body":{"kind":"launch_missiles"}}"#;
+    let mut bad = b"EO\x01\x00".to_vec();
+    bad.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    bad.extend_from_slice(json);
+    assert!(matches!(decode(&bad), Err(DecodeError::Header(_))));
+    // Oversized.
+    assert!(matches!(decode(&vec![0u8; MAX_FRAME_BYTES + 1]), Err(DecodeError::TooLarge(_))));
+}
+
+fn testdata(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("testdata").join(name)
+}
+
+/// The golden messages the Python client decodes in its own tests. `ENVOPT_BLESS=1`
+/// rewrites them (only when the format changes on purpose, with a version bump).
+fn golden() -> Vec<(&'static str, Frame)> {
+    let spec = Spec {
+        scenario: "online_continuous".into(),
+        mode: Mode::Centralized,
+        agents: 4,
+        obstacles: 2,
+        observation: SpaceSpec { rows: 2, width: 3, dtype: DType::F32, low: None, high: None, discrete: None },
+        action: SpaceSpec { rows: 2, width: 2, dtype: DType::F32, low: Some(-0.1), high: Some(0.1), discrete: None },
+        max_steps: 500,
+        time_step: 1.0,
+        communication_radius: 2.0,
+        max_observed_agents: 4,
+        max_observed_obstacles: 8,
+    };
+    vec![
+        (
+            "hello.bin",
+            Frame::new("", 0, 0, Body::Hello { client: "golden".into(), capabilities: vec!["batch".into()] }),
+        ),
+        (
+            "step.bin",
+            Frame::new("w0", 3, 17, Body::Step { worlds: vec![WorldRef { world: "w0".into(), episode: 3, step: 17 }] })
+                .with(Array::f32("actions", &[2, 2], &[0.05, -0.05, 0.0, 0.1])),
+        ),
+        ("step_reply.bin", step_reply()),
+        ("spec_reply.bin", Frame::new("w0", 0, 0, Body::SpecReply { spec })),
+        (
+            "error.bin",
+            Frame::new(
+                "w9",
+                0,
+                0,
+                Body::Error {
+                    code: ErrorCode::WorldNotFound,
+                    message: "no world \"w9\" in namespace \"default\"".into(),
+                },
+            ),
+        ),
+        (
+            "observation.bin",
+            Frame::new("w0", 1, 5, Body::Observation { obstacle: 1 }).with(Array::f32(
+                "observation",
+                &[3],
+                &[1.0, 2.0, 3.0],
+            )),
+        ),
+        (
+            "episode.bin",
+            Frame::new(
+                "w0",
+                1,
+                120,
+                Body::Episode {
+                    summary: EpisodeSummary {
+                        seed: 7,
+                        success_rate: 1.0,
+                        spl: 0.875,
+                        pct_speed: 0.75,
+                        steps: 120,
+                        ..Default::default()
+                    },
+                },
+            ),
+        ),
+    ]
+}
+
+#[test]
+fn golden_files_decode_to_the_expected_messages() {
+    for (name, frame) in golden() {
+        let path = testdata(name);
+        if std::env::var_os("ENVOPT_BLESS").is_some() {
+            std::fs::write(&path, encode(&frame)).unwrap();
+        }
+        let bytes =
+            std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e} (run with ENVOPT_BLESS=1 once)", path.display()));
+        assert_eq!(decode(&bytes).unwrap(), frame, "{name}");
+        assert_eq!(encode(&frame), bytes, "{name}: encoding changed");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn decode_never_panics_on_random_bytes(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
+        let _ = decode(&bytes);
+    }
+
+    #[test]
+    fn decode_never_panics_on_mutated_frames(flips in prop::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8), cut in any::<prop::sample::Index>()) {
+        let mut bytes = encode(&step_reply());
+        for (i, v) in flips {
+            let k = i.index(bytes.len());
+            bytes[k] = v;
+        }
+        let n = cut.index(bytes.len() + 1);
+        let _ = decode(&bytes[..n]);
+        let _ = decode(&bytes);
+    }
+}

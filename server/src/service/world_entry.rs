@@ -1,0 +1,258 @@
+//! One world of the daemon: a scenario plus its episode bookkeeping, and the conversions between
+//! the scenario and the wire (specs, flat observation rows, action rows, state arrays).
+
+use envopt_protocol::{Array, DType, EpisodeSummary, ErrorCode, Mode, SpaceSpec, Spec, StepInfo};
+
+use crate::metrics::EpisodeMetrics;
+use crate::scenarios::offline_grid::Phase;
+use crate::scenarios::{Action, AnyScenario, GridMove, Scenario, ScenarioConfig, ScenarioKind};
+use crate::sim::{SimError, Vec2};
+
+/// A typed failure of a request, sent back as an error reply.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RequestError {
+    pub code: ErrorCode,
+    pub message: String,
+}
+
+impl RequestError {
+    pub fn new(code: ErrorCode, message: impl Into<String>) -> Self {
+        Self { code, message: message.into() }
+    }
+}
+
+impl From<SimError> for RequestError {
+    fn from(e: SimError) -> Self {
+        let code = match &e {
+            SimError::ActionCount { .. } | SimError::InvalidAction { .. } => ErrorCode::InvalidAction,
+            SimError::Config { .. } => ErrorCode::InvalidRequest,
+            SimError::EpisodeOver => ErrorCode::NotReady,
+        };
+        RequestError::new(code, e.to_string())
+    }
+}
+
+/// Slack on the per-component action bound, for f32 round trips of exactly ±max.
+const BOUND_SLACK: f32 = 1e-6;
+
+pub struct WorldEntry {
+    pub id: String,
+    pub scenario: AnyScenario,
+    pub spec: Spec,
+    /// Resets so far (0: never reset; the current episode's id otherwise).
+    pub episode: u64,
+    pub seed: u64,
+    pub ready: bool,
+    pub mode: Mode,
+}
+
+/// Step outcome of one world.
+pub struct WorldStep {
+    pub observations: Vec<f32>,
+    pub rewards: Vec<f32>,
+    pub terminated: bool,
+    pub truncated: bool,
+    pub info: StepInfo,
+}
+
+pub fn summary(seed: u64, m: &EpisodeMetrics) -> EpisodeSummary {
+    EpisodeSummary {
+        seed,
+        success_rate: m.success_rate,
+        spl: m.spl,
+        pct_speed: m.pct_speed,
+        agent_collisions: m.agent_collisions,
+        agent_obstacle_collisions: m.agent_obstacle_collisions,
+        obstacle_collisions: m.obstacle_collisions,
+        obstacle_travel: m.obstacle_travel,
+        steps: m.steps,
+    }
+}
+
+impl WorldEntry {
+    pub fn new(id: &str, kind: ScenarioKind, config: &ScenarioConfig, mode: Mode) -> Result<Self, RequestError> {
+        let scenario = AnyScenario::new(kind, config)?;
+        let spec = spec_of(&scenario, mode);
+        Ok(Self { id: id.into(), scenario, spec, episode: 0, seed: 0, ready: false, mode })
+    }
+
+    pub fn step_index(&self) -> u64 {
+        match &self.scenario {
+            AnyScenario::Online(s) => s.world().step_index as u64,
+            // Offline: design turns and navigation count as one step each.
+            AnyScenario::Offline(s) => match s.phase() {
+                Phase::Design { turn } => turn as u64,
+                Phase::Navigate => (s.config.rounds * s.obstacle_cells().len()) as u64 + s.world().step_index as u64,
+            },
+        }
+    }
+
+    pub fn reset(&mut self, seed: u64) -> Result<Vec<f32>, RequestError> {
+        self.scenario.as_dyn_mut().reset(seed)?;
+        self.episode += 1;
+        self.seed = seed;
+        self.ready = true;
+        Ok(self.observations())
+    }
+
+    /// Observation rows, flattened.
+    pub fn observations(&self) -> Vec<f32> {
+        match &self.scenario {
+            AnyScenario::Online(s) => {
+                let layout = s.config.observation_layout();
+                let mut out = Vec::with_capacity(layout.flat_len() * s.num_obstacles());
+                for j in 0..s.num_obstacles() {
+                    s.observe(j).to_flat(layout, &mut out);
+                }
+                out
+            }
+            AnyScenario::Offline(s) => s.grid_observation(),
+        }
+    }
+
+    /// One obstacle's observation row (decentralized modes; online only).
+    pub fn observation_row(&self, obstacle: usize) -> Vec<f32> {
+        match &self.scenario {
+            AnyScenario::Online(s) => {
+                let mut out = Vec::new();
+                s.observe(obstacle).to_flat(s.config.observation_layout(), &mut out);
+                out
+            }
+            AnyScenario::Offline(s) => s.grid_observation(),
+        }
+    }
+
+    /// Checks an action block without touching the world.
+    pub fn parse_actions(&self, values: &[f32]) -> Result<Action, RequestError> {
+        let a = &self.spec.action;
+        let expected = (a.rows * a.width) as usize;
+        if values.len() != expected {
+            return Err(RequestError::new(
+                ErrorCode::InvalidAction,
+                format!("world {:?}: expected {} action values ({} rows × {}), got {}", self.id, expected, a.rows, a.width, values.len()),
+            ));
+        }
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return Err(RequestError::new(
+                ErrorCode::InvalidAction,
+                format!("world {:?}: action of obstacle {} is not finite ({})", self.id, k / a.width as usize, values[k]),
+            ));
+        }
+        match &self.scenario {
+            AnyScenario::Online(_) => {
+                let (low, high) = (a.low.unwrap_or(f32::NEG_INFINITY), a.high.unwrap_or(f32::INFINITY));
+                if let Some(k) = values.iter().position(|v| *v < low - BOUND_SLACK || *v > high + BOUND_SLACK) {
+                    return Err(RequestError::new(
+                        ErrorCode::InvalidAction,
+                        format!("world {:?}: action of obstacle {} is {}, outside [{low}, {high}]", self.id, k / a.width as usize, values[k]),
+                    ));
+                }
+                Ok(Action::Velocities(values.chunks_exact(2).map(|c| Vec2::new(c[0] as f64, c[1] as f64)).collect()))
+            }
+            AnyScenario::Offline(s) => {
+                if s.phase() == Phase::Navigate {
+                    return Ok(Action::Wait);
+                }
+                let v = values[0];
+                match (v.fract() == 0.0).then(|| GridMove::from_index(v as u32)).flatten() {
+                    Some(m) if v >= 0.0 => Ok(Action::Move(m)),
+                    _ => Err(RequestError::new(ErrorCode::InvalidAction, format!("world {:?}: move index {v} is not one of 0..5", self.id))),
+                }
+            }
+        }
+    }
+
+    /// Applies a parsed action. Offline: when the design phase ends, the navigation runs to its
+    /// end within this step.
+    pub fn apply(&mut self, action: &Action) -> Result<WorldStep, RequestError> {
+        if !self.ready {
+            return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?} has not been reset", self.id)));
+        }
+        if self.scenario.as_dyn().done() {
+            return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?}: episode {} is over; reset first", self.id, self.episode)));
+        }
+        let mut t = self.scenario.as_dyn_mut().step(action)?;
+        let mut info = StepInfo::default();
+        if let AnyScenario::Offline(s) = &mut self.scenario {
+            if s.phase() == Phase::Navigate && !s.done() {
+                t = s.navigate_to_end()?;
+            }
+        }
+        if let AnyScenario::Online(s) = &self.scenario {
+            let r = s.last_report();
+            info.blocked = r.blocked.iter().enumerate().filter(|(_, b)| **b).map(|(j, _)| j as u32).collect();
+            info.agent_agent_overlaps = r.agent_agent_overlaps;
+            info.agent_obstacle_overlaps = r.agent_obstacle_overlaps;
+            info.arrived = r.arrived.iter().map(|&i| i as u32).collect();
+        }
+        if t.terminated || t.truncated {
+            info.episode = Some(summary(self.seed, &self.scenario.as_dyn().metrics()));
+        }
+        Ok(WorldStep {
+            observations: self.observations(),
+            rewards: t.rewards.iter().map(|&r| r as f32).collect(),
+            terminated: t.terminated,
+            truncated: t.truncated,
+            info,
+        })
+    }
+
+    /// The `agents` and `obstacles` arrays of a state message.
+    pub fn state_arrays(&self) -> [Array; 2] {
+        let w = self.scenario.as_dyn().world();
+        let agents: Vec<f32> = w
+            .agents
+            .iter()
+            .flat_map(|a| [a.position.x, a.position.y, a.velocity.x, a.velocity.y, a.radius, a.goal.x, a.goal.y])
+            .map(|v| v as f32)
+            .collect();
+        let obstacles: Vec<f32> = w
+            .obstacles
+            .iter()
+            .flat_map(|o| [o.rect.center.x, o.rect.center.y, o.velocity.x, o.velocity.y, o.rect.half_extents.x, o.rect.half_extents.y])
+            .map(|v| v as f32)
+            .collect();
+        [
+            Array::f32("agents", &[w.agents.len() as u32, 7], &agents),
+            Array::f32("obstacles", &[w.obstacles.len() as u32, 6], &obstacles),
+        ]
+    }
+}
+
+fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
+    match scenario {
+        AnyScenario::Online(s) => {
+            let c = &s.config;
+            let m = s.num_obstacles() as u32;
+            Spec {
+                scenario: ScenarioKind::OnlineContinuous.name().into(),
+                mode,
+                agents: c.agents as u32,
+                obstacles: m,
+                observation: SpaceSpec { rows: m, width: c.observation_layout().flat_len() as u32, dtype: DType::F32, low: None, high: None, discrete: None },
+                action: SpaceSpec { rows: m, width: 2, dtype: DType::F32, low: Some(-c.obstacle_max_speed as f32), high: Some(c.obstacle_max_speed as f32), discrete: None },
+                max_steps: c.max_steps,
+                time_step: c.time_step,
+                communication_radius: c.communication_radius,
+                max_observed_agents: c.max_observed_agents as u32,
+                max_observed_obstacles: c.max_observed_obstacles as u32,
+            }
+        }
+        AnyScenario::Offline(s) => {
+            let c = &s.config;
+            Spec {
+                scenario: ScenarioKind::OfflineGrid.name().into(),
+                mode,
+                agents: c.agents as u32,
+                obstacles: s.num_obstacles() as u32,
+                observation: SpaceSpec { rows: 1, width: (4 * c.width * c.height) as u32, dtype: DType::F32, low: Some(0.0), high: Some(1.0), discrete: None },
+                action: SpaceSpec { rows: 1, width: 1, dtype: DType::F32, low: Some(0.0), high: Some(4.0), discrete: Some(5) },
+                max_steps: c.max_steps,
+                time_step: c.time_step,
+                communication_radius: 0.0,
+                max_observed_agents: 0,
+                max_observed_obstacles: 0,
+            }
+        }
+    }
+}
