@@ -72,6 +72,9 @@ pub struct StepInfo {
     pub timed_out: Vec<u32>,
     /// Present when the episode ended in this step.
     pub episode: Option<EpisodeSummary>,
+    /// FNV-1a hash of the exact (f64) world state after the step, 16 hex digits: two runs are
+    /// bit-identical when their hashes are.
+    pub state_hash: String,
 }
 
 /// Metrics of a finished episode.
@@ -170,8 +173,9 @@ pub enum Body {
         scenario: String,
         #[serde(default)]
         config: Option<String>,
+        /// `None`: the daemon's default mode.
         #[serde(default)]
-        mode: Mode,
+        mode: Option<Mode>,
         /// Lockstep deadline (ms) before the default action is applied.
         #[serde(default)]
         deadline_ms: Option<u64>,

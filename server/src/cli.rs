@@ -32,6 +32,39 @@ pub enum Command {
     Check(CheckArgs),
     /// Print the default configuration as TOML (a starting point for --config).
     Defaults,
+    /// Run the zenoh daemon (its own router on tcp/127.0.0.1:7447 by default) until SIGINT or SIGTERM.
+    Serve(ServeArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ServeArgs {
+    /// Scenario defaults (TOML, as for simulate) for worlds created without a config.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Endpoint to listen on (repeatable).
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub listen: Vec<String>,
+    /// Join an existing zenoh network at this endpoint (repeatable) as a peer.
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Namespace to serve (repeatable).
+    #[arg(long, default_value = "default")]
+    pub namespace: Vec<String>,
+    /// Mode of worlds created without one: centralized, lockstep or realtime.
+    #[arg(long, default_value = "centralized")]
+    pub mode: String,
+    /// Lockstep deadline in ms before the default action is applied.
+    #[arg(long, default_value_t = 500)]
+    pub deadline_ms: u64,
+    /// Realtime step period in ms.
+    #[arg(long, default_value_t = 50)]
+    pub period_ms: u64,
+    /// Enable multicast scouting.
+    #[arg(long)]
+    pub multicast: bool,
+    /// Do not publish world states after every step.
+    #[arg(long)]
+    pub no_state: bool,
 }
 
 /// Options shared by every command that builds a scenario.
@@ -109,13 +142,15 @@ pub enum CliError {
     File(String, std::io::Error),
     #[error("{0}")]
     Run(#[from] RunError),
+    #[error("{0}")]
+    Serve(String),
 }
 
 impl CliError {
     pub fn exit_code(&self) -> i32 {
         match self {
             CliError::Input(_) | CliError::File(..) | CliError::Run(RunError::Sim(_)) => 2,
-            CliError::Run(RunError::Io(_)) => 1,
+            CliError::Run(RunError::Io(_)) | CliError::Serve(_) => 1,
         }
     }
 }
@@ -347,12 +382,56 @@ fn check(args: CheckArgs, out: &mut dyn Write) -> Result<(), CliError> {
     Ok(())
 }
 
+fn serve(a: ServeArgs) -> Result<(), CliError> {
+    let defaults = match &a.config {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).map_err(|e| CliError::File(format!("config: {}", path.display()), e))?;
+            ScenarioConfig::from_toml(&text)?
+        }
+        None => ScenarioConfig::default(),
+    };
+    let default_mode = match a.mode.as_str() {
+        "centralized" => envopt_protocol::Mode::Centralized,
+        "lockstep" => envopt_protocol::Mode::Lockstep,
+        "realtime" => envopt_protocol::Mode::Realtime,
+        other => {
+            return Err(SimError::config(
+                "--mode",
+                format!("unknown mode {other:?} (expected centralized, lockstep or realtime)"),
+            )
+            .into())
+        }
+    };
+    for (name, v) in [("--deadline-ms", a.deadline_ms), ("--period-ms", a.period_ms)] {
+        if v == 0 || v > 3_600_000 {
+            return Err(SimError::config(name, format!("must lie in 1..=3600000, got {v}")).into());
+        }
+    }
+    let config = crate::service::ServeConfig {
+        listen: a.listen,
+        connect: a.connect,
+        namespaces: a.namespace,
+        multicast: a.multicast,
+        defaults,
+        default_mode,
+        deadline: std::time::Duration::from_millis(a.deadline_ms),
+        period: std::time::Duration::from_millis(a.period_ms),
+        publish_state: !a.no_state,
+    };
+    crate::service::run_blocking(config).map(|_| ()).map_err(|e| match e {
+        crate::service::ServeError::Config(m) => CliError::Input(SimError::config("serve", m)),
+        other => CliError::Serve(other.to_string()),
+    })
+}
+
 /// Runs a parsed command line, writing results to `out`.
 pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
     match cli.command {
         Command::Simulate(a) => simulate(a, out),
         Command::Compare(a) => compare(a, out),
         Command::Check(a) => check(a, out),
+        Command::Serve(a) => serve(a),
         Command::Defaults => {
             let text = toml::to_string(&ScenarioConfig::default()).expect("defaults serialise");
             out.write_all(text.as_bytes()).map_err(|e| CliError::Run(RunError::Io(e)))

@@ -7,6 +7,7 @@
 //! - [`controllers`]: non-learned obstacle controllers: none, random, heuristic, constructive.
 //! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
 //! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
+//! - [`service`]: the zenoh daemon `envopt serve` (wire types in the `envopt-protocol` crate).
 //! - [`cli`]: the `envopt` command line.
 
 pub mod cli;
@@ -15,4 +16,5 @@ pub mod controllers;
 pub mod metrics;
 pub mod runner;
 pub mod scenarios;
+pub mod service;
 pub mod sim;

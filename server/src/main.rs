@@ -22,6 +22,10 @@ fn main() {
             std::process::exit(2);
         }
     };
+    // Logs go to stderr, filtered by RUST_LOG (default: envopt at info, everything else at warn).
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,envopt=info"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     if let Err(e) = envopt::cli::run(cli, &mut out) {

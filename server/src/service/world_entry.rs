@@ -44,6 +44,8 @@ pub struct WorldEntry {
     pub seed: u64,
     pub ready: bool,
     pub mode: Mode,
+    /// Decentralized modes only.
+    pub decentral: Option<super::decentralized::Decentral>,
 }
 
 /// Step outcome of one world.
@@ -73,7 +75,7 @@ impl WorldEntry {
     pub fn new(id: &str, kind: ScenarioKind, config: &ScenarioConfig, mode: Mode) -> Result<Self, RequestError> {
         let scenario = AnyScenario::new(kind, config)?;
         let spec = spec_of(&scenario, mode);
-        Ok(Self { id: id.into(), scenario, spec, episode: 0, seed: 0, ready: false, mode })
+        Ok(Self { id: id.into(), scenario, spec, episode: 0, seed: 0, ready: false, mode, decentral: None })
     }
 
     pub fn step_index(&self) -> u64 {
@@ -129,13 +131,25 @@ impl WorldEntry {
         if values.len() != expected {
             return Err(RequestError::new(
                 ErrorCode::InvalidAction,
-                format!("world {:?}: expected {} action values ({} rows × {}), got {}", self.id, expected, a.rows, a.width, values.len()),
+                format!(
+                    "world {:?}: expected {} action values ({} rows × {}), got {}",
+                    self.id,
+                    expected,
+                    a.rows,
+                    a.width,
+                    values.len()
+                ),
             ));
         }
         if let Some(k) = values.iter().position(|v| !v.is_finite()) {
             return Err(RequestError::new(
                 ErrorCode::InvalidAction,
-                format!("world {:?}: action of obstacle {} is not finite ({})", self.id, k / a.width as usize, values[k]),
+                format!(
+                    "world {:?}: action of obstacle {} is not finite ({})",
+                    self.id,
+                    k / a.width as usize,
+                    values[k]
+                ),
             ));
         }
         match &self.scenario {
@@ -144,7 +158,12 @@ impl WorldEntry {
                 if let Some(k) = values.iter().position(|v| *v < low - BOUND_SLACK || *v > high + BOUND_SLACK) {
                     return Err(RequestError::new(
                         ErrorCode::InvalidAction,
-                        format!("world {:?}: action of obstacle {} is {}, outside [{low}, {high}]", self.id, k / a.width as usize, values[k]),
+                        format!(
+                            "world {:?}: action of obstacle {} is {}, outside [{low}, {high}]",
+                            self.id,
+                            k / a.width as usize,
+                            values[k]
+                        ),
                     ));
                 }
                 Ok(Action::Velocities(values.chunks_exact(2).map(|c| Vec2::new(c[0] as f64, c[1] as f64)).collect()))
@@ -156,7 +175,10 @@ impl WorldEntry {
                 let v = values[0];
                 match (v.fract() == 0.0).then(|| GridMove::from_index(v as u32)).flatten() {
                     Some(m) if v >= 0.0 => Ok(Action::Move(m)),
-                    _ => Err(RequestError::new(ErrorCode::InvalidAction, format!("world {:?}: move index {v} is not one of 0..5", self.id))),
+                    _ => Err(RequestError::new(
+                        ErrorCode::InvalidAction,
+                        format!("world {:?}: move index {v} is not one of 0..5", self.id),
+                    )),
                 }
             }
         }
@@ -169,7 +191,10 @@ impl WorldEntry {
             return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?} has not been reset", self.id)));
         }
         if self.scenario.as_dyn().done() {
-            return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?}: episode {} is over; reset first", self.id, self.episode)));
+            return Err(RequestError::new(
+                ErrorCode::NotReady,
+                format!("world {:?}: episode {} is over; reset first", self.id, self.episode),
+            ));
         }
         let mut t = self.scenario.as_dyn_mut().step(action)?;
         let mut info = StepInfo::default();
@@ -188,6 +213,7 @@ impl WorldEntry {
         if t.terminated || t.truncated {
             info.episode = Some(summary(self.seed, &self.scenario.as_dyn().metrics()));
         }
+        info.state_hash = format!("{:016x}", self.scenario.as_dyn().world().state_hash());
         Ok(WorldStep {
             observations: self.observations(),
             rewards: t.rewards.iter().map(|&r| r as f32).collect(),
@@ -209,7 +235,16 @@ impl WorldEntry {
         let obstacles: Vec<f32> = w
             .obstacles
             .iter()
-            .flat_map(|o| [o.rect.center.x, o.rect.center.y, o.velocity.x, o.velocity.y, o.rect.half_extents.x, o.rect.half_extents.y])
+            .flat_map(|o| {
+                [
+                    o.rect.center.x,
+                    o.rect.center.y,
+                    o.velocity.x,
+                    o.velocity.y,
+                    o.rect.half_extents.x,
+                    o.rect.half_extents.y,
+                ]
+            })
             .map(|v| v as f32)
             .collect();
         [
@@ -229,8 +264,22 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 mode,
                 agents: c.agents as u32,
                 obstacles: m,
-                observation: SpaceSpec { rows: m, width: c.observation_layout().flat_len() as u32, dtype: DType::F32, low: None, high: None, discrete: None },
-                action: SpaceSpec { rows: m, width: 2, dtype: DType::F32, low: Some(-c.obstacle_max_speed as f32), high: Some(c.obstacle_max_speed as f32), discrete: None },
+                observation: SpaceSpec {
+                    rows: m,
+                    width: c.observation_layout().flat_len() as u32,
+                    dtype: DType::F32,
+                    low: None,
+                    high: None,
+                    discrete: None,
+                },
+                action: SpaceSpec {
+                    rows: m,
+                    width: 2,
+                    dtype: DType::F32,
+                    low: Some(-c.obstacle_max_speed as f32),
+                    high: Some(c.obstacle_max_speed as f32),
+                    discrete: None,
+                },
                 max_steps: c.max_steps,
                 time_step: c.time_step,
                 communication_radius: c.communication_radius,
@@ -245,8 +294,22 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 mode,
                 agents: c.agents as u32,
                 obstacles: s.num_obstacles() as u32,
-                observation: SpaceSpec { rows: 1, width: (4 * c.width * c.height) as u32, dtype: DType::F32, low: Some(0.0), high: Some(1.0), discrete: None },
-                action: SpaceSpec { rows: 1, width: 1, dtype: DType::F32, low: Some(0.0), high: Some(4.0), discrete: Some(5) },
+                observation: SpaceSpec {
+                    rows: 1,
+                    width: (4 * c.width * c.height) as u32,
+                    dtype: DType::F32,
+                    low: Some(0.0),
+                    high: Some(1.0),
+                    discrete: None,
+                },
+                action: SpaceSpec {
+                    rows: 1,
+                    width: 1,
+                    dtype: DType::F32,
+                    low: Some(0.0),
+                    high: Some(4.0),
+                    discrete: Some(5),
+                },
                 max_steps: c.max_steps,
                 time_step: c.time_step,
                 communication_radius: 0.0,

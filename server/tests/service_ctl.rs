@@ -1,0 +1,205 @@
+//! The daemon's control protocol over a real zenoh session on loopback.
+
+mod common;
+
+use common::*;
+use envopt::scenarios::{ScenarioConfig, ScenarioKind};
+use envopt::service::world_entry::WorldEntry;
+use envopt::service::ServeConfig;
+use envopt_protocol::*;
+use rand::{Rng, SeedableRng};
+
+fn create(world: &str, scenario: &str) -> Frame {
+    Frame::new(
+        "",
+        0,
+        0,
+        Body::Create {
+            world: world.into(),
+            scenario: scenario.into(),
+            config: None,
+            mode: None,
+            deadline_ms: None,
+            period_ms: None,
+        },
+    )
+}
+
+fn step(world: &str, episode: u64, step: u64, actions: &[f32], rows: u32, width: u32) -> Frame {
+    Frame::new(world, episode, step, Body::Step { worlds: vec![WorldRef { world: world.into(), episode, step }] })
+        .with(Array::f32("actions", &[rows, width], actions))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn trajectory_through_the_daemon_equals_the_simulation() {
+    let daemon = Daemon::start(ServeConfig::default()).await;
+    let s = client(&daemon.endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    let ns = keys::namespace_ctl("default");
+    let hello =
+        request(&s, &ns, &Frame::new("", 0, 0, Body::Hello { client: "test".into(), capabilities: vec![] })).await;
+    assert!(matches!(hello.header.body, Body::HelloReply { ref namespace, .. } if namespace == "default"), "{hello:?}");
+    let created = request(&s, &ns, &create("w0", "online_continuous")).await;
+    let Body::Created { spec } = created.header.body else { panic!("{created:?}") };
+    assert_eq!(spec.obstacles, 10);
+    let ctl = keys::world_ctl("default", "w0");
+    let reset = request(&s, &ctl, &Frame::new("w0", 0, 0, Body::Reset { seed: 42 })).await;
+    assert_eq!(reset.header.episode, 1);
+
+    // The same world, simulated here.
+    let mut local =
+        WorldEntry::new("w0", ScenarioKind::OnlineContinuous, &ScenarioConfig::default(), Mode::Centralized).unwrap();
+    let local_obs = local.reset(42).unwrap();
+    assert_eq!(reset.array("observations").unwrap().to_f32().unwrap(), local_obs);
+
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let (rows, width) = (spec.action.rows, spec.action.width);
+    let mut steps = 0;
+    for t in 0..60u64 {
+        let actions: Vec<f32> = (0..rows * width).map(|_| rng.random_range(-0.1f32..0.1)).collect();
+        let reply = request(&s, &ctl, &step("w0", 1, t, &actions, rows, width)).await;
+        let Body::StepReply { worlds } = &reply.header.body else { panic!("{reply:?}") };
+        let ours = local.apply(&local.parse_actions(&actions).unwrap()).unwrap();
+        assert_eq!(worlds[0].info.state_hash, ours.info.state_hash, "state differs at step {t}");
+        assert_eq!(reply.array("observations").unwrap().to_f32().unwrap(), ours.observations);
+        assert_eq!(reply.array("rewards").unwrap().to_f32().unwrap(), ours.rewards);
+        assert_eq!(worlds[0].step, t + 1);
+        steps += 1;
+    }
+    assert_eq!(steps, 60);
+    daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn typed_errors_for_bad_requests() {
+    let daemon = Daemon::start(ServeConfig::default()).await;
+    let s = client(&daemon.endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    let ns = keys::namespace_ctl("default");
+    // Version mismatch: the reply names both versions.
+    let mut bytes = encode(&Frame::new("", 0, 0, Body::Hello { client: "old".into(), capabilities: vec![] }));
+    bytes[2..4].copy_from_slice(&9u16.to_le_bytes());
+    let (code, msg) = expect_error(&decode(&request_raw(&s, &ns, bytes).await).unwrap());
+    assert_eq!(code, ErrorCode::VersionMismatch);
+    assert!(msg.contains('9') && msg.contains(&PROTOCOL_VERSION.to_string()), "{msg}");
+    // Unknown world.
+    let e = request(&s, &keys::world_ctl("default", "nope"), &Frame::new("nope", 0, 0, Body::Reset { seed: 1 })).await;
+    assert_eq!(expect_error(&e).0, ErrorCode::WorldNotFound);
+    // Step before reset.
+    request(&s, &ns, &create("w1", "online_continuous")).await;
+    let ctl = keys::world_ctl("default", "w1");
+    let e = request(&s, &ctl, &step("w1", 0, 0, &[0.0; 20], 10, 2)).await;
+    assert_eq!(expect_error(&e).0, ErrorCode::NotReady);
+    request(&s, &ctl, &Frame::new("w1", 0, 0, Body::Reset { seed: 1 })).await;
+    // Stale step index, wrong shape, NaN, out of range.
+    assert_eq!(expect_error(&request(&s, &ctl, &step("w1", 1, 5, &[0.0; 20], 10, 2)).await).0, ErrorCode::StaleMessage);
+    assert_eq!(expect_error(&request(&s, &ctl, &step("w1", 1, 0, &[0.0; 18], 9, 2)).await).0, ErrorCode::InvalidAction);
+    let mut nan = [0.0f32; 20];
+    nan[7] = f32::NAN;
+    let (code, msg) = expect_error(&request(&s, &ctl, &step("w1", 1, 0, &nan, 10, 2)).await);
+    assert_eq!(code, ErrorCode::InvalidAction);
+    assert!(msg.contains("obstacle 3"), "{msg}");
+    let mut big = [0.0f32; 20];
+    big[0] = 5.0;
+    assert_eq!(expect_error(&request(&s, &ctl, &step("w1", 1, 0, &big, 10, 2)).await).0, ErrorCode::InvalidAction);
+    // Duplicate and invalid world ids.
+    assert_eq!(expect_error(&request(&s, &ns, &create("w1", "online_continuous")).await).0, ErrorCode::WorldExists);
+    for bad in ["a*b", "x/y", "$z", "q?", "ctl"] {
+        assert_eq!(
+            expect_error(&request(&s, &ns, &create(bad, "online_continuous")).await).0,
+            ErrorCode::InvalidRequest,
+            "{bad}"
+        );
+    }
+    assert_eq!(expect_error(&request(&s, &ns, &create("w2", "maze")).await).0, ErrorCode::InvalidRequest);
+    // A world-level request at the namespace key.
+    assert_eq!(
+        expect_error(&request(&s, &ns, &Frame::new("", 0, 0, Body::Spec)).await).0,
+        ErrorCode::UnexpectedMessage
+    );
+    // The world is untouched by all of that: the first valid step is step 0.
+    let ok = request(&s, &ctl, &step("w1", 1, 0, &[0.0; 20], 10, 2)).await;
+    assert!(matches!(ok.header.body, Body::StepReply { .. }), "{ok:?}");
+    assert_eq!(ok.header.step, 1);
+    daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn malformed_payloads_get_errors_and_the_daemon_keeps_serving() {
+    let daemon = Daemon::start(ServeConfig::default()).await;
+    let s = client(&daemon.endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    let ns = keys::namespace_ctl("default");
+    let good = encode(&create("w", "online_continuous"));
+    let wrong_type = {
+        let json = br#"{"v":1,"world":7,"episode":0,"step":0,"body":{"kind":"list"}}"#;
+        let mut b = b"EO\x01\x00".to_vec();
+        b.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        b.extend_from_slice(json);
+        b
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let random: Vec<u8> = (0..300).map(|_| rng.random()).collect();
+    let cases: Vec<(&str, Vec<u8>)> = vec![
+        ("random bytes", random),
+        ("empty", Vec::new()),
+        ("truncated", good[..good.len() / 2].to_vec()),
+        ("wrong types", wrong_type),
+        ("oversized", vec![b'E'; MAX_FRAME_BYTES + 16]),
+    ];
+    for (name, bytes) in cases {
+        let reply = decode(&request_raw(&s, &ns, bytes).await).unwrap();
+        assert_eq!(expect_error(&reply).0, ErrorCode::Malformed, "{name}");
+    }
+    // Still serving.
+    let r = request(&s, &ns, &Frame::new("", 0, 0, Body::List)).await;
+    assert!(matches!(r.header.body, Body::ListReply { .. }));
+    let report = daemon.stop().await;
+    assert!(report.errors >= 5, "{report:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn batched_step_over_many_worlds() {
+    let daemon = Daemon::start(ServeConfig { publish_state: false, ..ServeConfig::default() }).await;
+    let s = client(&daemon.endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    let ns = keys::namespace_ctl("default");
+    let n = 16;
+    let mut refs = Vec::new();
+    let mut locals = Vec::new();
+    for k in 0..n {
+        let w = format!("b{k}");
+        request(&s, &ns, &create(&w, "online_continuous")).await;
+        request(&s, &keys::world_ctl("default", &w), &Frame::new(&w, 0, 0, Body::Reset { seed: k as u64 })).await;
+        let mut l =
+            WorldEntry::new(&w, ScenarioKind::OnlineContinuous, &ScenarioConfig::default(), Mode::Centralized).unwrap();
+        l.reset(k as u64).unwrap();
+        locals.push(l);
+        refs.push(WorldRef { world: w, episode: 1, step: 0 });
+    }
+    for t in 0..5u64 {
+        for r in refs.iter_mut() {
+            r.step = t;
+        }
+        let actions: Vec<f32> = (0..n * 20).map(|i| ((i % 7) as f32 - 3.0) * 0.02).collect();
+        let reply = request(
+            &s,
+            &ns,
+            &Frame::new("", 0, 0, Body::Step { worlds: refs.clone() }).with(Array::f32(
+                "actions",
+                &[n as u32 * 10, 2],
+                &actions,
+            )),
+        )
+        .await;
+        let Body::StepReply { worlds } = &reply.header.body else { panic!("{reply:?}") };
+        assert_eq!(worlds.len(), n);
+        for (k, (o, l)) in worlds.iter().zip(locals.iter_mut()).enumerate() {
+            let ours = l.apply(&l.parse_actions(&actions[k * 20..(k + 1) * 20]).unwrap()).unwrap();
+            assert_eq!(o.info.state_hash, ours.info.state_hash, "world {k} step {t}");
+        }
+        assert_eq!(reply.array("observations").unwrap().shape[0], n as u32 * 10);
+        assert_eq!(reply.array("rewards").unwrap().len(), n * 10);
+    }
+    daemon.stop().await;
+}
