@@ -78,6 +78,12 @@ fn zerr(e: impl std::fmt::Display) -> ServeError {
 
 /// The zenoh configuration of the daemon.
 pub fn zenoh_config(c: &ServeConfig) -> Result<zenoh::Config, ServeError> {
+    for e in &c.listen {
+        check_endpoint("--listen", e)?;
+    }
+    for e in &c.connect {
+        check_endpoint("--connect", e)?;
+    }
     let mut z = zenoh::Config::default();
     let json = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
     let set = |z: &mut zenoh::Config, k: &str, v: &str| {
@@ -88,6 +94,20 @@ pub fn zenoh_config(c: &ServeConfig) -> Result<zenoh::Config, ServeError> {
     set(&mut z, "connect/endpoints", &json(&c.connect))?;
     set(&mut z, "scouting/multicast/enabled", if c.multicast { "true" } else { "false" })?;
     Ok(z)
+}
+
+/// This build carries only zenoh's TCP transport: endpoints are `tcp/<host>:<port>`.
+fn check_endpoint(field: &str, e: &str) -> Result<(), ServeError> {
+    let bad = |why: &str| {
+        ServeError::Config(format!("{field} {e:?}: {why} (expected tcp/<host>:<port>, e.g. tcp/127.0.0.1:7447)"))
+    };
+    let addr = e.strip_prefix("tcp/").ok_or_else(|| bad("only the tcp transport is built in"))?;
+    let addr = addr.split('#').next().unwrap_or(addr);
+    let (host, port) = addr.rsplit_once(':').ok_or_else(|| bad("no port"))?;
+    if host.is_empty() || port.parse::<u16>().is_err() {
+        return Err(bad("bad host or port"));
+    }
+    Ok(())
 }
 
 /// What arrives in the loop.
@@ -280,7 +300,7 @@ pub fn run_blocking(config: ServeConfig) -> Result<ServeReport, ServeError> {
         .enable_all()
         .build()
         .map_err(|e| ServeError::Config(e.to_string()))?;
-    runtime.block_on(async move {
+    let result = runtime.block_on(async move {
         let shutdown = async {
             let mut term =
                 tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).expect("SIGTERM handler");
@@ -290,5 +310,8 @@ pub fn run_blocking(config: ServeConfig) -> Result<ServeReport, ServeError> {
             }
         };
         serve(config, shutdown).await
-    })
+    });
+    // Do not wait on stray blocking work: the session is closed already.
+    runtime.shutdown_timeout(Duration::from_millis(200));
+    result
 }
