@@ -34,6 +34,8 @@ lint:
 examples:
 	$(CARGO) run --release --example online_heuristic -- 14 1
 	$(CARGO) run --release --example offline_design -- 3
+	$(CARGO) build --release --bin envopt --example z_step --example z_watch
+	scripts/daemon-examples.sh
 
 # Criterion report, then one JSON line per measurement with ratios against dodgy_2d.
 bench:
