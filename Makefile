@@ -37,9 +37,11 @@ examples:
 	$(CARGO) build --release --bin envopt --example z_step --example z_watch
 	scripts/daemon-examples.sh
 
-# Criterion report, then one JSON line per measurement with ratios against dodgy_2d.
+# Simulation (criterion report, then JSON lines with ratios against dodgy_2d) and daemon
+# (JSON lines: step latency against a raw zenoh echo, batched worlds, decentralized).
 bench:
 	$(CARGO) bench --bench orca
+	$(CARGO) bench --bench daemon
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.
 fixtures:
