@@ -25,6 +25,8 @@ pub const PREFIX_BYTES: usize = 8;
 pub const MAX_FRAME_BYTES: usize = 64 << 20;
 /// Largest accepted JSON header.
 pub const MAX_HEADER_BYTES: usize = 1 << 20;
+/// Most arrays in one frame.
+pub const MAX_ARRAYS: usize = 64;
 const ALIGN: usize = 8;
 
 /// A named numeric array (little-endian bytes).
@@ -168,6 +170,14 @@ pub fn encode(frame: &Frame) -> Vec<u8> {
     }
 }
 
+/// Whether an encoded frame is within the limits a decoder accepts (a reply that is not
+/// should be replaced by an error).
+pub fn within_limits(bytes: &[u8]) -> bool {
+    bytes.len() <= MAX_FRAME_BYTES
+        && bytes.len() >= PREFIX_BYTES
+        && u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) as usize <= MAX_HEADER_BYTES
+}
+
 /// Decodes a frame; a version other than [`PROTOCOL_VERSION`] is a
 /// [`DecodeError::VersionMismatch`] naming both versions.
 pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
@@ -197,6 +207,13 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
         return Err(DecodeError::Header(format!("header version {} differs from prefix version {version}", wire.v)));
     }
     let mut arrays = Vec::with_capacity(wire.arrays.len().min(64));
+    if wire.arrays.len() > MAX_ARRAYS {
+        let reason = format!("{} arrays, more than the {MAX_ARRAYS} allowed", wire.arrays.len());
+        return Err(DecodeError::Array { name: String::new(), reason });
+    }
+    // Arrays lie in order, without overlap, each 8-aligned: the bytes copied never exceed the
+    // frame's, whatever the header claims.
+    let mut cursor = header_end as u64;
     for m in wire.arrays {
         let bad = |reason: String| DecodeError::Array { name: m.name.clone(), reason };
         let elements = m
@@ -212,13 +229,20 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
             )));
         }
         let end = m.offset.checked_add(m.nbytes).ok_or_else(|| bad("offset overflows".into()))?;
-        if m.offset < header_end as u64 || end > bytes.len() as u64 {
+        if m.offset < cursor || end > bytes.len() as u64 {
             return Err(bad(format!(
-                "bytes {}..{end} lie outside the frame's data ({header_end}..{})",
+                "bytes {}..{end} overlap earlier data or lie outside the frame's data ({cursor}..{})",
                 m.offset,
                 bytes.len()
             )));
         }
+        if m.offset % ALIGN as u64 != 0 {
+            return Err(bad(format!("offset {} is not a multiple of {ALIGN}", m.offset)));
+        }
+        if arrays.iter().any(|a: &Array| a.name == m.name) {
+            return Err(bad("listed twice".into()));
+        }
+        cursor = end;
         let data = bytes[m.offset as usize..end as usize].to_vec();
         arrays.push(Array { name: m.name, dtype: m.dtype, shape: m.shape, data });
     }

@@ -61,6 +61,10 @@ pub enum ErrorCode {
     StaleMessage,
     /// The daemon is shutting down.
     ShuttingDown,
+    /// The daemon's request queue is full; retry later.
+    Overloaded,
+    /// The reply would exceed the frame limits (use smaller batches).
+    TooLarge,
     /// Anything else (a bug): the message says what.
     Internal,
 }

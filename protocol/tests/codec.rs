@@ -155,12 +155,56 @@ fn golden_files_decode_to_the_expected_messages() {
     }
 }
 
+/// A frame with the given header JSON and `data` bytes after it.
+fn raw(header: &str, data: usize) -> Vec<u8> {
+    let mut b = b"EO\x01\x00".to_vec();
+    b.extend_from_slice(&(header.len() as u32).to_le_bytes());
+    b.extend_from_slice(header.as_bytes());
+    b.resize(b.len() + data, 0);
+    b
+}
+
+#[test]
+fn arrays_cannot_alias_or_amplify() {
+    // Two arrays on the same bytes (an amplification attempt): refused.
+    let h = r#"{"v":1,"world":"","episode":0,"step":0,"body":{"kind":"list"},"arrays":[{"name":"a","dtype":"u8","shape":[64],"offset":128,"nbytes":64},{"name":"b","dtype":"u8","shape":[64],"offset":128,"nbytes":64}]}"#;
+    assert!(matches!(decode(&raw(h, 400)), Err(DecodeError::Array { .. })));
+    // Misaligned, duplicate names, too many arrays: refused.
+    let h = r#"{"v":1,"world":"","episode":0,"step":0,"body":{"kind":"list"},"arrays":[{"name":"a","dtype":"u8","shape":[4],"offset":250,"nbytes":4}]}"#;
+    assert!(matches!(decode(&raw(h, 400)), Err(DecodeError::Array { .. })));
+    let many: Vec<String> =
+        (0..65).map(|i| format!(r#"{{"name":"a{i}","dtype":"u8","shape":[0],"offset":4096,"nbytes":0}}"#)).collect();
+    let h =
+        format!(r#"{{"v":1,"world":"","episode":0,"step":0,"body":{{"kind":"list"}},"arrays":[{}]}}"#, many.join(","));
+    assert!(matches!(decode(&raw(&h, 5000)), Err(DecodeError::Array { .. })));
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 2000, failure_persistence: None, ..ProptestConfig::default() })]
 
     #[test]
     fn decode_never_panics_on_random_bytes(bytes in prop::collection::vec(any::<u8>(), 0..512)) {
         let _ = decode(&bytes);
+    }
+
+    /// A valid prefix and a well-formed header whose arrays claim arbitrary offsets, sizes and
+    /// shapes: a typed error or a frame, never a panic, and never more array bytes than the
+    /// frame holds.
+    #[test]
+    fn decode_never_panics_on_hostile_array_tables(
+        arrays in prop::collection::vec((0u64..600, 0u64..600, prop::collection::vec(0u32..40, 0..3), 0u8..3), 0..6),
+        data in 0usize..512,
+    ) {
+        let metas: Vec<String> = arrays.iter().enumerate().map(|(i, (offset, nbytes, shape, t))| {
+            let dtype = ["f32", "u8", "u32"][*t as usize];
+            format!(r#"{{"name":"a{i}","dtype":"{dtype}","shape":{shape:?},"offset":{offset},"nbytes":{nbytes}}}"#)
+        }).collect();
+        let h = format!(r#"{{"v":1,"world":"w","episode":1,"step":2,"body":{{"kind":"list"}},"arrays":[{}]}}"#, metas.join(","));
+        let bytes = raw(&h, data);
+        if let Ok(f) = decode(&bytes) {
+            let total: usize = f.arrays.iter().map(|a| a.data.len()).sum();
+            prop_assert!(total <= bytes.len());
+        }
     }
 
     #[test]

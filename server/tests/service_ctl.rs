@@ -203,3 +203,73 @@ async fn batched_step_over_many_worlds() {
     }
     daemon.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn refused_batches_change_nothing_and_replays_are_stale() {
+    let daemon = Daemon::start(ServeConfig::default()).await;
+    let s = client(&daemon.endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    let ns = keys::namespace_ctl("default");
+    request(&s, &ns, &create("on", "online_continuous")).await;
+    request(&s, &ns, &create("off", "offline_grid")).await;
+    for w in ["on", "off"] {
+        request(&s, &keys::world_ctl("default", w), &Frame::new(w, 0, 0, Body::Reset { seed: 4 })).await;
+    }
+    // Mixed observation widths in one batch: refused before anything steps.
+    let refs = vec![
+        WorldRef { world: "on".into(), episode: 1, step: 0 },
+        WorldRef { world: "off".into(), episode: 1, step: 0 },
+    ];
+    let mut actions = vec![0.0f32; 20];
+    actions.push(0.0);
+    let e = request(
+        &s,
+        &ns,
+        &Frame::new("", 0, 0, Body::Step { worlds: refs }).with(Array::f32("actions", &[21], &actions)),
+    )
+    .await;
+    let (code, msg) = expect_error(&e);
+    assert_eq!(code, ErrorCode::InvalidRequest, "{msg}");
+    for w in ["on", "off"] {
+        let spec = request(&s, &keys::world_ctl("default", w), &Frame::new(w, 0, 0, Body::Spec)).await;
+        assert_eq!((spec.header.episode, spec.header.step), (1, 0), "{w} moved");
+    }
+    // Step 0, then the same request again: the replay is stale, and the error carries the
+    // world's current episode and step.
+    let ctl = keys::world_ctl("default", "on");
+    request(&s, &ctl, &step("on", 1, 0, &[0.0; 20], 10, 2)).await;
+    let e = request(&s, &ctl, &step("on", 1, 0, &[0.0; 20], 10, 2)).await;
+    assert_eq!(expect_error(&e).0, ErrorCode::StaleMessage);
+    assert_eq!((e.header.episode, e.header.step), (1, 1));
+    // A wrong episode id is stale too.
+    assert_eq!(expect_error(&request(&s, &ctl, &step("on", 7, 1, &[0.0; 20], 10, 2)).await).0, ErrorCode::StaleMessage);
+    // Close and re-create: episode ids go on, so the old episode's messages stay stale.
+    request(&s, &ctl, &Frame::new("on", 0, 0, Body::Close)).await;
+    request(&s, &ns, &create("on", "online_continuous")).await;
+    let r = request(&s, &ctl, &Frame::new("on", 0, 0, Body::Reset { seed: 4 })).await;
+    assert_eq!(r.header.episode, 2);
+    assert_eq!(expect_error(&request(&s, &ctl, &step("on", 1, 0, &[0.0; 20], 10, 2)).await).0, ErrorCode::StaleMessage);
+    daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn wildcard_queries_are_not_served() {
+    let daemon =
+        Daemon::start(ServeConfig { namespaces: vec!["default".into(), "other".into()], ..ServeConfig::default() })
+            .await;
+    let s = client(&daemon.endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    wait_for_daemon(&s, "other").await;
+    for key in ["envopt/*/ctl", "envopt/default/**", "envopt/default/*/ctl"] {
+        let payload = encode(&create("x", "online_continuous"));
+        let replies = s.get(key).payload(payload).timeout(std::time::Duration::from_millis(800)).await.unwrap();
+        let got = tokio::time::timeout(TIMEOUT, replies.recv_async()).await.expect("the query completes");
+        assert!(got.is_err(), "{key} was answered");
+    }
+    // Nothing was created anywhere.
+    for ns in ["default", "other"] {
+        let l = request(&s, &keys::namespace_ctl(ns), &Frame::new("", 0, 0, Body::List)).await;
+        assert_eq!(l.header.body, Body::ListReply { worlds: vec![] });
+    }
+    daemon.stop().await;
+}

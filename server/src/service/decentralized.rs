@@ -6,10 +6,10 @@
 //!   velocity** (the obstacle brakes within its acceleration limit), and the step is reported
 //!   with those obstacles in `timed_out` and a `timed_out` event.
 //! - `realtime`: the world steps every `period`; each obstacle's latest action wins (zero until
-//!   its first action).
+//!   its first action), so a second action for the same step replaces the first.
 //!
-//! Stale (an older step or episode), duplicate (a second action for the same step), future,
-//! unknown-obstacle and out-of-range actions are rejected with a `rejected` event on
+//! Stale (an older step or episode), duplicate (lockstep: a second action for the same step),
+//! future, unknown-obstacle and out-of-range actions are rejected with a `rejected` event on
 //! `…/events`; the world's state is untouched.
 
 use std::time::{Duration, Instant};

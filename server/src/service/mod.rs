@@ -116,16 +116,39 @@ enum Incoming {
     Action { ns: usize, world: String, obstacle: String, payload: Vec<u8> },
 }
 
+/// Requests and actions waiting for the loop, at most. Beyond it a query is answered
+/// `overloaded` at once and an action is dropped (and counted), so memory stays bounded.
+const QUEUE_CAPACITY: usize = 4096;
+/// Publications waiting for the publisher task, at most; droppable ones (state, realtime
+/// observations) are dropped beyond it, the others wait.
+const PUBLISH_CAPACITY: usize = 65_536;
+
 /// Counters reported when the daemon stops.
 #[derive(Clone, Debug, Default)]
 pub struct ServeReport {
     pub requests: u64,
     pub errors: u64,
     pub actions: u64,
+    /// Actions dropped because the queue was full.
+    pub dropped_actions: u64,
+    /// Queries answered `overloaded` because the queue was full.
+    pub overloaded: u64,
 }
 
-/// Runs the daemon until `shutdown` resolves; then undeclares everything and closes the
-/// session.
+/// Answers a query at once with an error (from a zenoh callback thread: synchronously).
+fn reply_now(query: &zenoh::query::Query, world: &str, code: ErrorCode, message: &str) {
+    use zenoh::Wait;
+    let f = Frame::new(world, 0, 0, Body::Error { code, message: message.into() });
+    let _ = query.reply(query.key_expr().clone(), encode(&f)).wait();
+}
+
+/// Whether a key is literal (no wildcards): only those are served.
+fn literal(key: &str) -> bool {
+    !key.contains('*') && !key.contains('$')
+}
+
+/// Runs the daemon until `shutdown` resolves; then stops taking requests, answers the ones
+/// still queued with `shutting_down`, undeclares everything and closes the session.
 pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> Result<ServeReport, ServeError> {
     for ns in &config.namespaces {
         keys::namespace(ns).map_err(|e| ServeError::Config(e.to_string()))?;
@@ -134,7 +157,9 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
         return Err(ServeError::Config("no namespace to serve".into()));
     }
     let session = zenoh::open(zenoh_config(&config)?).await.map_err(zerr)?;
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Incoming>();
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Incoming>(QUEUE_CAPACITY);
+    let dropped_actions = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let overloaded = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let mut registries = Vec::new();
     let mut tokens = Vec::new();
     let mut queryables = Vec::new();
@@ -146,41 +171,63 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
         r.default_deadline = config.deadline;
         r.default_period = config.period;
         registries.push(r);
-        let t = tx.clone();
+        let (t, busy) = (tx.clone(), overloaded.clone());
+        let ns_key = keys::namespace_ctl(ns);
         queryables.push(
             session
-                .declare_queryable(keys::namespace_ctl(ns))
+                .declare_queryable(ns_key.clone())
                 .callback(move |query| {
-                    let _ = t.send(Incoming::Query { ns: i, scope: Scope::Namespace, query });
+                    // Wildcard queries could reach several namespaces: not served.
+                    if query.key_expr().as_str() != ns_key {
+                        return;
+                    }
+                    if let Err(tokio::sync::mpsc::error::TrySendError::Full(Incoming::Query { query, .. })) =
+                        t.try_send(Incoming::Query { ns: i, scope: Scope::Namespace, query })
+                    {
+                        busy.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        reply_now(&query, "", ErrorCode::Overloaded, "the daemon's request queue is full; retry later");
+                    }
                 })
                 .await
                 .map_err(zerr)?,
         );
-        let t = tx.clone();
+        let (t, busy) = (tx.clone(), overloaded.clone());
         queryables.push(
             session
                 .declare_queryable(keys::all_world_ctl(ns))
                 .callback(move |query| {
-                    let world =
-                        keys::parse(query.key_expr().as_str()).map(|(_, w, _)| w.to_string()).unwrap_or_default();
-                    let _ = t.send(Incoming::Query { ns: i, scope: Scope::World(world), query });
+                    let key = query.key_expr().as_str().to_string();
+                    let Some(world) = keys::parse(&key).map(|(_, w, _)| w.to_string()) else { return };
+                    if !literal(&key) || keys::world(&world).is_err() {
+                        return;
+                    }
+                    if let Err(tokio::sync::mpsc::error::TrySendError::Full(Incoming::Query { query, .. })) =
+                        t.try_send(Incoming::Query { ns: i, scope: Scope::World(world.clone()), query })
+                    {
+                        busy.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        reply_now(
+                            &query,
+                            &world,
+                            ErrorCode::Overloaded,
+                            "the daemon's request queue is full; retry later",
+                        );
+                    }
                 })
                 .await
                 .map_err(zerr)?,
         );
-        let t = tx.clone();
+        let (t, dropped) = (tx.clone(), dropped_actions.clone());
         subscribers.push(
             session
                 .declare_subscriber(keys::all_actions(ns))
                 .callback(move |sample| {
                     if let Some((_, world, rest)) = keys::parse(sample.key_expr().as_str()) {
                         let obstacle = rest.get(1).map(|s| s.to_string()).unwrap_or_default();
-                        let _ = t.send(Incoming::Action {
-                            ns: i,
-                            world: world.to_string(),
-                            obstacle,
-                            payload: sample.payload().to_bytes().into_owned(),
-                        });
+                        let payload = sample.payload().to_bytes().into_owned();
+                        if t.try_send(Incoming::Action { ns: i, world: world.to_string(), obstacle, payload }).is_err()
+                        {
+                            dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        }
                     }
                 })
                 .await
@@ -190,9 +237,39 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
         info!(namespace = %ns, listen = ?config.listen, connect = ?config.connect, "serving");
     }
     drop(tx);
+    // Publications go out from their own task, so that a slow subscriber cannot stall the
+    // loop (and with it every world).
+    let (pub_tx, mut pub_rx) = tokio::sync::mpsc::channel::<Publication>(PUBLISH_CAPACITY);
+    let publisher = {
+        let session = session.clone();
+        tokio::spawn(async move {
+            while let Some(p) = pub_rx.recv().await {
+                publish(&session, p).await;
+            }
+        })
+    };
+    let enqueue = |publications: Vec<Publication>| {
+        let pub_tx = pub_tx.clone();
+        async move {
+            for p in publications {
+                if p.droppable {
+                    let _ = pub_tx.try_send(p);
+                } else if pub_tx.send(p).await.is_err() {
+                    warn!("publisher stopped");
+                }
+            }
+        }
+    };
     let mut report = ServeReport::default();
     tokio::pin!(shutdown);
     loop {
+        // Due deadlines and ticks first: a stream of actions must not starve them.
+        let now = Instant::now();
+        if registries.iter().filter_map(Registry::next_due).any(|t| t <= now) {
+            for r in registries.iter_mut() {
+                enqueue(r.on_timer(now)).await;
+            }
+        }
         let due = registries.iter().filter_map(Registry::next_due).min();
         let sleep = async {
             match due {
@@ -203,44 +280,71 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
+            _ = sleep => {}
             incoming = rx.recv() => match incoming {
                 Some(Incoming::Query { ns, scope, query }) => {
                     report.requests += 1;
                     let (reply, publications) = handle_query(&mut registries[ns], &scope, &query);
-                    if matches!(reply.header.body, Body::Error { .. }) {
+                    let mut bytes = encode(&reply);
+                    if !envopt_protocol::codec::within_limits(&bytes) {
+                        let message = format!("the reply would take {} bytes, beyond the frame limits: use smaller batches", bytes.len());
+                        bytes = encode(&Frame::new(&reply.header.world, reply.header.episode, reply.header.step, Body::Error { code: ErrorCode::TooLarge, message }));
+                        report.errors += 1;
+                    } else if matches!(reply.header.body, Body::Error { .. }) {
                         report.errors += 1;
                     }
                     // A reply travels with the query's congestion control: clients send their
                     // requests with Block (see the client examples).
-                    if let Err(e) = query.reply(query.key_expr().clone(), encode(&reply)).await {
+                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
                         warn!(error = %e, "reply failed");
                     }
                     drop(query);
-                    publish(&session, publications).await;
+                    enqueue(publications).await;
                 }
                 Some(Incoming::Action { ns, world, obstacle, payload }) => {
                     report.actions += 1;
                     let publications = registries[ns].on_action(&world, &obstacle, &payload, Instant::now());
-                    publish(&session, publications).await;
+                    enqueue(publications).await;
                 }
                 None => break,
             },
-            _ = sleep => {
-                let now = Instant::now();
-                for r in registries.iter_mut() {
-                    let publications = r.on_timer(now);
-                    publish(&session, publications).await;
-                }
-            }
         }
     }
-    info!(requests = report.requests, errors = report.errors, actions = report.actions, "shutting down");
-    for s in subscribers {
-        s.undeclare().await.map_err(zerr)?;
-    }
+    // Stop taking requests, then answer what is still queued.
     for q in queryables {
         q.undeclare().await.map_err(zerr)?;
     }
+    for s in subscribers {
+        s.undeclare().await.map_err(zerr)?;
+    }
+    while let Ok(incoming) = rx.try_recv() {
+        if let Incoming::Query { scope, query, .. } = incoming {
+            let world = match &scope {
+                Scope::World(w) => w.as_str(),
+                Scope::Namespace => "",
+            };
+            let f = Frame::new(
+                world,
+                0,
+                0,
+                Body::Error { code: ErrorCode::ShuttingDown, message: "the daemon is shutting down".into() },
+            );
+            let _ = query.reply(query.key_expr().clone(), encode(&f)).await;
+        }
+    }
+    report.dropped_actions = dropped_actions.load(std::sync::atomic::Ordering::Relaxed);
+    report.overloaded = overloaded.load(std::sync::atomic::Ordering::Relaxed);
+    info!(
+        requests = report.requests,
+        errors = report.errors,
+        actions = report.actions,
+        dropped_actions = report.dropped_actions,
+        overloaded = report.overloaded,
+        "shutting down"
+    );
+    drop(pub_tx);
+    // Let queued publications (episode summaries) go out, briefly.
+    let _ = tokio::time::timeout(Duration::from_millis(500), publisher).await;
     for t in tokens {
         t.undeclare().await.map_err(zerr)?;
     }
@@ -279,8 +383,8 @@ fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Qu
     (reply, publications)
 }
 
-async fn publish(session: &zenoh::Session, publications: Vec<Publication>) {
-    for p in publications {
+async fn publish(session: &zenoh::Session, p: Publication) {
+    {
         let bytes = encode(&p.frame);
         let put = session.put(&p.key, bytes);
         let put = if p.droppable {

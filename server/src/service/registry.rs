@@ -45,6 +45,8 @@ pub struct Registry {
     pub default_mode: Mode,
     pub default_deadline: std::time::Duration,
     pub default_period: std::time::Duration,
+    /// Last episode id of every closed world name.
+    retired: BTreeMap<String, u64>,
 }
 
 fn error_frame(world: &str, e: RequestError) -> Frame {
@@ -61,6 +63,7 @@ impl Registry {
             default_mode: Mode::Centralized,
             default_deadline: super::decentralized::DEFAULT_DEADLINE,
             default_period: super::decentralized::DEFAULT_PERIOD,
+            retired: BTreeMap::new(),
         }
     }
 
@@ -72,7 +75,15 @@ impl Registry {
         };
         match self.dispatch(scope, request) {
             Ok(r) => r,
-            Err(e) => (error_frame(&world, e), Vec::new()),
+            Err(e) => {
+                let mut f = error_frame(&world, e);
+                // Let the client resynchronise: the world's current episode and step.
+                if let Some(w) = self.worlds.get(&world) {
+                    f.header.episode = w.episode;
+                    f.header.step = w.step_index();
+                }
+                (f, Vec::new())
+            }
         }
     }
 
@@ -126,7 +137,9 @@ impl Registry {
             }
             (Scope::World(w), Body::Close) => {
                 self.entry(w)?;
-                self.worlds.remove(w);
+                if let Some(e) = self.worlds.remove(w) {
+                    self.retired.insert(w.clone(), e.episode);
+                }
                 Ok((Frame::new(w, 0, 0, Body::Closed), Vec::new()))
             }
             (Scope::World(w), Body::Step { worlds }) => {
@@ -190,6 +203,9 @@ impl Registry {
             None => self.defaults.clone(),
         };
         let mut entry = WorldEntry::new(world, kind, &config, mode)?;
+        // Episode ids keep increasing across close and re-create of a name, so that messages
+        // meant for the closed world are stale for the new one.
+        entry.episode = self.retired.get(world).copied().unwrap_or(0);
         if mode != Mode::Centralized {
             entry.decentral =
                 Some(super::decentralized::Decentral::new(mode, entry.spec.obstacles as usize, deadline, period));
@@ -225,8 +241,9 @@ impl Registry {
         if refs.is_empty() {
             return Err(RequestError::new(ErrorCode::InvalidRequest, "a step names no world"));
         }
-        for (i, r) in refs.iter().enumerate() {
-            if refs[..i].iter().any(|q| q.world == r.world) {
+        let mut seen = std::collections::BTreeSet::new();
+        for r in refs {
+            if !seen.insert(r.world.as_str()) {
                 return Err(RequestError::new(
                     ErrorCode::InvalidRequest,
                     format!("world {:?} is listed twice in one step", r.world),
@@ -290,6 +307,19 @@ impl Registry {
             })?;
             parsed.push(e.parse_actions(block)?);
             offset += n;
+            // One observations array for the whole batch: equal widths (checked before any
+            // world steps, so that a refused batch changes nothing).
+            if let Some(first) = self.worlds.get(&refs[0].world) {
+                if e.spec.observation.width != first.spec.observation.width {
+                    return Err(RequestError::new(
+                        ErrorCode::InvalidRequest,
+                        format!(
+                            "a batch step needs equal observation widths; world {:?} differs from {:?}",
+                            r.world, refs[0].world
+                        ),
+                    ));
+                }
+            }
         }
         if offset != actions.len() {
             return Err(RequestError::new(
@@ -335,12 +365,6 @@ impl Registry {
                 truncated: s.truncated,
                 info: s.info,
             });
-        }
-        if refs.len() > 1 && refs.iter().any(|r| self.worlds[&r.world].spec.observation.width != width) {
-            return Err(RequestError::new(
-                ErrorCode::InvalidRequest,
-                "a batch step needs worlds with equal observation widths",
-            ));
         }
         let mut publications = Vec::new();
         for o in &outcomes {
