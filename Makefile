@@ -11,8 +11,11 @@ FIXTURE_VENV ?= target/fixture-venv
 
 all: build
 
+# All targets: the binary built alone would get a different feature set from the one the tests
+# build (dev-dependencies), and zenoh would compile twice; this way `make demo` and `make test`
+# share one build.
 build:
-	$(CARGO) build --release --bin envopt
+	$(CARGO) build --release --workspace --all-targets
 
 # The main job: every controller on both scenarios, 20 episodes each, SPL / PCTSpeed table.
 demo: build
@@ -31,10 +34,9 @@ lint:
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
 
-examples:
+examples: build
 	$(CARGO) run --release --example online_heuristic -- 14 1
 	$(CARGO) run --release --example offline_design -- 3
-	$(CARGO) build --release --bin envopt --example z_step --example z_watch
 	scripts/daemon-examples.sh
 
 # Simulation (criterion report, then JSON lines with ratios against dodgy_2d) and daemon
