@@ -155,16 +155,21 @@ impl CliError {
     }
 }
 
-/// Loads the config file (if any) and applies the command-line overrides.
-pub fn load_config(args: &ScenarioArgs, kind: Option<ScenarioKind>) -> Result<ScenarioConfig, CliError> {
-    let mut config = match &args.config {
+/// The config file's scenario config, or the defaults without one.
+fn read_config(path: Option<&std::path::Path>) -> Result<ScenarioConfig, CliError> {
+    match path {
         Some(path) => {
             let text =
                 std::fs::read_to_string(path).map_err(|e| CliError::File(format!("config: {}", path.display()), e))?;
-            ScenarioConfig::from_toml(&text)?
+            Ok(ScenarioConfig::from_toml(&text)?)
         }
-        None => ScenarioConfig::default(),
-    };
+        None => Ok(ScenarioConfig::default()),
+    }
+}
+
+/// Loads the config file (if any) and applies the command-line overrides.
+pub fn load_config(args: &ScenarioArgs, kind: Option<ScenarioKind>) -> Result<ScenarioConfig, CliError> {
+    let mut config = read_config(args.config.as_deref())?;
     let overrides = |obstacles: &mut usize, agents: &mut usize, threads: &mut usize| {
         for (field, value) in [(obstacles, args.obstacles), (agents, args.agents), (threads, args.threads)] {
             if let Some(v) = value {
@@ -383,14 +388,7 @@ fn check(args: CheckArgs, out: &mut dyn Write) -> Result<(), CliError> {
 }
 
 fn serve(a: ServeArgs) -> Result<(), CliError> {
-    let defaults = match &a.config {
-        Some(path) => {
-            let text =
-                std::fs::read_to_string(path).map_err(|e| CliError::File(format!("config: {}", path.display()), e))?;
-            ScenarioConfig::from_toml(&text)?
-        }
-        None => ScenarioConfig::default(),
-    };
+    let defaults = read_config(a.config.as_deref())?;
     let default_mode = match a.mode.as_str() {
         "centralized" => envopt_protocol::Mode::Centralized,
         "lockstep" => envopt_protocol::Mode::Lockstep,

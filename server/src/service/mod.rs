@@ -135,11 +135,28 @@ pub struct ServeReport {
     pub overloaded: u64,
 }
 
-/// Answers a query at once with an error (from a zenoh callback thread: synchronously).
-fn reply_now(query: &zenoh::query::Query, world: &str, code: ErrorCode, message: &str) {
+/// Hands a query to the loop; when the queue is full, answers `overloaded` at once (from the
+/// zenoh callback thread, synchronously).
+fn queue_query(
+    tx: &tokio::sync::mpsc::Sender<Incoming>,
+    overloaded: &std::sync::atomic::AtomicU64,
+    ns: usize,
+    scope: Scope,
+    query: zenoh::query::Query,
+) {
     use zenoh::Wait;
-    let f = Frame::new(world, 0, 0, Body::Error { code, message: message.into() });
-    let _ = query.reply(query.key_expr().clone(), encode(&f)).wait();
+    if let Err(tokio::sync::mpsc::error::TrySendError::Full(Incoming::Query { scope, query, .. })) =
+        tx.try_send(Incoming::Query { ns, scope, query })
+    {
+        overloaded.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let world = match &scope {
+            Scope::World(w) => w.as_str(),
+            Scope::Namespace => "",
+        };
+        let message = "the daemon's request queue is full; retry later".to_string();
+        let f = Frame::new(world, 0, 0, Body::Error { code: ErrorCode::Overloaded, message });
+        let _ = query.reply(query.key_expr().clone(), encode(&f)).wait();
+    }
 }
 
 /// Whether a key is literal (no wildcards): only those are served.
@@ -181,12 +198,7 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
                     if query.key_expr().as_str() != ns_key {
                         return;
                     }
-                    if let Err(tokio::sync::mpsc::error::TrySendError::Full(Incoming::Query { query, .. })) =
-                        t.try_send(Incoming::Query { ns: i, scope: Scope::Namespace, query })
-                    {
-                        busy.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        reply_now(&query, "", ErrorCode::Overloaded, "the daemon's request queue is full; retry later");
-                    }
+                    queue_query(&t, &busy, i, Scope::Namespace, query);
                 })
                 .await
                 .map_err(zerr)?,
@@ -201,17 +213,7 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
                     if !literal(&key) || keys::world(&world).is_err() {
                         return;
                     }
-                    if let Err(tokio::sync::mpsc::error::TrySendError::Full(Incoming::Query { query, .. })) =
-                        t.try_send(Incoming::Query { ns: i, scope: Scope::World(world.clone()), query })
-                    {
-                        busy.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        reply_now(
-                            &query,
-                            &world,
-                            ErrorCode::Overloaded,
-                            "the daemon's request queue is full; retry later",
-                        );
-                    }
+                    queue_query(&t, &busy, i, Scope::World(world), query);
                 })
                 .await
                 .map_err(zerr)?,
