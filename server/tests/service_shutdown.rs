@@ -91,8 +91,11 @@ async fn shutdown_under_load(sig: &str) {
                 let Some(f) = reply.result().ok().and_then(|s| decode(&s.payload().to_bytes()).ok()) else {
                     return served;
                 };
-                let Body::StepReply { worlds: outcomes } = f.header.body else {
-                    panic!("load step failed: {:?}", f.header.body)
+                let outcomes = match f.header.body {
+                    Body::StepReply { worlds } => worlds,
+                    // A request still queued when the daemon stopped: answered, not dropped.
+                    Body::Error { code: ErrorCode::ShuttingDown, .. } => return served,
+                    other => panic!("load step failed: {other:?}"),
                 };
                 served += 1;
                 step += 1;
