@@ -6,8 +6,11 @@ PYTHON ?= python3
 BIN := target/release/envopt
 EPISODES ?= 20
 FIXTURE_VENV ?= target/fixture-venv
+VENV := .venv
+PY := $(VENV)/bin/python
+SETUP_STAMP := $(VENV)/.envopt-setup
 
-.PHONY: all build demo test examples lint bench fixtures fixtures-check clean
+.PHONY: all build setup demo test test-python examples lint bench fixtures fixtures-check clean
 
 all: build
 
@@ -24,10 +27,24 @@ demo: build
 	$(BIN) check --scenario offline_grid
 	$(BIN) check --scenario online_continuous
 
+# The Python client's virtualenv, with pinned versions; redone only when pyproject.toml changes.
+setup: $(SETUP_STAMP)
+
+$(SETUP_STAMP): clients/python/pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet -e "clients/python[test]"
+	touch $@
+
 # Every test, then the runnable examples (so they cannot rot).
 test:
 	$(CARGO) test --release --workspace
 	$(MAKE) --no-print-directory examples
+	$(MAKE) --no-print-directory test-python
+
+# The Python tests start their own daemons from target/release/envopt.
+test-python: setup build
+	$(PY) -m pytest -q clients/python/tests
 
 # Formatting and clippy, warnings as errors.
 lint:

@@ -3,7 +3,7 @@
 //! | key | kind | content |
 //! |---|---|---|
 //! | `envopt/<ns>/ctl` | queryable | hello, create, batched step over worlds, list |
-//! | `envopt/<ns>/<world>/ctl` | queryable | reset, step, spec, close of one world |
+//! | `envopt/<ns>/<world>/ctl` | queryable | reset, step, spec, state, close of one world |
 //! | `envopt/<ns>/<world>/obs/<obstacle>` | put | one obstacle's local observation after each step (decentralized mode) |
 //! | `envopt/<ns>/<world>/act/<obstacle>` | put | one obstacle's action, tagged with the step it answers |
 //! | `envopt/<ns>/<world>/state` | put | full world state after each step |

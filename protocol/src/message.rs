@@ -142,6 +142,8 @@ pub struct Spec {
     /// Padded list sizes of the online observation (see the server's observation layout).
     pub max_observed_agents: u32,
     pub max_observed_obstacles: u32,
+    /// World bounds [x min, y min, x max, y max] (m), for renderers.
+    pub bounds: [f64; 4],
 }
 
 /// Why an action was rejected or replaced (decentralized mode), published on `…/events`.

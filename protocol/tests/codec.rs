@@ -87,6 +87,7 @@ fn golden() -> Vec<(&'static str, Frame)> {
         communication_radius: 2.0,
         max_observed_agents: 4,
         max_observed_obstacles: 8,
+        bounds: [0.0, 0.0, 10.0, 10.0],
     };
     vec![
         (

@@ -135,6 +135,12 @@ impl Registry {
                 let e = self.entry(w)?;
                 Ok((Frame::new(w, e.episode, e.step_index(), Body::SpecReply { spec: e.spec.clone() }), Vec::new()))
             }
+            (Scope::World(w), Body::State) => {
+                // A snapshot on request (renderers); the same message as on `…/state`.
+                let e = self.entry(w)?;
+                let [agents, obstacles] = e.state_arrays();
+                Ok((Frame::new(w, e.episode, e.step_index(), Body::State).with(agents).with(obstacles), Vec::new()))
+            }
             (Scope::World(w), Body::Close) => {
                 self.entry(w)?;
                 if let Some(e) = self.worlds.remove(w) {

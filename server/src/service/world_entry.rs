@@ -285,6 +285,7 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 communication_radius: c.communication_radius,
                 max_observed_agents: c.max_observed_agents as u32,
                 max_observed_obstacles: c.max_observed_obstacles as u32,
+                bounds: [c.bounds.min[0], c.bounds.min[1], c.bounds.max[0], c.bounds.max[1]],
             }
         }
         AnyScenario::Offline(s) => {
@@ -315,6 +316,7 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 communication_radius: 0.0,
                 max_observed_agents: 0,
                 max_observed_obstacles: 0,
+                bounds: [0.0, 0.0, c.width as f64 * c.cell_size, c.height as f64 * c.cell_size],
             }
         }
     }

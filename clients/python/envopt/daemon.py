@@ -1,0 +1,47 @@
+"""Starting a private daemon from the built ``envopt`` binary (for ``spawn_daemon=True`` and tests)."""
+
+import os
+import pathlib
+import shutil
+import signal
+import socket
+import subprocess
+
+
+def find_binary():
+    """``$ENVOPT_BIN``, else ``envopt`` on the PATH, else the repository's release build."""
+    env = os.environ.get("ENVOPT_BIN")
+    if env:
+        return pathlib.Path(env)
+    on_path = shutil.which("envopt")
+    if on_path:
+        return pathlib.Path(on_path)
+    return pathlib.Path(__file__).resolve().parents[3] / "target" / "release" / "envopt"
+
+
+def free_endpoint():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class SpawnedDaemon:
+    """An ``envopt serve`` child process on a free loopback port."""
+
+    def __init__(self, *extra_args, binary=None):
+        binary = pathlib.Path(binary) if binary else find_binary()
+        if not binary.exists():
+            raise FileNotFoundError(f"no envopt binary at {binary}: build it (make build) or set ENVOPT_BIN")
+        self.endpoint = free_endpoint()
+        self.proc = subprocess.Popen([str(binary), "serve", "--listen", self.endpoint, *extra_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def stop(self, timeout=5.0):
+        """SIGTERM, then SIGKILL after ``timeout``; returns the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout)
+        return self.proc.returncode

@@ -1,0 +1,109 @@
+"""The online scenario as a PettingZoo ``ParallelEnv``: the agents are the obstacles."""
+
+import uuid
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from .. import protocol as P
+from ..client import DEFAULT_ENDPOINT, Client
+from ..daemon import SpawnedDaemon
+from . import render as R
+
+
+class OnlineParallelEnv(ParallelEnv):
+    """Obstacles of one world of the daemon at ``endpoint`` (or of a private daemon with
+    ``spawn_daemon=True``). ``obstacles`` is the number of obstacles (the paper uses 10..18);
+    ``config`` is extra TOML for the ``[online]`` table."""
+
+    metadata = {"name": "envopt_online_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 10}
+
+    def __init__(self, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, render_mode=None, config="", timeout=10.0):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
+        if not 1 <= int(obstacles) <= 100_000:
+            raise ValueError(f"obstacles must lie in 1..100000, got {obstacles}")
+        self.render_mode = render_mode
+        self._daemon = SpawnedDaemon() if spawn_daemon else None
+        self.client = Client(self._daemon.endpoint if self._daemon else endpoint, namespace, timeout=timeout, connect_timeout=timeout)
+        self.world = f"pz-{uuid.uuid4().hex[:12]}"
+        self.spec = self.client.create(self.world, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")
+        m = self.spec["obstacles"]
+        self.possible_agents = [f"obstacle_{j}" for j in range(m)]
+        self.agents = []
+        width = self.spec["observation"]["width"]
+        high = self.spec["action"]["high"]
+        # The same space objects on every call, as PettingZoo asks.
+        self._observation_spaces = {a: spaces.Box(-np.inf, np.inf, (width,), np.float32) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(-high, high, (2,), np.float32) for a in self.possible_agents}
+        self._episode = 0
+        self._step = 0
+        self._seeds = np.random.default_rng()
+        self._trails = []
+
+    def observation_space(self, agent):
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent):
+        return self._action_spaces[agent]
+
+    def _split(self, rows):
+        return {a: rows[j] for j, a in enumerate(self.possible_agents)}
+
+    def reset(self, seed=None, options=None):
+        if seed is not None:
+            self._seeds = np.random.default_rng(seed)
+        episode_seed = int(seed) if seed is not None else int(self._seeds.integers(2**62))
+        obs, self._episode = self.client.reset(self.world, episode_seed)
+        self._step = 0
+        self.agents = list(self.possible_agents)
+        self._trails = []
+        return self._split(obs.copy()), {a: {} for a in self.agents}
+
+    def step(self, actions):
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended: call reset()")
+        rows = np.zeros((len(self.possible_agents), 2), np.float32)
+        for j, a in enumerate(self.possible_agents):
+            if a in actions and actions[a] is not None:
+                rows[j] = actions[a]
+        obs, rewards, outcome = self.client.step(self.world, self._episode, self._step, rows)
+        self._step = outcome["step"]
+        done_t, done_u = bool(outcome["terminated"]), bool(outcome["truncated"])
+        agents = self.agents
+        blocked = set(outcome["info"]["blocked"])
+        observations = {a: obs[j].copy() for j, a in enumerate(self.possible_agents) if a in agents}
+        rew = {a: float(rewards[j]) for j, a in enumerate(self.possible_agents) if a in agents}
+        summary = outcome["info"].get("episode")
+        infos = {a: {"blocked": j in blocked, **({"episode": summary} if summary else {})} for j, a in enumerate(self.possible_agents) if a in agents}
+        terminations = {a: done_t for a in agents}
+        truncations = {a: done_u for a in agents}
+        if self.render_mode == "rgb_array":
+            self._trails.append(self._state()[0][:, :2].copy())
+        if done_t or done_u:
+            self.agents = []
+        return observations, rew, terminations, truncations, infos
+
+    def _state(self):
+        f = self.client.request(P.world_ctl(self.client.namespace, self.world), P.Frame(self.world, 0, 0, {"kind": "state"}))
+        return f.arrays["agents"], f.arrays["obstacles"]
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        agents, obstacles = self._state()
+        trails = [np.array([t[i] for t in self._trails]) for i in range(len(agents))] if self._trails else []
+        return R.draw(self.spec["bounds"], agents, obstacles, trails)
+
+    def close(self):
+        client = getattr(self, "client", None)
+        if client is not None and client.session is not None:
+            try:
+                client.close_world(self.world)
+            except Exception:
+                pass
+            client.close()
+        if getattr(self, "_daemon", None) is not None:
+            self._daemon.stop()
+            self._daemon = None

@@ -1,0 +1,99 @@
+"""The client against a real daemon over zenoh (loopback)."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from envopt import Client, DaemonUnavailable, InvalidAction, WorldNotFound
+from envopt.errors import EnvOptError, Timeout
+
+from conftest import free_endpoint, start_daemon
+
+
+def test_hello_create_reset_step(client):
+    assert client.hello_reply.body["namespace"] == "default"
+    spec = client.create("w0")
+    assert spec["obstacles"] == 10 and spec["action"]["width"] == 2
+    obs, episode = client.reset("w0", seed=3)
+    assert obs.shape == (10, spec["observation"]["width"]) and obs.dtype == np.float32
+    assert episode == 1
+    hashes = []
+    for t in range(20):
+        obs, rewards, outcome = client.step("w0", episode, t, np.zeros((10, 2), np.float32))
+        assert rewards.shape == (10,)
+        assert outcome["step"] == t + 1
+        hashes.append(outcome["info"]["state_hash"])
+    assert len(set(hashes)) == 20, "the world did not move"
+    assert "w0" in client.worlds()
+
+
+def test_the_same_seed_and_actions_give_the_same_trajectory(client):
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.1, 0.1, size=(15, 10, 2)).astype(np.float32)
+    runs = []
+    for w in ("a", "b"):
+        client.create(w)
+        _, ep = client.reset(w, seed=11)
+        runs.append([client.step(w, ep, t, actions[t])[2]["info"]["state_hash"] for t in range(15)])
+    assert runs[0] == runs[1]
+
+
+def test_invalid_actions_raise_with_the_daemons_reason(client):
+    client.create("w1")
+    _, ep = client.reset("w1", seed=1)
+    bad = np.zeros((10, 2), np.float32)
+    bad[4, 1] = np.nan
+    with pytest.raises(InvalidAction) as e:
+        client.step("w1", ep, 0, bad)
+    assert "obstacle 4" in str(e.value)
+    with pytest.raises(InvalidAction):
+        client.step("w1", ep, 0, np.zeros((9, 2), np.float32))
+    with pytest.raises(WorldNotFound):
+        client.reset("nope", seed=0)
+    # The world is untouched: step 0 is still next.
+    client.step("w1", ep, 0, np.zeros((10, 2), np.float32))
+
+
+def test_no_daemon_gives_daemon_unavailable_within_the_timeout():
+    t = time.monotonic()
+    with pytest.raises(DaemonUnavailable):
+        Client(free_endpoint(), connect_timeout=1.0)
+    assert time.monotonic() - t < 4.0
+
+
+def test_killing_the_daemon_mid_episode_gives_a_typed_error_quickly():
+    d = start_daemon()
+    c = Client(d.endpoint, timeout=2.0, connect_timeout=10.0)
+    try:
+        c.create("k")
+        _, ep = c.reset("k", seed=2)
+        c.step("k", ep, 0, np.zeros((10, 2), np.float32))
+        d.proc.kill()
+        d.proc.wait(5)
+        t = time.monotonic()
+        with pytest.raises(EnvOptError) as e:
+            c.step("k", ep, 1, np.zeros((10, 2), np.float32))
+        assert isinstance(e.value, (Timeout, DaemonUnavailable))
+        assert time.monotonic() - t < 5.0
+    finally:
+        c.close()
+
+
+def test_fifty_open_step_close_cycles_leak_no_threads(daemon):
+    def cycle(k):
+        with Client(daemon.endpoint, connect_timeout=10.0) as c:
+            w = f"c{k}"
+            c.create(w)
+            _, ep = c.reset(w, seed=k)
+            c.step(w, ep, 0, np.zeros((10, 2), np.float32))
+            c.close_world(w)
+
+    cycle(0)
+    baseline = threading.active_count()
+    t = time.monotonic()
+    for k in range(1, 51):
+        cycle(k)
+    assert threading.active_count() <= baseline + 2, f"{threading.active_count()} threads after 50 cycles (baseline {baseline})"
+    assert time.monotonic() - t < 60

@@ -1,0 +1,81 @@
+"""PettingZoo's own conformance tests, unmodified, on the environments."""
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from envopt.pettingzoo import online_v0
+
+
+@pytest.fixture
+def endpoint(daemon):
+    return daemon.endpoint
+
+
+def test_parallel_api(endpoint):
+    env = online_v0.parallel_env(obstacles=12, endpoint=endpoint)
+    try:
+        parallel_api_test(env, num_cycles=300)
+    finally:
+        env.close()
+
+
+def test_parallel_seed(endpoint):
+    made = []
+
+    def env_fn():
+        e = online_v0.parallel_env(obstacles=10, endpoint=endpoint)
+        made.append(e)
+        return e
+
+    try:
+        parallel_seed_test(env_fn, num_cycles=50)
+    finally:
+        for e in made:
+            e.close()
+    assert len(made) >= 2
+
+
+def test_spaces_are_stable_and_observations_fit(endpoint):
+    env = online_v0.parallel_env(obstacles=14, endpoint=endpoint)
+    try:
+        assert len(env.possible_agents) == 14
+        a = env.possible_agents[3]
+        assert env.observation_space(a) is env.observation_space(a)
+        assert env.action_space(a) is env.action_space(a)
+        obs, infos = env.reset(seed=5)
+        for agent, o in obs.items():
+            assert env.observation_space(agent).contains(o), agent
+        again, _ = env.reset(seed=5)
+        for agent in obs:
+            np.testing.assert_array_equal(obs[agent], again[agent])
+        acts = {ag: env.action_space(ag).sample() for ag in env.agents}
+        o2, r, term, trunc, info = env.step(acts)
+        assert set(o2) == set(env.possible_agents) and all(isinstance(v, float) for v in r.values())
+    finally:
+        env.close()
+
+
+def test_rgb_array_render(endpoint):
+    env = online_v0.parallel_env(obstacles=10, endpoint=endpoint, render_mode="rgb_array")
+    try:
+        env.reset(seed=1)
+        for _ in range(5):
+            env.step({ag: np.zeros(2, np.float32) for ag in env.agents})
+        img = env.render()
+        assert img.dtype == np.uint8 and img.shape == (400, 400, 3)
+        # Obstacles (grey), agents (red) and goals (green) are all drawn.
+        colors = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
+        assert (120, 120, 130) in colors and (200, 60, 50) in colors and (40, 150, 60) in colors
+    finally:
+        env.close()
+
+
+def test_spawn_daemon_in_one_line():
+    env = online_v0.parallel_env(spawn_daemon=True)
+    try:
+        obs, _ = env.reset(seed=0)
+        assert len(obs) == 10
+    finally:
+        env.close()
+    assert env._daemon is None
