@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
 
-from envopt.pettingzoo import online_v0
+from envopt.pettingzoo import offline_v0, online_v0
 
 
 @pytest.fixture
@@ -79,3 +79,48 @@ def test_spawn_daemon_in_one_line():
     finally:
         env.close()
     assert env._daemon is None
+
+
+def test_offline_api(endpoint):
+    env = offline_v0.env(obstacles=10, endpoint=endpoint)
+    try:
+        api_test(env, num_cycles=200)
+    finally:
+        env.close()
+
+
+def test_offline_seed(endpoint):
+    made = []
+
+    def env_fn():
+        e = offline_v0.env(obstacles=10, endpoint=endpoint)
+        made.append(e)
+        return e
+
+    try:
+        seed_test(env_fn, num_cycles=50)
+    finally:
+        for e in made:
+            e.close()
+
+
+def test_offline_episode_ends_with_the_navigation_reward(endpoint):
+    env = offline_v0.env(obstacles=10, endpoint=endpoint)
+    try:
+        env.reset(seed=3)
+        turns = 0
+        for agent in env.agent_iter(max_iter=200):
+            obs, reward, term, trunc, info = env.last()
+            assert obs.shape == (4, 8, 8)
+            if term or trunc:
+                final = reward, info
+                env.step(None)
+                continue
+            env.step(0)  # stay
+            turns += 1
+        assert turns == 20  # 2 rounds of 10 obstacles
+        reward, info = final
+        # SPL + PCTSpeed of the navigation that followed the design rounds.
+        assert 0.0 <= reward <= 2.0 and "episode" in info
+    finally:
+        env.close()

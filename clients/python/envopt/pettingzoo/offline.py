@@ -1,0 +1,101 @@
+"""The offline scenario as a PettingZoo ``AECEnv``: the obstacles take turns moving one cell.
+
+Every observation is the 4-channel grid (obstacles, starts, goals, whose turn), the same for
+all obstacles; actions are ``Discrete(5)``: 0 stay, 1 +x, 2 −x, 3 +y, 4 −y. After the last design
+turn the daemon runs the agents' navigation and every obstacle receives SPL + PCTSpeed.
+"""
+
+import uuid
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv
+
+from .. import protocol as P
+from ..client import DEFAULT_ENDPOINT, Client
+from ..daemon import SpawnedDaemon
+from . import render as R
+
+
+class OfflineAECEnv(AECEnv):
+    metadata = {"name": "envopt_offline_v0", "render_modes": ["rgb_array"], "is_parallelizable": False, "render_fps": 4}
+
+    def __init__(self, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, render_mode=None, config="", timeout=10.0):
+        super().__init__()
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
+        self.render_mode = render_mode
+        self._daemon = SpawnedDaemon() if spawn_daemon else None
+        self.client = Client(self._daemon.endpoint if self._daemon else endpoint, namespace, timeout=timeout, connect_timeout=timeout)
+        self.world = f"pz-{uuid.uuid4().hex[:12]}"
+        self.spec = self.client.create(self.world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
+        m = self.spec["obstacles"]
+        self.possible_agents = [f"obstacle_{j}" for j in range(m)]
+        side = int(round((self.spec["observation"]["width"] // 4) ** 0.5))
+        self._grid_shape = (4, side, side)
+        self._observation_spaces = {a: spaces.Box(0.0, 1.0, self._grid_shape, np.float32) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Discrete(5) for a in self.possible_agents}
+        self._seeds = np.random.default_rng()
+        self.agents = []
+
+    def observation_space(self, agent):
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent):
+        return self._action_spaces[agent]
+
+    def observe(self, agent):
+        return self._grid.copy()
+
+    def reset(self, seed=None, options=None):
+        if seed is not None:
+            self._seeds = np.random.default_rng(seed)
+        episode_seed = int(seed) if seed is not None else int(self._seeds.integers(2**62))
+        obs, self._episode = self.client.reset(self.world, episode_seed)
+        self._step_index = 0
+        self._grid = obs.reshape(self._grid_shape).copy()
+        self.agents = list(self.possible_agents)
+        self.rewards = {a: 0.0 for a in self.agents}
+        self._cumulative_rewards = {a: 0.0 for a in self.agents}
+        self.terminations = {a: False for a in self.agents}
+        self.truncations = {a: False for a in self.agents}
+        self.infos = {a: {} for a in self.agents}
+        self.agent_selection = self.agents[0]
+
+    def step(self, action):
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            self._was_dead_step(action)
+            return
+        self._cumulative_rewards[agent] = 0.0
+        obs, rewards, outcome = self.client.step(self.world, self._episode, self._step_index, np.array([[float(action)]], np.float32))
+        self._step_index = outcome["step"]
+        self._grid = obs.reshape(self._grid_shape).copy()
+        self.rewards = {a: float(rewards[j]) for j, a in enumerate(self.possible_agents) if a in self.agents}
+        if outcome["terminated"] or outcome["truncated"]:
+            for a in self.agents:
+                self.terminations[a] = bool(outcome["terminated"])
+                self.truncations[a] = bool(outcome["truncated"])
+                if outcome["info"].get("episode"):
+                    self.infos[a] = {"episode": outcome["info"]["episode"]}
+        else:
+            self.agent_selection = self.possible_agents[self._step_index % len(self.possible_agents)]
+        self._accumulate_rewards()
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        f = self.client.request(P.world_ctl(self.client.namespace, self.world), P.Frame(self.world, 0, 0, {"kind": "state"}))
+        return R.draw(self.spec["bounds"], f.arrays["agents"], f.arrays["obstacles"])
+
+    def close(self):
+        client = getattr(self, "client", None)
+        if client is not None and client.session is not None:
+            try:
+                client.close_world(self.world)
+            except Exception:
+                pass
+            client.close()
+        if getattr(self, "_daemon", None) is not None:
+            self._daemon.stop()
+            self._daemon = None

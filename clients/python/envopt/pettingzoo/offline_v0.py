@@ -1,0 +1,16 @@
+"""``offline_v0``: the paper's offline scenario (§V-A); obstacles take turns within a round."""
+
+from pettingzoo.utils import wrappers
+
+from .offline import OfflineAECEnv
+
+
+def env(**kwargs):
+    e = OfflineAECEnv(**kwargs)
+    e = wrappers.AssertOutOfBoundsWrapper(e)
+    return wrappers.OrderEnforcingWrapper(e)
+
+
+raw_env = OfflineAECEnv
+
+__all__ = ["env", "raw_env"]
