@@ -45,6 +45,8 @@ test:
 # The Python tests start their own daemons from target/release/envopt.
 test-python: setup build
 	$(PY) -m pytest -q clients/python/tests
+	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/random_rollout.py --spawn
+	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/render_rollout.py --spawn --out target/frames --every 50
 
 # Formatting and clippy, warnings as errors.
 lint:
