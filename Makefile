@@ -33,7 +33,7 @@ setup: $(SETUP_STAMP)
 $(SETUP_STAMP): clients/python/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(VENV)/bin/pip install --quiet -e "clients/python[test]"
+	$(VENV)/bin/pip install --quiet -e "clients/python[test,torch]"
 	touch $@
 
 # Every test, then the runnable examples (so they cannot rot).

@@ -97,3 +97,31 @@ def test_fifty_open_step_close_cycles_leak_no_threads(daemon):
         cycle(k)
     assert threading.active_count() <= baseline + 2, f"{threading.active_count()} threads after 50 cycles (baseline {baseline})"
     assert time.monotonic() - t < 60
+
+
+def test_a_trajectory_through_python_equals_the_rust_simulation(client, tmp_path):
+    """Zero obstacle actions through the daemon = the `none` controller of `envopt simulate`."""
+    import json
+    import subprocess
+
+    from conftest import BINARY
+    from envopt import protocol as P
+
+    seed = 9
+    traj = tmp_path / "t.jsonl"
+    out = subprocess.run([str(BINARY), "simulate", "--scenario", "online_continuous", "--controller", "none", "--seed", str(seed), "--json", "--trajectory", str(traj)], capture_output=True, text=True, timeout=60, check=True)
+    rust_metrics = json.loads(out.stdout.splitlines()[0])
+    frames = [json.loads(line) for line in traj.read_text().splitlines() if '"frame"' in line]
+    client.create("cmp")
+    _, ep = client.reset("cmp", seed=seed)
+    step, summary = 0, None
+    while summary is None:
+        state = client.request(P.world_ctl("default", "cmp"), P.Frame("cmp", 0, 0, {"kind": "state"}))
+        expect = np.array(frames[step]["agents"])
+        np.testing.assert_allclose(state.arrays["agents"][:, :2], expect, atol=2e-6, err_msg=f"step {step}")
+        _, _, outcome = client.step("cmp", ep, step, np.zeros((10, 2), np.float32))
+        step = outcome["step"]
+        summary = outcome["info"].get("episode")
+    assert step == rust_metrics["steps"] == len(frames) - 1
+    for k in ("spl", "pct_speed", "success_rate", "obstacle_travel"):
+        assert summary[k] == rust_metrics[k], k

@@ -1,0 +1,121 @@
+"""``EnvOptEnv``: B worlds of the online scenario stepped in one request per step.
+
+Layout of the tensordicts (batch size ``[B]``, M obstacles, D observation values):
+``("obstacles", "observation")`` f32 [B, M, D], ``("obstacles", "action")`` f32 [B, M, 2]
+(desired velocity, within ± the obstacles' speed limit), ``("obstacles", "reward")`` f32
+[B, M, 1], and ``done`` / ``terminated`` / ``truncated`` bool [B, 1] (the episode of a world ends
+for all its obstacles at once). A world that is done is not stepped again until TorchRL resets
+it (``_reset`` mask).
+"""
+
+import uuid
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from ..client import DEFAULT_ENDPOINT, Client
+from ..daemon import SpawnedDaemon
+
+GROUP = "obstacles"
+
+
+class EnvOptEnv(EnvBase):
+    def __init__(self, num_worlds=1, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, config="", timeout=10.0, device="cpu"):
+        super().__init__(device=device, batch_size=torch.Size([int(num_worlds)]))
+        self._daemon = SpawnedDaemon() if spawn_daemon else None
+        self.client = Client(self._daemon.endpoint if self._daemon else endpoint, namespace, timeout=timeout, connect_timeout=timeout)
+        tag = uuid.uuid4().hex[:10]
+        self.worlds = [f"trl-{tag}-{k}" for k in range(int(num_worlds))]
+        toml = f"[online]\nobstacles = {int(obstacles)}\n{config}"
+        specs = [self.client.create(w, "online_continuous", toml) for w in self.worlds]
+        spec = specs[0]
+        B, M, D = int(num_worlds), spec["obstacles"], spec["observation"]["width"]
+        self.num_obstacles, self.observation_width = M, D
+        high = float(spec["action"]["high"])
+        self.full_observation_spec = Composite({GROUP: Composite(observation=Unbounded(shape=(B, M, D), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
+        self.full_action_spec = Composite({GROUP: Composite(action=Bounded(low=-high, high=high, shape=(B, M, 2), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
+        self.full_reward_spec = Composite({GROUP: Composite(reward=Unbounded(shape=(B, M, 1), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
+        self.full_done_spec = Composite(
+            done=Categorical(2, shape=(B, 1), dtype=torch.bool, device=device),
+            terminated=Categorical(2, shape=(B, 1), dtype=torch.bool, device=device),
+            truncated=Categorical(2, shape=(B, 1), dtype=torch.bool, device=device),
+            shape=(B,),
+            device=device,
+        )
+        self._episodes = np.zeros(B, np.int64)
+        self._steps = np.zeros(B, np.int64)
+        self._done = np.ones(B, bool)
+        self._obs = np.zeros((B, M, D), np.float32)
+        self._seeds = np.random.default_rng()
+
+    def _set_seed(self, seed):
+        self._seeds = np.random.default_rng(seed)
+
+    def _reset(self, tensordict=None, **kwargs):
+        B = self.batch_size[0]
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(B, -1).any(-1).cpu().numpy()
+        todo = np.arange(B) if mask is None else np.flatnonzero(mask)
+        for k in todo:
+            obs, episode = self.client.reset(self.worlds[k], int(self._seeds.integers(2**62)))
+            self._obs[k] = obs
+            self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
+        zeros = torch.zeros((B, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {GROUP: TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=self.device)}, batch_size=(B, self.num_obstacles)), "done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _step(self, tensordict):
+        B, M = self.batch_size[0], self.num_obstacles
+        actions = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float32).reshape(B, M, 2)
+        rewards = np.zeros((B, M), np.float32)
+        terminated = self._done.copy()
+        truncated = np.zeros(B, bool)
+        live = np.flatnonzero(~self._done)
+        if len(live):
+            refs = [(self.worlds[k], self._episodes[k], self._steps[k]) for k in live]
+            obs, rew, outcomes = self.client.step_many(refs, actions[live].reshape(-1, 2))
+            obs = obs.reshape(len(live), M, -1)
+            rew = rew.reshape(len(live), M)
+            for i, (k, o) in enumerate(zip(live, outcomes)):
+                self._obs[k] = obs[i]
+                rewards[k] = rew[i]
+                self._steps[k] = o["step"]
+                terminated[k], truncated[k] = o["terminated"], o["truncated"]
+                self._done[k] = o["terminated"] or o["truncated"]
+        dev = self.device
+        t = torch.as_tensor(terminated.reshape(B, 1), device=dev)
+        u = torch.as_tensor(truncated.reshape(B, 1), device=dev)
+        return TensorDict(
+            {
+                GROUP: TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=dev), "reward": torch.as_tensor(rewards.reshape(B, M, 1), device=dev)}, batch_size=(B, M)),
+                "done": t | u,
+                "terminated": t,
+                "truncated": u,
+            },
+            batch_size=self.batch_size,
+            device=dev,
+        )
+
+    def close(self, *, raise_if_closed=True):
+        client = getattr(self, "client", None)
+        if client is not None and client.session is not None:
+            for w in getattr(self, "worlds", []):
+                try:
+                    client.close_world(w)
+                except Exception:
+                    pass
+            client.close()
+        if getattr(self, "_daemon", None) is not None:
+            self._daemon.stop()
+            self._daemon = None
+        try:
+            super().close(raise_if_closed=raise_if_closed)
+        except TypeError:
+            super().close()
