@@ -60,9 +60,11 @@ examples: build
 
 # Simulation (criterion report, then JSON lines with ratios against dodgy_2d) and daemon
 # (JSON lines: step latency against a raw zenoh echo, batched worlds, decentralized).
-bench:
+bench: setup build
 	$(CARGO) bench --bench orca
 	$(CARGO) bench --bench daemon
+	$(VENV)/bin/pip install --quiet vmas==1.5.2
+	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/env_throughput.py
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.
 fixtures:
