@@ -41,9 +41,10 @@ pub struct Array {
 impl Array {
     pub fn f32(name: &str, shape: &[u32], values: &[f32]) -> Self {
         debug_assert_eq!(shape.iter().map(|&d| d as usize).product::<usize>(), values.len());
-        let mut data = Vec::with_capacity(values.len() * 4);
-        for v in values {
-            data.extend_from_slice(&v.to_le_bytes());
+        // Fixed-size chunks let the compiler turn this into plain copies.
+        let mut data = vec![0u8; values.len() * 4];
+        for (chunk, v) in data.chunks_exact_mut(4).zip(values) {
+            chunk.copy_from_slice(&v.to_le_bytes());
         }
         Self { name: name.into(), dtype: DType::F32, shape: shape.to_vec(), data }
     }
