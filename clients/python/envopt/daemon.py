@@ -45,3 +45,33 @@ class SpawnedDaemon:
                 self.proc.kill()
                 self.proc.wait(timeout)
         return self.proc.returncode
+
+
+def connect(endpoint, namespace, spawn_daemon, timeout):
+    """A client to ``endpoint`` (or to a private daemon when ``spawn_daemon``); returns
+    ``(client, daemon or None)``."""
+    from .client import Client
+
+    daemon = SpawnedDaemon() if spawn_daemon else None
+    try:
+        client = Client(daemon.endpoint if daemon else endpoint, namespace, timeout=timeout, connect_timeout=timeout)
+    except BaseException:
+        if daemon is not None:
+            daemon.stop()
+        raise
+    return client, daemon
+
+
+def release(client, daemon, worlds):
+    """Closes ``worlds`` (best effort), the client, and the private daemon if any."""
+    from .errors import EnvOptError
+
+    if client is not None and client.session is not None:
+        for w in worlds:
+            try:
+                client.close_world(w)
+            except EnvOptError:
+                pass
+        client.close()
+    if daemon is not None:
+        daemon.stop()

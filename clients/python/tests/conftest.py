@@ -2,45 +2,20 @@
 
 import os
 import pathlib
-import signal
-import socket
-import subprocess
 import time
 
 import pytest
+
+from envopt.daemon import SpawnedDaemon, free_endpoint  # noqa: F401 (free_endpoint: used by tests)
 
 ROOT = pathlib.Path(__file__).resolve().parents[3]
 BINARY = pathlib.Path(os.environ.get("ENVOPT_BIN", ROOT / "target" / "release" / "envopt"))
 
 
-def free_endpoint():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
-class Daemon:
-    def __init__(self, endpoint, proc):
-        self.endpoint = endpoint
-        self.proc = proc
-
-    def stop(self, timeout=5.0):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout)
-        return self.proc.returncode
-
-
 def start_daemon(*extra):
     if not BINARY.exists():
         pytest.fail(f"{BINARY} is missing: build it first (make build)")
-    endpoint = free_endpoint()
-    proc = subprocess.Popen([str(BINARY), "serve", "--listen", endpoint, *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return Daemon(endpoint, proc)
+    return SpawnedDaemon(*extra, binary=BINARY)
 
 
 @pytest.fixture

@@ -7,8 +7,8 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from .. import protocol as P
-from ..client import DEFAULT_ENDPOINT, Client
-from ..daemon import SpawnedDaemon
+from ..client import DEFAULT_ENDPOINT
+from ..daemon import connect, release
 from . import render as R
 
 
@@ -25,8 +25,7 @@ class OnlineParallelEnv(ParallelEnv):
         if not 1 <= int(obstacles) <= 100_000:
             raise ValueError(f"obstacles must lie in 1..100000, got {obstacles}")
         self.render_mode = render_mode
-        self._daemon = SpawnedDaemon() if spawn_daemon else None
-        self.client = Client(self._daemon.endpoint if self._daemon else endpoint, namespace, timeout=timeout, connect_timeout=timeout)
+        self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
         self.world = f"pz-{uuid.uuid4().hex[:12]}"
         self.spec = self.client.create(self.world, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")
         m = self.spec["obstacles"]
@@ -97,13 +96,5 @@ class OnlineParallelEnv(ParallelEnv):
         return R.draw(self.spec["bounds"], agents, obstacles, trails)
 
     def close(self):
-        client = getattr(self, "client", None)
-        if client is not None and client.session is not None:
-            try:
-                client.close_world(self.world)
-            except Exception:
-                pass
-            client.close()
-        if getattr(self, "_daemon", None) is not None:
-            self._daemon.stop()
-            self._daemon = None
+        release(getattr(self, "client", None), getattr(self, "_daemon", None), [getattr(self, "world", "")])
+        self._daemon = None

@@ -16,8 +16,8 @@ from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from ..client import DEFAULT_ENDPOINT, Client
-from ..daemon import SpawnedDaemon
+from ..client import DEFAULT_ENDPOINT
+from ..daemon import connect, release
 
 GROUP = "obstacles"
 
@@ -25,8 +25,7 @@ GROUP = "obstacles"
 class EnvOptEnv(EnvBase):
     def __init__(self, num_worlds=1, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, config="", timeout=10.0, device="cpu"):
         super().__init__(device=device, batch_size=torch.Size([int(num_worlds)]))
-        self._daemon = SpawnedDaemon() if spawn_daemon else None
-        self.client = Client(self._daemon.endpoint if self._daemon else endpoint, namespace, timeout=timeout, connect_timeout=timeout)
+        self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
         tag = uuid.uuid4().hex[:10]
         self.worlds = [f"trl-{tag}-{k}" for k in range(int(num_worlds))]
         toml = f"[online]\nobstacles = {int(obstacles)}\n{config}"
@@ -104,17 +103,8 @@ class EnvOptEnv(EnvBase):
         )
 
     def close(self, *, raise_if_closed=True):
-        client = getattr(self, "client", None)
-        if client is not None and client.session is not None:
-            for w in getattr(self, "worlds", []):
-                try:
-                    client.close_world(w)
-                except Exception:
-                    pass
-            client.close()
-        if getattr(self, "_daemon", None) is not None:
-            self._daemon.stop()
-            self._daemon = None
+        release(getattr(self, "client", None), getattr(self, "_daemon", None), getattr(self, "worlds", []))
+        self._daemon = None
         try:
             super().close(raise_if_closed=raise_if_closed)
         except TypeError:
