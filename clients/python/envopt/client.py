@@ -5,6 +5,7 @@ Every receive has a deadline and polls in short slices, so Ctrl-C works and noth
 message (see :mod:`envopt.errors`).
 """
 
+import threading
 import time
 
 import numpy as np
@@ -82,8 +83,20 @@ class Client:
     def request(self, key, frame, timeout=None):
         """Sends ``frame`` as a query to ``key`` and returns the decoded reply frame."""
         timeout = self.timeout if timeout is None else timeout
-        replies = self.session.get(key, payload=P.encode(frame), timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK)
-        reply = self._first(replies, time.monotonic() + timeout + 0.5)
+        # The first reply is handed over on zenoh's own thread (the callback only stores it and
+        # sets an event), which wakes this thread at once; polling a channel costs a sleep slice
+        # per request (0.2 ms of a 0.65 ms step). ``Event.wait`` stays interruptible by Ctrl-C.
+        got, box = threading.Event(), []
+
+        def on_reply(r):
+            if not box:
+                box.append(r)
+                got.set()
+
+        handler = zenoh.handlers.Callback(on_reply, got.set, indirect=False)
+        self.session.get(key, payload=P.encode(frame), timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK, handler=handler)
+        got.wait(timeout + 0.5)
+        reply = box[0] if box else None
         if reply is None:
             raise Timeout(f"no reply from {key} within {timeout} s (is the daemon running?)")
         if reply.ok is None:
