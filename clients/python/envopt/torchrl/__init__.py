@@ -1,5 +1,6 @@
-"""TorchRL side: a native batched environment over the daemon (needs the `torch` extra)."""
+"""TorchRL side: native batched environments over the daemon (needs the `torch` extra)."""
 
 from .env import EnvOptEnv
+from .offline import OfflineEnvOptEnv
 
-__all__ = ["EnvOptEnv"]
+__all__ = ["EnvOptEnv", "OfflineEnvOptEnv"]

@@ -6,6 +6,12 @@ Layout of the tensordicts (batch size ``[B]``, M obstacles, D observation values
 [B, M, 1], and ``done`` / ``terminated`` / ``truncated`` bool [B, 1] (the episode of a world ends
 for all its obstacles at once). A world that is done is not stepped again until TorchRL resets
 it (``_reset`` mask).
+
+Finished episodes are appended to ``env.finished`` as ``(world index, summary)`` pairs, where the
+summary is the daemon's dict (``spl``, ``pct_speed``, ``success_rate``, ``obstacle_travel``,
+collision counts, ``seed``, ``steps``); trainers and evaluators drain it. ``reset_worlds(seeds)``
+starts every world's next episode from an explicit seed (evaluation protocols), otherwise each
+reset draws a seed from the generator ``set_seed`` seeds.
 """
 
 import uuid
@@ -33,6 +39,8 @@ class EnvOptEnv(EnvBase):
         spec = specs[0]
         B, M, D = int(num_worlds), spec["obstacles"], spec["observation"]["width"]
         self.num_obstacles, self.observation_width = M, D
+        self.world_spec = spec
+        self.finished = []
         high = float(spec["action"]["high"])
         self.full_observation_spec = Composite({GROUP: Composite(observation=Unbounded(shape=(B, M, D), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
         self.full_action_spec = Composite({GROUP: Composite(action=Bounded(low=-high, high=high, shape=(B, M, 2), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
@@ -49,9 +57,21 @@ class EnvOptEnv(EnvBase):
         self._done = np.ones(B, bool)
         self._obs = np.zeros((B, M, D), np.float32)
         self._seeds = np.random.default_rng()
+        self._explicit = None
 
     def _set_seed(self, seed):
         self._seeds = np.random.default_rng(seed)
+
+    def reset_worlds(self, seeds):
+        """Resets every world, world k from ``seeds[k]``; returns the reset tensordict."""
+        seeds = [int(s) for s in seeds]
+        if len(seeds) != self.batch_size[0]:
+            raise ValueError(f"reset_worlds needs {self.batch_size[0]} seeds (one per world), got {len(seeds)}")
+        self._explicit = seeds
+        try:
+            return self.reset()
+        finally:
+            self._explicit = None
 
     def _reset(self, tensordict=None, **kwargs):
         B = self.batch_size[0]
@@ -60,7 +80,8 @@ class EnvOptEnv(EnvBase):
             mask = tensordict.get("_reset").reshape(B, -1).any(-1).cpu().numpy()
         todo = np.arange(B) if mask is None else np.flatnonzero(mask)
         for k in todo:
-            obs, episode = self.client.reset(self.worlds[k], int(self._seeds.integers(2**62)))
+            seed = self._explicit[k] if self._explicit is not None else int(self._seeds.integers(2**62))
+            obs, episode = self.client.reset(self.worlds[k], seed)
             self._obs[k] = obs
             self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
         zeros = torch.zeros((B, 1), dtype=torch.bool, device=self.device)
@@ -88,6 +109,8 @@ class EnvOptEnv(EnvBase):
                 self._steps[k] = o["step"]
                 terminated[k], truncated[k] = o["terminated"], o["truncated"]
                 self._done[k] = o["terminated"] or o["truncated"]
+                if o["info"].get("episode") is not None:
+                    self.finished.append((int(k), o["info"]["episode"]))
         dev = self.device
         t = torch.as_tensor(terminated.reshape(B, 1), device=dev)
         u = torch.as_tensor(truncated.reshape(B, 1), device=dev)

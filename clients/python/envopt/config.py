@@ -1,0 +1,103 @@
+"""Training configuration: every setting in one place, with the defaults used by ``make demo``.
+
+A TOML file (``--config FILE``, flat ``key = value`` lines) overrides the defaults, and each
+setting also has its own command-line flag (``--hidden 128``, ``--energy-saving``), which
+overrides the file. Unknown keys and values of the wrong type are refused with the key named.
+"""
+
+import argparse
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+
+
+@dataclass
+class TrainConfig:
+    # what to train
+    scenario: str = field(default="online", metadata={"help": "online (GNN) or offline (CNN)", "choices": ["online", "offline"]})
+    obstacles: int = field(default=10, metadata={"help": "obstacles per world (the paper trains on 10)"})
+    energy_saving: bool = field(default=False, metadata={"help": "add the speed penalty to the local reward (paper Fig. 4b)"})
+    beta: float = field(default=0.5, metadata={"help": "weight of the local reward (paper Eq. 3)"})
+    seed: int = field(default=0, metadata={"help": "seed of torch and of the episode seeds"})
+    # collection
+    worlds: int = field(default=32, metadata={"help": "worlds stepped per request (batched EnvOptEnv)"})
+    steps_per_batch: int = field(default=100, metadata={"help": "steps per world in one collected batch"})
+    action_repeat: int = field(default=1, metadata={"help": "simulation steps each decision is held for (TorchRL FrameSkipTransform)"})
+    frames: int = field(default=400_000, metadata={"help": "total decisions per world to train for (TorchRL frames)"})
+    max_minutes: float = field(default=0.0, metadata={"help": "stop after this many minutes (0: no limit)"})
+    # model
+    hidden: int = field(default=64, metadata={"help": "hidden width of the MLPs"})
+    layers: int = field(default=1, metadata={"help": "GNN layers K (1 = decentralized from the own observation alone)"})
+    critic: str = field(default="central", metadata={"help": "central (MAPPO) or local (IPPO) critic", "choices": ["central", "local"]})
+    # PPO
+    lr: float = field(default=3e-4, metadata={"help": "Adam learning rate"})
+    gamma: float = field(default=0.99, metadata={"help": "discount"})
+    lmbda: float = field(default=0.95, metadata={"help": "GAE lambda"})
+    clip_epsilon: float = field(default=0.2, metadata={"help": "PPO clip range"})
+    entropy_coef: float = field(default=1e-3, metadata={"help": "entropy bonus"})
+    epochs: int = field(default=4, metadata={"help": "passes over each batch"})
+    minibatch: int = field(default=800, metadata={"help": "world-steps per minibatch"})
+    max_grad_norm: float = field(default=1.0, metadata={"help": "gradient clipping"})
+    # output
+    out: str = field(default="runs/online", metadata={"help": "folder for checkpoints and metrics.csv"})
+    checkpoint_every: int = field(default=10, metadata={"help": "iterations between checkpoints"})
+    threads: int = field(default=2, metadata={"help": "torch CPU threads"})
+
+    def validate(self):
+        for f in dataclasses.fields(self):
+            choices = f.metadata.get("choices")
+            if choices and getattr(self, f.name) not in choices:
+                raise ValueError(f"{f.name} must be one of {choices}, got {getattr(self, f.name)!r}")
+        positive = ["obstacles", "action_repeat", "worlds", "steps_per_batch", "frames", "hidden", "layers", "epochs", "minibatch", "lr", "checkpoint_every", "threads"]
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not 0.0 <= self.beta <= 1.0:
+            raise ValueError(f"beta must lie in [0, 1], got {self.beta}")
+        if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.lmbda <= 1.0):
+            raise ValueError(f"gamma must lie in (0, 1] and lmbda in [0, 1], got {self.gamma}, {self.lmbda}")
+        return self
+
+    def update(self, values, origin):
+        names = {f.name: f for f in dataclasses.fields(self)}
+        for key, value in values.items():
+            name = key.replace("-", "_")
+            if name not in names:
+                raise ValueError(f"{origin}: unknown setting {key!r} (known: {', '.join(sorted(names))})")
+            want = type(getattr(TrainConfig(), name))
+            if want is float and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if not isinstance(value, want) or (want is int and isinstance(value, bool)):
+                raise ValueError(f"{origin}: {key} must be {want.__name__}, got {value!r}")
+            setattr(self, name, value)
+        return self
+
+    def as_dict(self):
+        return dataclasses.asdict(self)
+
+    def rewards_toml(self):
+        return f"[rewards]\nbeta = {float(self.beta)!r}\nenergy_saving = {'true' if self.energy_saving else 'false'}\n"
+
+
+def add_arguments(parser):
+    """One flag per setting; defaults are None so that only flags given override the file."""
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        help = f"{f.metadata.get('help', '')} (default: {f.default})"
+        if f.type is bool or isinstance(f.default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help)
+        else:
+            parser.add_argument(flag, type=type(f.default), default=None, choices=f.metadata.get("choices"), help=help)
+    parser.add_argument("--config", help="TOML file of settings (flat key = value)")
+
+
+def from_arguments(args):
+    config = TrainConfig()
+    if args.config:
+        with open(args.config, "rb") as fh:
+            try:
+                config.update(tomllib.load(fh), args.config)
+            except tomllib.TOMLDecodeError as e:
+                raise ValueError(f"{args.config}: {e}") from None
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name, None) is not None}
+    return config.update(given, "command line").validate()

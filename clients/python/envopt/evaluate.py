@@ -1,0 +1,306 @@
+"""The paper's evaluation protocol: trained on 10 obstacles, tested on 10..18, 20 trials each.
+
+    python -m envopt.evaluate --checkpoint runs/online/checkpoint.pt --obstacles 10-18 --trials 20 \\
+        [--energy-checkpoint runs/energy/checkpoint.pt] [--out eval/]
+
+For every obstacle count, trial t uses seed ``--seed + t`` for every method, so all methods see
+the same starts, goals and layouts. The learned policy acts deterministically (the tanh-normal's
+location) through the batched env; the baselines are the daemon's own controllers (``none``,
+``random``, ``heuristic``, ``constructive``) run by ``envopt simulate``. Prints a table of mean ±
+std of SPL and PCTSpeed with success rate, collisions and obstacle travel; writes
+``results.json``, ``results.md`` and the figures (PNG):
+
+- ``fig_metrics_<scenario>.png``: SPL and PCTSpeed against the number of obstacles, std shaded
+  (paper Figs. 2–3);
+- ``fig_trajectories.png``: one trial before (``none``) and after optimization, coloured by time
+  (Figs. 1 and 4a);
+- ``fig_energy.png``: plain against energy-saving policy, SPL, PCTSpeed and obstacle travel
+  (Fig. 4b), when ``--energy-checkpoint`` is given.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import torch
+
+warnings.filterwarnings("ignore", message=".*PettingZoo.*")
+
+from . import config as C  # noqa: E402
+from .client import DEFAULT_ENDPOINT  # noqa: E402
+from .daemon import SpawnedDaemon, find_binary  # noqa: E402
+
+CONTROLLERS = ["none", "random", "heuristic", "constructive"]
+SCENARIO = {"online": "online_continuous", "offline": "offline_grid"}
+KEYS = ["spl", "pct_speed", "success_rate", "collisions", "obstacle_travel"]
+
+
+def parse_counts(text):
+    """``10-18`` (every count), ``10,14,18`` or ``10``."""
+    try:
+        if "-" in text:
+            lo, hi = (int(x) for x in text.split("-", 1))
+            counts = list(range(lo, hi + 1))
+        else:
+            counts = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--obstacles: expected N, N-M or N,M,..., got {text!r}") from None
+    if not counts or min(counts) < 1:
+        raise ValueError(f"--obstacles: expected positive counts, got {text!r}")
+    return counts
+
+
+def _episode(summary):
+    out = {k: float(summary[k]) for k in ("spl", "pct_speed", "success_rate", "obstacle_travel")}
+    out["collisions"] = float(summary["agent_collisions"] + summary["agent_obstacle_collisions"])
+    out["seed"] = int(summary["seed"])
+    return out
+
+
+def run_controller(controller, scenario, obstacles, trials, seed, binary=None):
+    """Per-episode metrics of a daemon controller (``envopt simulate --json``)."""
+    cmd = [str(binary or find_binary()), "simulate", "--scenario", SCENARIO[scenario], "--controller", controller, "--obstacles", str(obstacles), "--episodes", str(trials), "--seed", str(seed), "--json"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip()}")
+    rows = [json.loads(line) for line in done.stdout.splitlines() if line.strip()]
+    return [_episode(r) for r in rows if not r.get("summary")]
+
+
+class LearnedPolicy:
+    """A checkpoint's policy, acting deterministically."""
+
+    def __init__(self, path):
+        from .train import build_networks, load_checkpoint
+
+        state = load_checkpoint(path)
+        self.path = path
+        self.config = C.TrainConfig().update(state["config"], path)
+        self.policy, _ = build_networks(self.config, state["world_spec"])
+        self.policy.load_state_dict(state["policy"])
+        self.policy.eval()
+        self.frames = state["frames"]
+
+    def rollout(self, obstacles, seeds, endpoint, record_state=False):
+        """Runs one episode per seed (all in one batched env); per-episode metrics in seed order,
+        and the states of the first world per step when ``record_state``."""
+        from .models import distribution
+        from .torchrl import EnvOptEnv
+
+        env = EnvOptEnv(num_worlds=len(seeds), obstacles=obstacles, endpoint=endpoint, config=self.config.rewards_toml())
+        high = float(env.world_spec["action"]["high"])
+        states = []
+        try:
+            td = env.reset_worlds(seeds)
+            if record_state:
+                states.append(_state(env, 0))
+            with torch.no_grad():
+                while len(env.finished) < len(seeds):
+                    loc, scale = self.policy(td.get(("obstacles", "observation")))
+                    td.set(("obstacles", "action"), distribution(loc, scale, high).deterministic_sample)
+                    for _ in range(self.config.action_repeat):  # the decision is held, as in training
+                        first_live = not env._done[0]
+                        td = env.step(td)["next"].set(("obstacles", "action"), td.get(("obstacles", "action")))
+                        if record_state and first_live:
+                            states.append(_state(env, 0))
+            by_world = sorted(env.finished, key=lambda ks: ks[0])
+            return [_episode(s) for _, s in by_world], states
+        finally:
+            env.close()
+
+
+def _state(env, k):
+    from . import protocol as P
+
+    f = env.client.request(P.world_ctl(env.client.namespace, env.worlds[k]), P.Frame(env.worlds[k], 0, 0, {"kind": "state"}))
+    return f.arrays["agents"][:, :2].copy(), f.arrays["obstacles"].copy()
+
+
+def summarize(episodes):
+    out = {"trials": len(episodes)}
+    for k in KEYS:
+        v = np.array([e[k] for e in episodes], float)
+        out[k] = {"mean": float(v.mean()) if len(v) else float("nan"), "std": float(v.std()) if len(v) else float("nan")}
+    return out
+
+
+def table(results):
+    lines = ["| obstacles | method | SPL | PCTSpeed | success | collisions | obstacle travel (m) |", "|---|---|---|---|---|---|---|"]
+    for m, methods in results.items():
+        for name, s in methods.items():
+            f = lambda k: f"{s[k]['mean']:.3f} ± {s[k]['std']:.3f}"  # noqa: E731
+            lines.append(f"| {m} | {name} | {f('spl')} | {f('pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |")
+    return "\n".join(lines)
+
+
+def evaluate(checkpoint, counts, trials, seed, endpoint, controllers=CONTROLLERS, energy_checkpoint=None, scenario="online"):
+    """{obstacles: {method: summary}} and the per-episode rows."""
+    learned = LearnedPolicy(checkpoint) if checkpoint else None
+    energy = LearnedPolicy(energy_checkpoint) if energy_checkpoint else None
+    results, episodes = {}, {}
+    seeds = [seed + t for t in range(trials)]
+    for m in counts:
+        results[m], episodes[m] = {}, {}
+        for c in controllers:
+            eps = run_controller(c, scenario, m, trials, seed)
+            episodes[m][c], results[m][c] = eps, summarize(eps)
+        for name, pol in (("learned", learned), ("learned_energy", energy)):
+            if pol is not None:
+                eps, _ = pol.rollout(m, seeds, endpoint)
+                episodes[m][name], results[m][name] = eps, summarize(eps)
+    return results, episodes
+
+
+def figures(results, out, scenario, trajectory=None, energy_at=None):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    counts = sorted(results)
+    methods = list(results[counts[0]])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for ax, key, label in ((axes[0], "spl", "SPL"), (axes[1], "pct_speed", "PCTSpeed")):
+        for name in methods:
+            mean = np.array([results[m][name][key]["mean"] for m in counts])
+            std = np.array([results[m][name][key]["std"] for m in counts])
+            ax.plot(counts, mean, marker="o", label=name)
+            ax.fill_between(counts, mean - std, mean + std, alpha=0.15)
+        ax.set_xlabel("obstacles")
+        ax.set_ylabel(label)
+        ax.set_ylim(0, 1.05)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{scenario}: trained on 10 obstacles, {results[counts[0]][methods[0]]['trials']} trials per point")
+    fig.tight_layout()
+    path = os.path.join(out, f"fig_metrics_{scenario}.png")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    written.append(path)
+    if trajectory is not None:
+        path = os.path.join(out, "fig_trajectories.png")
+        plot_trajectories(trajectory, path, plt)
+        written.append(path)
+    if energy_at is not None and "learned_energy" in results.get(energy_at, {}):
+        r = results[energy_at]
+        fig, axes = plt.subplots(1, 3, figsize=(10, 3.5))
+        for ax, key, label in zip(axes, ("spl", "pct_speed", "obstacle_travel"), ("SPL", "PCTSpeed", "obstacle travel (m)")):
+            names = ["learned", "learned_energy"]
+            ax.bar(["plain", "energy-saving"], [r[n][key]["mean"] for n in names], yerr=[r[n][key]["std"] for n in names], capsize=4, color=["tab:blue", "tab:green"])
+            ax.set_title(label)
+        fig.suptitle(f"energy saving at {energy_at} obstacles")
+        fig.tight_layout()
+        path = os.path.join(out, "fig_energy.png")
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def plot_trajectories(trajectory, path, plt):
+    """trajectory: {"bounds", "before": [(agents [n,2], obstacles [m,6])...], "after": [...]}."""
+    from matplotlib.patches import Rectangle
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5))
+    x0, y0, x1, y1 = trajectory["bounds"]
+    for ax, key, title in ((axes[0], "before", "before: unmodified (none)"), (axes[1], "after", "after: learned obstacles")):
+        states = trajectory[key]
+        T = len(states)
+        agents = np.stack([s[0] for s in states])  # [T, n, 2]
+        obstacles = np.stack([s[1] for s in states])  # [T, m, 6]
+        for o in obstacles[0]:
+            ax.add_patch(Rectangle((o[0] - o[4], o[1] - o[5]), 2 * o[4], 2 * o[5], color="0.75", alpha=0.8))
+        for o in obstacles[-1]:
+            ax.add_patch(Rectangle((o[0] - o[4], o[1] - o[5]), 2 * o[4], 2 * o[5], fill=False, edgecolor="saddlebrown", lw=1.5))
+        t = np.arange(T)
+        for i in range(agents.shape[1]):
+            sc = ax.scatter(agents[:, i, 0], agents[:, i, 1], c=t, cmap="autumn", s=2)
+            ax.plot(*agents[0, i], "o", color="k", ms=5, mfc="none")
+            ax.plot(*agents[-1, i], "s", color="k", ms=5, mfc="none")
+        for j in range(min(5, obstacles.shape[1])):
+            ax.scatter(obstacles[:, j, 0], obstacles[:, j, 1], c=t, cmap="autumn", s=1, marker=".")
+        ax.set_xlim(x0, x1)
+        ax.set_ylim(y0, y1)
+        ax.set_aspect("equal")
+        ax.set_title(f"{title}, {T - 1} steps")
+    fig.colorbar(sc, ax=axes, label="step", shrink=0.8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def trajectory_pair(policy, obstacles, seed, endpoint, binary=None):
+    """States per step of one trial: unmodified (from ``envopt simulate --trajectory``) and learned."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "t.jsonl")
+        cmd = [str(binary or find_binary()), "simulate", "--scenario", "online_continuous", "--controller", "none", "--obstacles", str(obstacles), "--seed", str(seed), "--trajectory", path]
+        subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+        lines = [json.loads(x) for x in open(path)]
+    header = lines[0]
+    halves = np.array(header["obstacle_half_extents"])
+    before = [(np.array(s["agents"]), np.hstack([np.array(s["obstacles"]), np.zeros((len(halves), 2)), halves])) for s in lines[1:]]
+    _, after = policy.rollout(obstacles, [seed], endpoint, record_state=True)
+    return {"bounds": header["bounds"], "before": before, "after": after}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m envopt.evaluate", description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", help="trained policy (from python -m envopt.train); baselines only without it")
+    p.add_argument("--energy-checkpoint", help="energy-saving policy to compare with (Fig. 4b)")
+    p.add_argument("--energy-at", type=int, default=14, help="obstacle count of the energy comparison (default: 14, as the paper)")
+    p.add_argument("--scenario", choices=["online", "offline"], default=None, help="default: the checkpoint's")
+    p.add_argument("--obstacles", default="10-18", help="counts to test: N, N-M or N,M,... (default: 10-18)")
+    p.add_argument("--trials", type=int, default=20, help="trials per count (default: 20)")
+    p.add_argument("--seed", type=int, default=1_000_000, help="seed of trial 0 (default: 1000000, away from the demo's training seeds)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="baselines (default: all four)")
+    p.add_argument("--out", default="eval", help="folder for results and figures (default: eval)")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
+    p.add_argument("--spawn-daemon", action="store_true", help="start a private daemon from the built envopt binary")
+    a = p.parse_args(argv)
+    try:
+        counts = parse_counts(a.obstacles)
+        if a.trials < 1:
+            raise ValueError(f"--trials must be positive, got {a.trials}")
+        controllers = [c for c in a.controllers.split(",") if c]
+        bad = [c for c in controllers if c not in CONTROLLERS]
+        if bad:
+            raise ValueError(f"--controllers: unknown {bad} (known: {CONTROLLERS})")
+        scenario = a.scenario
+        if scenario is None:
+            scenario = LearnedPolicy(a.checkpoint).config.scenario if a.checkpoint else "online"
+    except (ValueError, FileNotFoundError) as e:
+        print(f"envopt.evaluate: {e}", file=sys.stderr)
+        return 2
+    torch.set_num_threads(2)
+    daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
+    endpoint = daemon.endpoint if daemon else a.endpoint
+    try:
+        results, episodes = evaluate(a.checkpoint, counts, a.trials, a.seed, endpoint, controllers, a.energy_checkpoint, scenario)
+        os.makedirs(a.out, exist_ok=True)
+        md = table(results)
+        print(md)
+        with open(os.path.join(a.out, "results.json"), "w") as fh:
+            json.dump({"checkpoint": a.checkpoint, "energy_checkpoint": a.energy_checkpoint, "seed": a.seed, "trials": a.trials, "results": results, "episodes": episodes}, fh, indent=1)
+        with open(os.path.join(a.out, "results.md"), "w") as fh:
+            fh.write(md + "\n")
+        if not a.no_figures:
+            traj = None
+            if a.checkpoint and scenario == "online":
+                traj = trajectory_pair(LearnedPolicy(a.checkpoint), counts[0], a.seed, endpoint)
+            for path in figures(results, a.out, scenario, traj, a.energy_at if a.energy_checkpoint else None):
+                print(f"wrote {path}")
+    finally:
+        if daemon:
+            daemon.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,248 @@
+"""Policies of the paper's §IV-B: the decentralized GNN of the online scenario and the CNN
+designer of the offline one, in plain torch.
+
+**GNN** (online). Each obstacle is a node; its edges go to the agents and obstacles listed in its
+own local observation (those within the communication radius, see the daemon's observation
+layout). One layer computes, for obstacle i with neighbours N_i,
+
+    h_i = F_u( e_i, Σ_{j ∈ N_i} F_m(e_i, x_j) ),    e_i = F_e(own_i)
+
+where ``x_j`` carries the neighbour's features relative to i (the edge attribute: its offset and
+velocity) and a type flag (agent or obstacle). The daemon already sends the neighbours as padded
+lists with masks, so aggregation is an exact masked sum over a dense tensor: cheaper here than
+``index_add_``/scatter over an edge list and no graph library is needed. Layers 2..K exchange the
+hidden states between obstacles that lie within the communication radius of each other (one
+communication round per layer); with K = 1 (the paper's choice and the default) an obstacle's
+action depends on its own observation alone, which :meth:`GNNActor.act_one` uses.
+
+Weights are shared across obstacles, so one network runs on any number of them. The actor head
+gives the location and scale of a tanh-squashed Gaussian over the desired velocity. The critic
+is either local (IPPO: V(h_i)) or centralized (MAPPO: V(h_i, mean_j h_j) over the world's
+obstacles); both are offered, the default is centralized (the team reward is shared).
+
+**CNN** (offline): 4 convolutional layers of 25 channels with 2×2 kernels (paper §V-A) over the
+occupancy planes of the grid, then a linear head over the 5 moves of the obstacle whose turn it
+is, and a value head.
+"""
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+OWN, AGENT, OBSTACLE = 6, 8, 6
+NEIGHBOUR = 9  # dx, dy, vx, vy, 4 type-specific values, is_agent
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Sizes of the online observation (as the daemon's spec reports them)."""
+
+    max_agents: int = 4
+    max_obstacles: int = 8
+
+    @property
+    def width(self):
+        return OWN + self.max_agents * (AGENT + 1) + self.max_obstacles * (OBSTACLE + 1)
+
+    @classmethod
+    def from_spec(cls, spec):
+        layout = cls(int(spec["max_observed_agents"]), int(spec["max_observed_obstacles"]))
+        width = int(spec["observation"]["width"])
+        if layout.width != width:
+            raise ValueError(f"observation width {width} does not match the layout {layout} (width {layout.width})")
+        return layout
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Feature scales: positions by the communication radius, velocities by the speed limit."""
+
+    radius: float = 2.0
+    speed: float = 0.1
+    center: tuple = (5.0, 5.0)
+    extent: float = 5.0
+
+    @classmethod
+    def from_spec(cls, spec):
+        x0, y0, x1, y1 = spec["bounds"]
+        return cls(float(spec["communication_radius"]), float(spec["action"]["high"]), ((x0 + x1) / 2, (y0 + y1) / 2), max(x1 - x0, y1 - y0) / 2)
+
+
+def mlp(inputs, hidden, outputs, depth=2):
+    layers, width = [], inputs
+    for _ in range(depth - 1):
+        layers += [nn.Linear(width, hidden), nn.Tanh()]
+        width = hidden
+    layers.append(nn.Linear(width, outputs))
+    return nn.Sequential(*layers)
+
+
+def split_observation(obs, layout, scales):
+    """Flat observations [..., D] → (own [..., 6], neighbours [..., A+O, 9], mask [..., A+O], position [..., 2])."""
+    if obs.shape[-1] != layout.width:
+        raise ValueError(f"observations have width {obs.shape[-1]}, the layout needs {layout.width}")
+    A, O = layout.max_agents, layout.max_obstacles
+    lead = obs.shape[:-1]
+    k = OWN
+    own = obs[..., :k]
+    agents = obs[..., k : k + A * AGENT].reshape(*lead, A, AGENT)
+    k += A * AGENT
+    agent_mask = obs[..., k : k + A]
+    k += A
+    obstacles = obs[..., k : k + O * OBSTACLE].reshape(*lead, O, OBSTACLE)
+    k += O * OBSTACLE
+    obstacle_mask = obs[..., k : k + O]
+    r, v = scales.radius, scales.speed
+    cx, cy = scales.center
+    position = own[..., 0:2]
+    own_n = torch.cat([(own[..., 0:1] - cx) / scales.extent, (own[..., 1:2] - cy) / scales.extent, own[..., 2:4] / v, own[..., 4:6] / r], -1)
+    # agents: offset, velocity, goal offset (scaled by the world's extent), radius, arrived
+    a = torch.cat([agents[..., 0:2] / r, agents[..., 2:4] / v, agents[..., 4:6] / scales.extent, agents[..., 6:7] / r, agents[..., 7:8], torch.ones_like(agents[..., :1])], -1)
+    zero = torch.zeros_like(obstacles[..., :2])
+    o = torch.cat([obstacles[..., 0:2] / r, obstacles[..., 2:4] / v, obstacles[..., 4:6] / r, zero, torch.zeros_like(obstacles[..., :1])], -1)
+    neighbours = torch.cat([a, o], -2)
+    mask = torch.cat([agent_mask, obstacle_mask], -1)
+    return own_n, neighbours, mask, position
+
+
+class EdgeMLP(nn.Module):
+    """The message function F_m(h_i, x_ij) = W2 tanh(W1 [h_i; x_ij] + b1) + b2, summed over the
+    masked neighbours j. W2 is linear, so it is applied once to the sum rather than per edge
+    (Σ_j W2 z_j + b2 = W2 Σ_j z_j + n_i b2): the same function at a fraction of the cost, since
+    only the first layer runs per edge."""
+
+    def __init__(self, node, edge, hidden, out):
+        super().__init__()
+        self.node = nn.Linear(node, hidden)
+        self.edge = nn.Linear(edge, hidden, bias=False)
+        self.out = nn.Linear(hidden, out)
+
+    def forward(self, h, x, mask):
+        """h [..., node], x [..., N, edge], mask [..., N] → Σ_j mask_j F_m(h, x_j)  [..., out]."""
+        z = torch.tanh(self.node(h).unsqueeze(-2) + self.edge(x))
+        total = (z * mask.unsqueeze(-1)).sum(-2)
+        return nn.functional.linear(total, self.out.weight) + mask.sum(-1, keepdim=True) * self.out.bias
+
+
+class GNN(nn.Module):
+    """The message-passing encoder: observations [..., M, D] → node features [..., M, hidden]."""
+
+    def __init__(self, layout=Layout(), scales=Scales(), hidden=64, layers=1):
+        super().__init__()
+        if layers < 1:
+            raise ValueError(f"a GNN needs at least 1 layer, got {layers}")
+        self.layout, self.scales, self.hidden, self.layers = layout, scales, hidden, layers
+        self.embed = mlp(OWN, hidden, hidden)
+        self.message = EdgeMLP(hidden, NEIGHBOUR, hidden, hidden)
+        self.update = mlp(2 * hidden, hidden, hidden)
+        # Layers 2..K: messages between obstacles within the communication radius, the edge
+        # attribute being the neighbour's hidden state and offset.
+        self.messages = nn.ModuleList(EdgeMLP(hidden, hidden + 2, hidden, hidden) for _ in range(layers - 1))
+        self.updates = nn.ModuleList(mlp(2 * hidden, hidden, hidden) for _ in range(layers - 1))
+
+    def local(self, obs):
+        """The first layer, per obstacle from its own observation only: [..., D] → [..., hidden]."""
+        own, neighbours, mask, _ = split_observation(obs, self.layout, self.scales)
+        e = self.embed(own)
+        return torch.tanh(self.update(torch.cat([e, self.message(e, neighbours, mask)], -1)))
+
+    def forward(self, obs):
+        h = self.local(obs)
+        if self.layers == 1:
+            return h
+        # Obstacle graph from the absolute positions in the observations (rows of one world).
+        position = obs[..., 0:2]
+        offset = (position.unsqueeze(-3) - position.unsqueeze(-2)) / self.scales.radius  # [..., i, j, 2] = p_j − p_i
+        m = obs.shape[-2]
+        adjacency = ((offset.norm(dim=-1) <= 1.0) & ~torch.eye(m, dtype=torch.bool, device=obs.device)).to(h.dtype)
+        for message, update in zip(self.messages, self.updates):
+            hj = h.unsqueeze(-3).expand(*h.shape[:-2], m, m, self.hidden)
+            h = torch.tanh(update(torch.cat([h, message(h, torch.cat([hj, offset], -1), adjacency)], -1)))
+        return h
+
+
+class GNNActor(nn.Module):
+    """Observations [..., M, D] → (loc [..., M, 2], scale [..., M, 2]) of a tanh-normal velocity."""
+
+    def __init__(self, layout=Layout(), scales=Scales(), hidden=64, layers=1, min_scale=1e-3):
+        super().__init__()
+        self.gnn = GNN(layout, scales, hidden, layers)
+        self.head = nn.Linear(hidden, 4)
+        self.min_scale = min_scale
+        nn.init.zeros_(self.head.weight)
+        with torch.no_grad():  # start near the zero velocity with a moderate spread
+            self.head.bias.copy_(torch.tensor([0.0, 0.0, -0.5, -0.5]))
+
+    def params(self, h):
+        out = self.head(h)
+        return out[..., :2], nn.functional.softplus(out[..., 2:]) + self.min_scale
+
+    def forward(self, obs):
+        return self.params(self.gnn(obs))
+
+    def act_one(self, observation, high):
+        """One obstacle's deterministic desired velocity [2] from its own observation [D] alone
+        (the path each obstacle's own process runs; needs K = 1)."""
+        if self.gnn.layers != 1:
+            raise ValueError(f"act_one needs a 1-layer GNN: with {self.gnn.layers} layers an obstacle also needs its neighbours' layer outputs")
+        obs = torch.as_tensor(observation, dtype=torch.float32)
+        if obs.ndim != 1:
+            raise ValueError(f"act_one takes one observation of shape [D], got {tuple(obs.shape)}")
+        with torch.no_grad():
+            loc, scale = self.params(self.gnn.local(obs))
+            return distribution(loc, scale, high).deterministic_sample
+
+
+def distribution(loc, scale, high):
+    """The action distribution the trainer uses: TorchRL's tanh-normal on [−high, high]."""
+    from torchrl.modules import TanhNormal
+
+    return TanhNormal(loc, scale, low=-high, high=high)
+
+
+class GNNCritic(nn.Module):
+    """Values [..., M, 1]: local (IPPO) from h_i, or centralized (MAPPO) from (h_i, mean_j h_j)."""
+
+    def __init__(self, layout=Layout(), scales=Scales(), hidden=64, layers=1, central=True):
+        super().__init__()
+        self.gnn = GNN(layout, scales, hidden, layers)
+        self.central = central
+        self.value = mlp(2 * hidden if central else hidden, hidden, 1)
+
+    def forward(self, obs):
+        h = self.gnn(obs)
+        if self.central:
+            h = torch.cat([h, h.mean(-2, keepdim=True).expand_as(h)], -1)
+        return self.value(h)
+
+
+class CNNDesigner(nn.Module):
+    """Offline designer: planes [..., C, H, W] → (logits over 5 moves [..., 5], value [..., 1])."""
+
+    def __init__(self, channels=4, size=8, features=25, layers=4, moves=5):
+        super().__init__()
+        convs, c, s = [], channels, size
+        for _ in range(layers):
+            convs += [nn.Conv2d(c, features, kernel_size=2), nn.ReLU()]
+            c, s = features, s - 1
+        if s < 1:
+            raise ValueError(f"{layers} 2×2 convolutions do not fit a {size}×{size} grid")
+        self.convs = nn.Sequential(*convs)
+        self.flat = features * s * s
+        self.policy = nn.Linear(self.flat, moves)
+        self.value_head = nn.Linear(self.flat, 1)
+
+    def features(self, planes):
+        lead = planes.shape[:-3]
+        x = self.convs(planes.reshape(-1, *planes.shape[-3:]))
+        return x.reshape(*lead, self.flat)
+
+    def forward(self, planes):
+        f = self.features(planes)
+        return self.policy(f), self.value_head(f)
+
+
+def count_parameters(module):
+    return sum(p.numel() for p in module.parameters())
+

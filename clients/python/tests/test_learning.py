@@ -1,0 +1,155 @@
+"""Training and evaluation against a real daemon: a short PPO run with finite losses, the
+checkpoint round trip, resuming, refused settings, and deterministic evaluation."""
+
+import math
+import os
+import warnings
+
+import pytest
+
+torch = pytest.importorskip("torch")
+warnings.filterwarnings("ignore", message=".*PettingZoo.*")
+
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+from envopt import config as C  # noqa: E402
+from envopt import evaluate as E  # noqa: E402
+from envopt.train import Trainer, load_checkpoint, main, save_atomic  # noqa: E402
+
+
+def small(tmp_path, **kw):
+    values = dict(worlds=2, steps_per_batch=8, frames=32, minibatch=8, hidden=8, epochs=2, checkpoint_every=1, out=str(tmp_path / "run"), threads=1)
+    values.update(kw)
+    return C.TrainConfig().update(values, "test").validate()
+
+
+def test_training_smoke_checkpoint_and_resume(daemon, tmp_path):
+    cfg = small(tmp_path)
+    trainer = Trainer(cfg, daemon.endpoint)
+    try:
+        rows = trainer.train(progress=False)
+        policy = {k: v.clone() for k, v in trainer.policy.state_dict().items()}
+    finally:
+        trainer.close()
+    assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["frames"] == 32
+    for r in rows:
+        for k in ("loss_objective", "loss_critic", "reward", "fps"):
+            assert math.isfinite(r[k]), (k, r)
+    path = os.path.join(cfg.out, "checkpoint.pt")
+    state = load_checkpoint(path)
+    assert state["iteration"] == 2 and state["frames"] == 32
+    for k, v in state["policy"].items():
+        assert torch.equal(v, policy[k])
+    assert not [f for f in os.listdir(cfg.out) if f.endswith(".tmp")]
+    # Resume: the counts continue and the weights start from the checkpoint.
+    resumed = Trainer(C.TrainConfig().update(state["config"], "checkpoint"), daemon.endpoint, state=state)
+    try:
+        for k, v in resumed.policy.state_dict().items():
+            assert torch.equal(v, policy[k])
+        rows = resumed.train(frames=64, progress=False)
+    finally:
+        resumed.close()
+    assert [r["iteration"] for r in rows] == [3, 4] and rows[-1]["frames"] == 64
+    with open(os.path.join(cfg.out, "metrics.csv")) as fh:
+        assert len(fh.read().strip().splitlines()) == 1 + 4  # header and four iterations
+    assert load_checkpoint(path)["frames"] == 64
+
+
+def test_resume_from_the_command_line(daemon, tmp_path):
+    out = tmp_path / "cli"
+    args = ["--worlds", "2", "--steps-per-batch", "4", "--frames", "8", "--minibatch", "4", "--hidden", "8", "--epochs", "1", "--threads", "1", "--out", str(out), "--endpoint", daemon.endpoint, "--no-progress"]
+    assert main(args) == 0
+    assert load_checkpoint(out / "checkpoint.pt")["frames"] == 8
+    assert main(["--resume", str(out / "checkpoint.pt"), "--frames", "16", "--endpoint", daemon.endpoint, "--no-progress"]) == 0
+    state = load_checkpoint(out / "checkpoint.pt")
+    assert state["frames"] == 16 and state["iteration"] == 2
+
+
+def test_offline_designer_trains(daemon, tmp_path):
+    from envopt.torchrl import OfflineEnvOptEnv
+
+    env = OfflineEnvOptEnv(num_worlds=2, endpoint=daemon.endpoint)
+    try:
+        check_env_specs(env)
+    finally:
+        env.close()
+    cfg = small(tmp_path, scenario="offline", steps_per_batch=10, frames=40)
+    trainer = Trainer(cfg, daemon.endpoint)
+    try:
+        rows = trainer.train(progress=False)
+    finally:
+        trainer.close()
+    assert rows[-1]["frames"] == 40
+    assert all(math.isfinite(r["loss_objective"]) and math.isfinite(r["loss_critic"]) for r in rows)
+    assert sum(r["episodes"] for r in rows) >= 2  # 20-step design episodes finished, with metrics
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--hidden", "0"], "hidden must be positive"),
+        (["--beta", "1.5"], "beta must lie in"),
+        (["--scenario", "sideways"], None),  # argparse refuses the choice (exit 2)
+    ],
+)
+def test_bad_settings_are_refused(args, message, capsys):
+    try:
+        code = main(args + ["--no-progress"])
+    except SystemExit as e:
+        code = e.code
+    assert code == 2
+    if message:
+        assert message in capsys.readouterr().err
+
+
+def test_config_file(tmp_path, capsys):
+    good = tmp_path / "good.toml"
+    good.write_text("hidden = 16\nlr = 1\nenergy_saving = true\n")
+    parser = __import__("argparse").ArgumentParser()
+    C.add_arguments(parser)
+    cfg = C.from_arguments(parser.parse_args(["--config", str(good), "--hidden", "24"]))
+    assert cfg.hidden == 24 and cfg.lr == 1.0 and cfg.energy_saving  # the flag wins over the file
+    bad = tmp_path / "bad.toml"
+    bad.write_text("hiden = 16\n")
+    with pytest.raises(ValueError, match="unknown setting 'hiden'"):
+        C.from_arguments(parser.parse_args(["--config", str(bad)]))
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text('hidden = "big"\n')
+    with pytest.raises(ValueError, match="hidden must be int"):
+        C.from_arguments(parser.parse_args(["--config", str(wrong)]))
+
+
+def test_corrupt_checkpoint_is_refused(tmp_path):
+    path = tmp_path / "c.pt"
+    path.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable envopt checkpoint"):
+        load_checkpoint(path)
+    save_atomic({"format": "something-else"}, str(path))
+    with pytest.raises(ValueError, match="not an envopt checkpoint"):
+        load_checkpoint(path)
+    with pytest.raises(FileNotFoundError):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_evaluation_is_deterministic(daemon, tmp_path):
+    cfg = small(tmp_path, action_repeat=2)
+    trainer = Trainer(cfg, daemon.endpoint)
+    try:
+        trainer.train(progress=False)
+    finally:
+        trainer.close()
+    checkpoint = os.path.join(cfg.out, "checkpoint.pt")
+    runs = [E.evaluate(checkpoint, [10, 12], 2, 77, daemon.endpoint, controllers=["none"]) for _ in range(2)]
+    (r1, e1), (r2, e2) = runs
+    assert e1 == e2
+    assert [e["seed"] for e in e1[10]["learned"]] == [77, 78] == [e["seed"] for e in e1[10]["none"]]
+    assert set(r1[12]) == {"none", "learned"}
+    md = E.table(r1)
+    assert "| 12 | learned |" in md
+
+
+def test_counts_parse():
+    assert E.parse_counts("10-13") == [10, 11, 12, 13]
+    assert E.parse_counts("10,14,18") == [10, 14, 18]
+    with pytest.raises(ValueError, match="--obstacles"):
+        E.parse_counts("ten")
