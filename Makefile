@@ -4,13 +4,12 @@
 CARGO ?= cargo
 PYTHON ?= python3
 BIN := target/release/envopt
-EPISODES ?= 20
 FIXTURE_VENV ?= target/fixture-venv
 VENV := .venv
 PY := $(VENV)/bin/python
 SETUP_STAMP := $(VENV)/.envopt-setup
 
-.PHONY: all build setup demo test test-python examples lint bench fixtures fixtures-check clean
+.PHONY: all build setup demo experiments test test-python examples lint bench fixtures fixtures-check clean
 
 all: build
 
@@ -20,12 +19,16 @@ all: build
 build:
 	$(CARGO) build --release --workspace --all-targets
 
-# The main job: every controller on both scenarios, 20 episodes each, SPL / PCTSpeed table.
-demo: build
-	@echo "envopt demo: $(EPISODES) episodes per scenario and controller (seeds 0..$(EPISODES))"
-	$(BIN) compare --episodes $(EPISODES)
-	$(BIN) check --scenario offline_grid
-	$(BIN) check --scenario online_continuous
+# The main job: the baselines table, then train the online GNN obstacle policy with PPO against
+# the daemon (its own zenoh router on the default endpoint), evaluate it on 10, 14 and 18
+# obstacles and write demo/REPORT.md with the figures. DEMO_BUDGET scales the training (1 is
+# about 10 minutes on 2 cores).
+demo: build setup
+	scripts/demo.sh
+
+# The README's learning results (about 30 min): online plain and energy-saving, offline CNN.
+experiments: build setup
+	scripts/experiments.sh
 
 # The Python client's virtualenv, with pinned versions; redone only when pyproject.toml changes.
 setup: $(SETUP_STAMP)
@@ -65,6 +68,7 @@ bench: setup build
 	$(CARGO) bench --bench daemon
 	$(VENV)/bin/pip install --quiet vmas==1.5.2
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/env_throughput.py
+	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/learning.py
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.
 fixtures:

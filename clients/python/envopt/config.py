@@ -1,5 +1,10 @@
 """Training configuration: every setting in one place, with the defaults used by ``make demo``.
 
+The defaults are what ``make demo`` trains with. They were chosen from short runs on this
+machine (README, "Learning"): decisions held for 5 simulation steps (correlated exploration, 5×
+fewer samples per simulated second), γ = 0.95 per decision (≈ 0.99 per step), many PPO epochs
+over each small batch, and rewards scaled by 0.1 for the critic's smooth-L1 loss.
+
 A TOML file (``--config FILE``, flat ``key = value`` lines) overrides the defaults, and each
 setting also has its own command-line flag (``--hidden 128``, ``--energy-saving``), which
 overrides the file. Unknown keys and values of the wrong type are refused with the key named.
@@ -21,22 +26,23 @@ class TrainConfig:
     seed: int = field(default=0, metadata={"help": "seed of torch and of the episode seeds"})
     # collection
     worlds: int = field(default=32, metadata={"help": "worlds stepped per request (batched EnvOptEnv)"})
-    steps_per_batch: int = field(default=100, metadata={"help": "steps per world in one collected batch"})
-    action_repeat: int = field(default=1, metadata={"help": "simulation steps each decision is held for (TorchRL FrameSkipTransform)"})
-    frames: int = field(default=400_000, metadata={"help": "total decisions per world to train for (TorchRL frames)"})
+    steps_per_batch: int = field(default=50, metadata={"help": "steps per world in one collected batch"})
+    action_repeat: int = field(default=5, metadata={"help": "simulation steps each decision is held for (TorchRL FrameSkipTransform)"})
+    reward_scale: float = field(default=0.1, metadata={"help": "factor on the rewards the learner sees (TorchRL RewardScaling); metrics are unaffected"})
+    frames: int = field(default=160_000, metadata={"help": "total decisions per world to train for (TorchRL frames)"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop after this many minutes (0: no limit)"})
     # model
-    hidden: int = field(default=64, metadata={"help": "hidden width of the MLPs"})
+    hidden: int = field(default=32, metadata={"help": "hidden width of the MLPs"})
     layers: int = field(default=1, metadata={"help": "GNN layers K (1 = decentralized from the own observation alone)"})
     critic: str = field(default="central", metadata={"help": "central (MAPPO) or local (IPPO) critic", "choices": ["central", "local"]})
     # PPO
-    lr: float = field(default=3e-4, metadata={"help": "Adam learning rate"})
-    gamma: float = field(default=0.99, metadata={"help": "discount"})
-    lmbda: float = field(default=0.95, metadata={"help": "GAE lambda"})
+    lr: float = field(default=5e-4, metadata={"help": "Adam learning rate"})
+    gamma: float = field(default=0.95, metadata={"help": "discount"})
+    lmbda: float = field(default=0.9, metadata={"help": "GAE lambda"})
     clip_epsilon: float = field(default=0.2, metadata={"help": "PPO clip range"})
-    entropy_coef: float = field(default=1e-3, metadata={"help": "entropy bonus"})
-    epochs: int = field(default=4, metadata={"help": "passes over each batch"})
-    minibatch: int = field(default=800, metadata={"help": "world-steps per minibatch"})
+    entropy_coef: float = field(default=0.0, metadata={"help": "entropy bonus"})
+    epochs: int = field(default=20, metadata={"help": "passes over each batch"})
+    minibatch: int = field(default=200, metadata={"help": "world-steps per minibatch"})
     max_grad_norm: float = field(default=1.0, metadata={"help": "gradient clipping"})
     # output
     out: str = field(default="runs/online", metadata={"help": "folder for checkpoints and metrics.csv"})
@@ -48,7 +54,7 @@ class TrainConfig:
             choices = f.metadata.get("choices")
             if choices and getattr(self, f.name) not in choices:
                 raise ValueError(f"{f.name} must be one of {choices}, got {getattr(self, f.name)!r}")
-        positive = ["obstacles", "action_repeat", "worlds", "steps_per_batch", "frames", "hidden", "layers", "epochs", "minibatch", "lr", "checkpoint_every", "threads"]
+        positive = ["obstacles", "action_repeat", "worlds", "steps_per_batch", "frames", "hidden", "layers", "epochs", "minibatch", "lr", "checkpoint_every", "threads", "reward_scale"]
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")

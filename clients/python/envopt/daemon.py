@@ -1,11 +1,13 @@
 """Starting a private daemon from the built ``envopt`` binary (for ``spawn_daemon=True`` and tests)."""
 
+import ctypes
 import os
 import pathlib
 import shutil
 import signal
 import socket
 import subprocess
+import sys
 
 
 def find_binary():
@@ -25,6 +27,16 @@ def free_endpoint():
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
+def _die_with_parent():
+    """In the child before exec: on Linux, SIGTERM when the parent dies (a killed trainer must
+    not leave its private daemon behind). Elsewhere a no-op; ``stop()`` remains the normal path."""
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+
+
 class SpawnedDaemon:
     """An ``envopt serve`` child process on a free loopback port."""
 
@@ -33,7 +45,7 @@ class SpawnedDaemon:
         if not binary.exists():
             raise FileNotFoundError(f"no envopt binary at {binary}: build it (make build) or set ENVOPT_BIN")
         self.endpoint = free_endpoint()
-        self.proc = subprocess.Popen([str(binary), "serve", "--listen", self.endpoint, *extra_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.proc = subprocess.Popen([str(binary), "serve", "--listen", self.endpoint, *extra_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
 
     def stop(self, timeout=5.0):
         """SIGTERM, then SIGKILL after ``timeout``; returns the exit code."""

@@ -88,6 +88,8 @@ class LearnedPolicy:
     def rollout(self, obstacles, seeds, endpoint, record_state=False):
         """Runs one episode per seed (all in one batched env); per-episode metrics in seed order,
         and the states of the first world per step when ``record_state``."""
+        if self.config.scenario == "offline":
+            return self._rollout_offline(obstacles, seeds, endpoint), []
         from .models import distribution
         from .torchrl import EnvOptEnv
 
@@ -109,6 +111,22 @@ class LearnedPolicy:
                             states.append(_state(env, 0))
             by_world = sorted(env.finished, key=lambda ks: ks[0])
             return [_episode(s) for _, s in by_world], states
+        finally:
+            env.close()
+
+    def _rollout_offline(self, obstacles, seeds, endpoint):
+        """The designer moves the obstacle whose turn it is by its most likely move."""
+        from .torchrl import OfflineEnvOptEnv
+
+        env = OfflineEnvOptEnv(num_worlds=len(seeds), obstacles=obstacles, endpoint=endpoint, config=self.config.rewards_toml())
+        try:
+            td = env.reset_worlds(seeds)
+            with torch.no_grad():
+                while len(env.finished) < len(seeds):
+                    logits, _ = self.policy(td.get("observation"))
+                    td.set("action", logits.argmax(-1))
+                    td = env.step(td)["next"]
+            return [_episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
         finally:
             env.close()
 

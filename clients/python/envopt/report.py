@@ -33,8 +33,13 @@ def training_summary(run):
 
     collect = sum(f(r, "collect_s") for r in rows)
     train = sum(f(r, "train_s") for r in rows)
+    request = sum(f(r, "request_s") for r in rows if "request_s" in r)
+    env = sum(f(r, "env_s") for r in rows if "env_s" in r)
     frames = int(float(rows[-1]["frames"]))
     return {
+        "request_s": request,
+        "env_s": env,
+        "sim_steps": int(float(rows[-1].get("sim_steps") or frames)),
         "iterations": n,
         "frames": frames,
         "seconds": collect + train,
@@ -45,6 +50,22 @@ def training_summary(run):
         "last": {k: mean(tail, k) for k in ("reward", "spl", "pct_speed", "obstacle_travel")},
         "episodes": int(sum(f(r, "episodes") for r in rows)),
     }
+
+
+def simulation_speed(binary=None, episodes=20):
+    """Seconds per world-step of the online scenario in the simulator alone (``envopt simulate``,
+    no transport, one thread), measured now on this machine."""
+    import subprocess
+    import time
+
+    from .daemon import find_binary
+
+    cmd = [str(binary or find_binary()), "simulate", "--scenario", "online_continuous", "--controller", "random", "--episodes", str(episodes), "--json"]
+    t = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600)
+    seconds = time.perf_counter() - t
+    steps = sum(json.loads(x).get("steps", 0) for x in done.stdout.splitlines() if x.strip() and not json.loads(x).get("summary"))
+    return seconds / max(steps, 1)
 
 
 def verdict(results, counts):
@@ -93,8 +114,9 @@ def write(run, evaluation, out, command="", figures=None):
         "",
         "Settings: " + ", ".join(f"`{k}={v}`" for k, v in cfg.items() if k not in ("out",)) + ".",
         "",
-        f"- {tr['frames']} frames (world-steps; ×{cfg['obstacles']} obstacle transitions each) in {tr['iterations']} iterations, {tr['episodes']} episodes finished.",
-        f"- {tr['seconds']:.0f} s of collection and updates: {tr['fps']:.0f} frames/s overall; collection {tr['collect_s']:.0f} s ({100 * tr['collect_s'] / max(tr['seconds'], 1e-9):.0f} %), PPO updates {tr['train_s']:.0f} s ({100 * tr['train_s'] / max(tr['seconds'], 1e-9):.0f} %).",
+        f"- {tr['frames']} frames (TorchRL's unit: one decision of one world, held for {cfg['action_repeat']} simulation steps, {cfg['obstacles']} obstacle transitions) = {tr['sim_steps']} simulated world-steps, in {tr['iterations']} iterations; {tr['episodes']} episodes finished.",
+        f"- {tr['seconds']:.0f} s of collection and updates: {tr['fps']:.0f} frames/s overall ({tr['sim_steps'] / max(tr['seconds'], 1e-9):.0f} simulated world-steps/s; each decision is held for {cfg['action_repeat']} steps).",
+        *_where(tr, cfg),
         f"- First fifth of training: mean reward {tr['first']['reward']:.3f}, SPL {tr['first']['spl']:.3f} (stochastic policy). Last fifth: reward {tr['last']['reward']:.3f}, SPL {tr['last']['spl']:.3f}.",
         "",
         f"## Evaluation ({data['trials']} trials per count, seeds {data['seed']}..{data['seed'] + data['trials'] - 1}, deterministic policy)",
@@ -110,6 +132,22 @@ def write(run, evaluation, out, command="", figures=None):
     with open(out, "w") as fh:
         fh.write("\n".join(lines))
     return out
+
+
+def _where(tr, cfg):
+    total = max(tr["seconds"], 1e-9)
+    pct = lambda x: f"{x:.0f} s ({100 * x / total:.0f} %)"  # noqa: E731
+    per_step = simulation_speed()
+    sim = per_step * tr["sim_steps"]
+    lines = [
+        "- Where the time goes:",
+        f"  - PPO updates (torch forward/backward, Adam): {pct(tr['train_s'])};",
+        f"  - collection: {pct(tr['collect_s'])}, of which",
+        f"    - daemon requests (simulation + zenoh transport + encoding): {pct(tr['request_s'])}; the simulation alone accounts for about {pct(min(sim, tr['request_s']))} (measured now with `envopt simulate`: {1e6 * per_step:.1f} µs per world-step on one thread); the rest is transport, encoding and the daemon's loop;",
+        f"    - the env's Python side (arrays ↔ tensordicts): {pct(max(tr['env_s'] - tr['request_s'], 0.0))};",
+        f"    - policy inference and the collector: {pct(max(tr['collect_s'] - tr['env_s'], 0.0))}.",
+    ]
+    return lines
 
 
 def _config(run):

@@ -32,7 +32,7 @@ warnings.filterwarnings("ignore", message=".*missing transforms required by the 
 
 from tensordict.nn import TensorDictModule  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
-from torchrl.envs import FrameSkipTransform, TransformedEnv  # noqa: E402
+from torchrl.envs import Compose, FrameSkipTransform, RewardScaling, TransformedEnv  # noqa: E402
 from torchrl.modules import ProbabilisticActor, TanhNormal  # noqa: E402
 from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
@@ -41,7 +41,7 @@ from .client import DEFAULT_ENDPOINT  # noqa: E402
 from .models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales  # noqa: E402
 
 GROUP = "obstacles"
-METRICS = ["iteration", "frames", "seconds", "fps", "reward", "episodes", "spl", "pct_speed", "success_rate", "obstacle_travel", "loss_objective", "loss_critic", "loss_entropy", "collect_s", "train_s"]
+METRICS = ["iteration", "frames", "sim_steps", "seconds", "fps", "reward", "episodes", "spl", "pct_speed", "success_rate", "obstacle_travel", "loss_objective", "loss_critic", "loss_entropy", "collect_s", "request_s", "env_s", "train_s"]
 
 
 class Trainer:
@@ -61,8 +61,13 @@ class Trainer:
             self.base_env = OfflineEnvOptEnv(num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml())
         self.env = self.base_env
         try:
+            transforms = []
             if config.action_repeat > 1:
-                self.env = TransformedEnv(self.base_env, FrameSkipTransform(config.action_repeat))
+                transforms.append(FrameSkipTransform(config.action_repeat))
+            if config.reward_scale != 1.0:
+                transforms.append(RewardScaling(0.0, config.reward_scale, in_keys=[self.base_env.reward_key]))
+            if transforms:
+                self.env = TransformedEnv(self.base_env, Compose(*transforms))
             self.env.set_seed(config.seed)
             self.policy, self.critic = build_networks(config, self.base_env.world_spec)
             self.actor = make_actor(config, self.base_env.world_spec, self.policy)
@@ -126,6 +131,7 @@ class Trainer:
                 w.writeheader()
             it = iter(self.collector)
             while self.frames < frames and (deadline is None or time.monotonic() < deadline):
+                timing = dict(getattr(self.base_env, "timing", {}))
                 t0 = time.perf_counter()
                 data = next(it)
                 t1 = time.perf_counter()
@@ -135,7 +141,7 @@ class Trainer:
                 self.iteration += 1
                 self.frames += data.numel()
                 self.seconds += t2 - t0
-                row = self.row(data, losses, t1 - t0, t2 - t1)
+                row = self.row(data, losses, t1 - t0, t2 - t1, timing)
                 rows.append(row)
                 w.writerow(row)
                 fh.flush()
@@ -185,7 +191,7 @@ class Trainer:
                 n += 1
         return {k: v / max(n, 1) for k, v in sums.items()}
 
-    def row(self, data, losses, collect_s, train_s):
+    def row(self, data, losses, collect_s, train_s, timing_before):
         reward_key = ("next", GROUP, "reward") if self.config.scenario == "online" else ("next", "reward")
         episodes = [s for _, s in self.base_env.finished]
         self.base_env.finished.clear()
@@ -193,9 +199,12 @@ class Trainer:
         def mean(key):
             return float(np.mean([e[key] for e in episodes])) if episodes else float("nan")
 
+        timing = getattr(self.base_env, "timing", {})
+        spent = {k: timing[k] - timing_before.get(k, 0.0) for k in timing}
         return {
             "iteration": self.iteration,
             "frames": self.frames,
+            "sim_steps": self.frames * self.config.action_repeat,
             "seconds": round(self.seconds, 3),
             "fps": data.numel() / max(collect_s + train_s, 1e-9),
             "reward": float(data.get(reward_key).mean()),
@@ -206,6 +215,8 @@ class Trainer:
             "obstacle_travel": mean("obstacle_travel"),
             **losses,
             "collect_s": round(collect_s, 4),
+            "request_s": round(spent.get("request_s", float("nan")), 4),
+            "env_s": round(spent.get("step_s", float("nan")), 4),
             "train_s": round(train_s, 4),
         }
 

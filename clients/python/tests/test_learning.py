@@ -153,3 +153,26 @@ def test_counts_parse():
     assert E.parse_counts("10,14,18") == [10, 14, 18]
     with pytest.raises(ValueError, match="--obstacles"):
         E.parse_counts("ten")
+
+
+@pytest.mark.parametrize("scenario", ["online", "offline"])
+def test_trial_seeds_pair_with_the_controllers(daemon, scenario):
+    """Zero (online) or stay (offline) actions through the batched env reproduce the `none`
+    controller's episodes for the same seeds: every method is evaluated on the same trials."""
+    from envopt.torchrl import EnvOptEnv, OfflineEnvOptEnv
+
+    seeds = [3, 4, 5]
+    env = (EnvOptEnv if scenario == "online" else OfflineEnvOptEnv)(num_worlds=3, endpoint=daemon.endpoint)
+    try:
+        td = env.reset_worlds(seeds)
+        while len(env.finished) < 3:
+            key = ("obstacles", "action") if scenario == "online" else "action"
+            td.set(key, torch.zeros(env.full_action_spec[key].shape, dtype=env.full_action_spec[key].dtype))
+            td = env.step(td)["next"]
+        ours = [E._episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
+    finally:
+        env.close()
+    theirs = E.run_controller("none", scenario, 10, 3, 3)
+    assert [e["seed"] for e in theirs] == seeds
+    for a, b in zip(ours, theirs):
+        assert a == pytest.approx(b, rel=1e-9), (a, b)

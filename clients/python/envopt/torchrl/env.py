@@ -14,6 +14,7 @@ starts every world's next episode from an explicit seed (evaluation protocols), 
 reset draws a seed from the generator ``set_seed`` seeds.
 """
 
+import time
 import uuid
 
 import numpy as np
@@ -41,6 +42,8 @@ class EnvOptEnv(EnvBase):
         self.num_obstacles, self.observation_width = M, D
         self.world_spec = spec
         self.finished = []
+        # Wall time inside daemon requests (simulation + transport) and inside _step in all.
+        self.timing = {"request_s": 0.0, "step_s": 0.0}
         high = float(spec["action"]["high"])
         self.full_observation_spec = Composite({GROUP: Composite(observation=Unbounded(shape=(B, M, D), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
         self.full_action_spec = Composite({GROUP: Composite(action=Bounded(low=-high, high=high, shape=(B, M, 2), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
@@ -92,6 +95,7 @@ class EnvOptEnv(EnvBase):
         )
 
     def _step(self, tensordict):
+        t0 = time.perf_counter()
         B, M = self.batch_size[0], self.num_obstacles
         actions = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float32).reshape(B, M, 2)
         rewards = np.zeros((B, M), np.float32)
@@ -100,7 +104,9 @@ class EnvOptEnv(EnvBase):
         live = np.flatnonzero(~self._done)
         if len(live):
             refs = [(self.worlds[k], self._episodes[k], self._steps[k]) for k in live]
+            t1 = time.perf_counter()
             obs, rew, outcomes = self.client.step_many(refs, actions[live].reshape(-1, 2))
+            self.timing["request_s"] += time.perf_counter() - t1
             obs = obs.reshape(len(live), M, -1)
             rew = rew.reshape(len(live), M)
             for i, (k, o) in enumerate(zip(live, outcomes)):
@@ -114,7 +120,7 @@ class EnvOptEnv(EnvBase):
         dev = self.device
         t = torch.as_tensor(terminated.reshape(B, 1), device=dev)
         u = torch.as_tensor(truncated.reshape(B, 1), device=dev)
-        return TensorDict(
+        out = TensorDict(
             {
                 GROUP: TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=dev), "reward": torch.as_tensor(rewards.reshape(B, M, 1), device=dev)}, batch_size=(B, M)),
                 "done": t | u,
@@ -124,6 +130,8 @@ class EnvOptEnv(EnvBase):
             batch_size=self.batch_size,
             device=dev,
         )
+        self.timing["step_s"] += time.perf_counter() - t0
+        return out
 
     def close(self, *, raise_if_closed=True):
         release(getattr(self, "client", None), getattr(self, "_daemon", None), getattr(self, "worlds", []))
