@@ -33,8 +33,9 @@ train() {  # folder frames flags...
 train "$OUT/online" "$ONLINE_FRAMES" --scenario online --obstacles 10
 train "$OUT/energy" "$ONLINE_FRAMES" --scenario online --obstacles 10 --energy-saving
 # Offline: one decision per design turn (no action repeat), a sparse reward at the end of a
-# 20-turn episode (γ = 0.99, unscaled).
-train "$OUT/offline" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --action-repeat 1 --gamma 0.99 --lmbda 0.95 --reward-scale 1 --minibatch 400
+# 20-turn episode (γ = 0.99, unscaled), β = 0.1 and an entropy bonus: with β = 0.5 the
+# stopped-move penalty swamps the team reward and the designer learns to stay put.
+train "$OUT/offline" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --action-repeat 1 --gamma 0.99 --lmbda 0.95 --reward-scale 1 --minibatch 400 --beta 0.1 --entropy-coef 0.01
 
 "$PY" -m envopt.evaluate --checkpoint "$OUT/online/checkpoint.pt" --energy-checkpoint "$OUT/energy/checkpoint.pt" \
     --obstacles 10-18 --trials 20 --out "$OUT/eval_online" --endpoint "$ENDPOINT"
