@@ -151,8 +151,8 @@ class Client:
     def spec(self, world):
         return self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "spec"})).body["spec"]
 
-    def close_world(self, world):
-        self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "close"}))
+    def close_world(self, world, timeout=None):
+        self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "close"}), timeout=timeout)
 
     def worlds(self):
         return self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, {"kind": "list"})).body["worlds"]

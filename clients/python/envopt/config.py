@@ -28,8 +28,8 @@ class TrainConfig:
     worlds: int = field(default=32, metadata={"help": "worlds stepped per request (batched EnvOptEnv)"})
     steps_per_batch: int = field(default=50, metadata={"help": "steps per world in one collected batch"})
     action_repeat: int = field(default=5, metadata={"help": "simulation steps each decision is held for (TorchRL FrameSkipTransform)"})
-    reward_scale: float = field(default=0.1, metadata={"help": "factor on the rewards the learner sees (TorchRL RewardScaling); metrics are unaffected"})
-    frames: int = field(default=160_000, metadata={"help": "total decisions per world to train for (TorchRL frames)"})
+    reward_scale: float = field(default=0.1, metadata={"help": "factor on the rewards the learner sees (TorchRL RewardScaling); SPL and the other episode metrics are unaffected"})
+    frames: int = field(default=160_000, metadata={"help": "total decisions to train for, summed over the worlds (TorchRL frames)"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop after this many minutes (0: no limit)"})
     # model
     hidden: int = field(default=32, metadata={"help": "hidden width of the MLPs"})
@@ -50,6 +50,8 @@ class TrainConfig:
     threads: int = field(default=2, metadata={"help": "torch CPU threads"})
 
     def validate(self):
+        if self.scenario == "offline" and self.action_repeat != 1:
+            raise ValueError(f"action_repeat must be 1 for the offline scenario (each decision is the design turn of a different obstacle), got {self.action_repeat}")
         for f in dataclasses.fields(self):
             choices = f.metadata.get("choices")
             if choices and getattr(self, f.name) not in choices:
@@ -85,6 +87,20 @@ class TrainConfig:
         return f"[rewards]\nbeta = {float(self.beta)!r}\nenergy_saving = {'true' if self.energy_saving else 'false'}\n"
 
 
+# The offline designer's settings where they differ: one decision per design turn, a sparse
+# reward at the end of a 20-turn episode (γ 0.99, unscaled), β = 0.1 and an entropy bonus (with
+# β = 0.5 the stopped-move penalty swamped the team reward and the designer learned to stay put).
+OFFLINE_DEFAULTS = {"action_repeat": 1, "gamma": 0.99, "lmbda": 0.95, "reward_scale": 1.0, "minibatch": 400, "beta": 0.1, "entropy_coef": 0.01, "frames": 300_000, "out": "runs/offline"}
+
+
+def defaults(scenario):
+    """The default settings of a scenario."""
+    config = TrainConfig(scenario=scenario)
+    if scenario == "offline":
+        config.update(OFFLINE_DEFAULTS, "offline defaults")
+    return config
+
+
 def add_arguments(parser):
     """One flag per setting; defaults are None so that only flags given override the file."""
     for f in dataclasses.fields(TrainConfig):
@@ -97,13 +113,26 @@ def add_arguments(parser):
     parser.add_argument("--config", help="TOML file of settings (flat key = value)")
 
 
-def from_arguments(args):
-    config = TrainConfig()
-    if args.config:
-        with open(args.config, "rb") as fh:
-            try:
-                config.update(tomllib.load(fh), args.config)
-            except tomllib.TOMLDecodeError as e:
-                raise ValueError(f"{args.config}: {e}") from None
-    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name, None) is not None}
-    return config.update(given, "command line").validate()
+def read_file(path):
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"{path}: {e}") from None
+
+
+def given_flags(args):
+    return {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name, None) is not None}
+
+
+def from_arguments(args, base=None):
+    """Settings from ``base`` (default: the scenario's defaults), then the ``--config`` file, then
+    the flags given."""
+    file = read_file(args.config) if getattr(args, "config", None) else {}
+    flags = given_flags(args)
+    if base is None:
+        scenario = flags.get("scenario", file.get("scenario", "online"))
+        if scenario not in ("online", "offline"):
+            raise ValueError(f"scenario must be one of ['online', 'offline'], got {scenario!r}")
+        base = defaults(scenario)
+    return base.update(file, args.config or "").update(flags, "command line").validate()

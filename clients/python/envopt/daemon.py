@@ -81,9 +81,9 @@ def release(client, daemon, worlds):
     if client is not None and client.session is not None:
         for w in worlds:
             try:
-                client.close_world(w)
+                client.close_world(w, timeout=1.0)
             except EnvOptError:
-                pass
+                break  # a daemon that does not answer one close will not answer the next
         client.close()
     if daemon is not None:
         daemon.stop()

@@ -101,7 +101,7 @@ class LearnedPolicy:
             if record_state:
                 states.append(_state(env, 0))
             with torch.no_grad():
-                while len(env.finished) < len(seeds):
+                while not env._done.all():
                     loc, scale = self.policy(td.get(("obstacles", "observation")))
                     td.set(("obstacles", "action"), distribution(loc, scale, high).deterministic_sample)
                     for _ in range(self.config.action_repeat):  # the decision is held, as in training
@@ -122,7 +122,7 @@ class LearnedPolicy:
         try:
             td = env.reset_worlds(seeds)
             with torch.no_grad():
-                while len(env.finished) < len(seeds):
+                while not env._done.all():
                     logits, _ = self.policy(td.get("observation"))
                     td.set("action", logits.argmax(-1))
                     td = env.step(td)["next"]
@@ -290,9 +290,13 @@ def main(argv=None):
         bad = [c for c in controllers if c not in CONTROLLERS]
         if bad:
             raise ValueError(f"--controllers: unknown {bad} (known: {CONTROLLERS})")
-        scenario = a.scenario
-        if scenario is None:
-            scenario = LearnedPolicy(a.checkpoint).config.scenario if a.checkpoint else "online"
+        policies = [LearnedPolicy(c) for c in (a.checkpoint, a.energy_checkpoint) if c]
+        scenarios = {p.config.scenario for p in policies}
+        if len(scenarios) > 1:
+            raise ValueError(f"--checkpoint and --energy-checkpoint hold policies of different scenarios: {sorted(scenarios)}")
+        scenario = a.scenario or (scenarios.pop() if scenarios else "online")
+        if policies and policies[0].config.scenario != scenario:
+            raise ValueError(f"{a.checkpoint} holds a {policies[0].config.scenario} policy, not {scenario}")
     except (ValueError, FileNotFoundError) as e:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2

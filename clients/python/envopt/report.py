@@ -117,7 +117,7 @@ def write(run, evaluation, out, command="", figures=None):
         f"- {tr['frames']} frames (TorchRL's unit: one decision of one world, held for {cfg['action_repeat']} simulation steps, {cfg['obstacles']} obstacle transitions) = {tr['sim_steps']} simulated world-steps, in {tr['iterations']} iterations; {tr['episodes']} episodes finished.",
         f"- {tr['seconds']:.0f} s of collection and updates: {tr['fps']:.0f} frames/s overall ({tr['sim_steps'] / max(tr['seconds'], 1e-9):.0f} simulated world-steps/s; each decision is held for {cfg['action_repeat']} steps).",
         *_where(tr, cfg),
-        f"- First fifth of training: mean reward {tr['first']['reward']:.3f}, SPL {tr['first']['spl']:.3f} (stochastic policy). Last fifth: reward {tr['last']['reward']:.3f}, SPL {tr['last']['spl']:.3f}.",
+        f"- First fifth of training: mean reward per decision (as the learner saw it: × {cfg['reward_scale']}, summed over the held steps) {tr['first']['reward']:.3f}, SPL {tr['first']['spl']:.3f} (stochastic policy). Last fifth: reward {tr['last']['reward']:.3f}, SPL {tr['last']['spl']:.3f}.",
         "",
         f"## Evaluation ({data['trials']} trials per count, seeds {data['seed']}..{data['seed'] + data['trials'] - 1}, deterministic policy)",
         "",

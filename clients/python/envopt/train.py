@@ -38,9 +38,13 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
 from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
+from .errors import EnvOptError  # noqa: E402
 from .models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales  # noqa: E402
 
 GROUP = "obstacles"
+# ``reward``: the mean reward the learner saw per decision (after ``reward_scale``, summed over the
+# ``action_repeat`` steps of a decision); spl, pct_speed, success_rate, obstacle_travel: means over
+# the episodes that ended in the iteration (stochastic policy).
 METRICS = ["iteration", "frames", "sim_steps", "seconds", "fps", "reward", "episodes", "spl", "pct_speed", "success_rate", "obstacle_travel", "loss_objective", "loss_critic", "loss_entropy", "collect_s", "request_s", "env_s", "train_s"]
 
 
@@ -125,6 +129,8 @@ class Trainer:
         bar = _progress(frames, self.frames, progress)
         csv_path = os.path.join(out, "metrics.csv")
         new_csv = not os.path.exists(csv_path) or self.iteration == 0
+        if not new_csv:
+            _keep_rows_up_to(csv_path, self.iteration)
         with open(csv_path, "w" if new_csv else "a", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=METRICS)
             if new_csv:
@@ -235,8 +241,12 @@ def build_networks(config, spec):
         policy = GNNActor(layout, scales, config.hidden, config.layers)
         critic = GNNCritic(layout, scales, config.hidden, config.layers, central=config.critic == "central")
         return policy, critic
-    cnn_policy, cnn_critic = CNNDesigner(), CNNDesigner()
-    return cnn_policy, cnn_critic
+    planes = 4
+    cells = int(spec["observation"]["width"]) // planes
+    size = int(round(cells**0.5))
+    if size * size * planes != int(spec["observation"]["width"]):
+        raise ValueError(f"the offline observation ({spec['observation']['width']} values) is not {planes} square planes")
+    return CNNDesigner(planes, size), CNNDesigner(planes, size)
 
 
 class _First(torch.nn.Module):
@@ -288,6 +298,20 @@ def make_loss(config, actor, value):
         loss.set_keys(sample_log_prob="action_log_prob")
     loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda)
     return loss
+
+
+def _keep_rows_up_to(path, iteration):
+    """Drops rows logged after ``iteration`` (a run stopped between checkpoints), so that a
+    resumed run does not log them twice."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    kept = [r for r in rows if int(r["iteration"]) <= iteration]
+    if len(kept) != len(rows) or (rows and list(rows[0]) != METRICS):
+        with open(path + ".tmp", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=METRICS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(kept)
+        os.replace(path + ".tmp", path)
 
 
 def save_atomic(state, path):
@@ -345,17 +369,28 @@ def main(argv=None):
     try:
         if args.resume:
             state = load_checkpoint(args.resume)
-            config = C.TrainConfig().update(state["config"], args.resume)
-            given = {f: getattr(args, f) for f in C.TrainConfig.__dataclass_fields__ if getattr(args, f, None) is not None}
-            config.update(given, "command line").validate()
+            base = C.TrainConfig().update(state["config"], args.resume)
+            config = C.from_arguments(args, base)
+            if config.scenario != base.scenario:
+                raise ValueError(f"{args.resume} holds a {base.scenario} policy; it cannot resume as {config.scenario}")
             if args.out is None:
                 config.out = os.path.dirname(os.path.abspath(args.resume))
         else:
             config = C.from_arguments(args)
-    except (ValueError, FileNotFoundError) as e:
+    except (ValueError, OSError) as e:
         print(f"envopt.train: {e}", file=sys.stderr)
         return 2
-    trainer = Trainer(config, args.endpoint, args.spawn_daemon, state)
+    try:
+        trainer = Trainer(config, args.endpoint, args.spawn_daemon, state)
+    except EnvOptError as e:
+        print(f"envopt.train: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    except (RuntimeError, KeyError) as e:  # load_state_dict: the checkpoint does not fit the settings
+        print(f"envopt.train: the checkpoint does not fit these settings: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:
+        print(f"envopt.train: {e}", file=sys.stderr)
+        return 2
     try:
         rows = trainer.train(progress=not args.no_progress)
     except KeyboardInterrupt:

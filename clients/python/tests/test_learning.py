@@ -17,10 +17,10 @@ from envopt import evaluate as E  # noqa: E402
 from envopt.train import Trainer, load_checkpoint, main, save_atomic  # noqa: E402
 
 
-def small(tmp_path, **kw):
+def small(tmp_path, scenario="online", **kw):
     values = dict(worlds=2, steps_per_batch=8, frames=32, minibatch=8, hidden=8, epochs=2, checkpoint_every=1, out=str(tmp_path / "run"), threads=1)
     values.update(kw)
-    return C.TrainConfig().update(values, "test").validate()
+    return C.defaults(scenario).update(values, "test").validate()
 
 
 def test_training_smoke_checkpoint_and_resume(daemon, tmp_path):
@@ -29,8 +29,10 @@ def test_training_smoke_checkpoint_and_resume(daemon, tmp_path):
     try:
         rows = trainer.train(progress=False)
         policy = {k: v.clone() for k, v in trainer.policy.state_dict().items()}
+        adam_steps = [s["step"].item() for s in trainer.optim.state_dict()["state"].values()]
     finally:
         trainer.close()
+    assert adam_steps and min(adam_steps) > 0
     assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["frames"] == 32
     for r in rows:
         for k in ("loss_objective", "loss_critic", "reward", "fps"):
@@ -46,6 +48,7 @@ def test_training_smoke_checkpoint_and_resume(daemon, tmp_path):
     try:
         for k, v in resumed.policy.state_dict().items():
             assert torch.equal(v, policy[k])
+        assert [s["step"].item() for s in resumed.optim.state_dict()["state"].values()] == adam_steps
         rows = resumed.train(frames=64, progress=False)
     finally:
         resumed.close()
@@ -74,6 +77,7 @@ def test_offline_designer_trains(daemon, tmp_path):
     finally:
         env.close()
     cfg = small(tmp_path, scenario="offline", steps_per_batch=10, frames=40)
+    assert cfg.action_repeat == 1 and cfg.beta == 0.1  # the offline defaults
     trainer = Trainer(cfg, daemon.endpoint)
     try:
         rows = trainer.train(progress=False)
@@ -90,6 +94,7 @@ def test_offline_designer_trains(daemon, tmp_path):
         (["--hidden", "0"], "hidden must be positive"),
         (["--beta", "1.5"], "beta must lie in"),
         (["--scenario", "sideways"], None),  # argparse refuses the choice (exit 2)
+        (["--scenario", "offline", "--action-repeat", "3"], "action_repeat must be 1 for the offline scenario"),
     ],
 )
 def test_bad_settings_are_refused(args, message, capsys):
@@ -146,6 +151,24 @@ def test_evaluation_is_deterministic(daemon, tmp_path):
     assert set(r1[12]) == {"none", "learned"}
     md = E.table(r1)
     assert "| 12 | learned |" in md
+    # The figures and the report from these results and the small run.
+    import json
+
+    from envopt import report
+
+    out = tmp_path / "eval"
+    out.mkdir()
+    with open(out / "results.json", "w") as fh:
+        json.dump({"checkpoint": checkpoint, "seed": 77, "trials": 2, "results": r1}, fh)
+    traj = E.trajectory_pair(E.LearnedPolicy(checkpoint), 10, 77, daemon.endpoint)
+    assert len(traj["before"]) > 1 and len(traj["after"]) > 1
+    assert traj["before"][0][0].shape == traj["after"][0][0].shape == (4, 2)
+    written = E.figures(r1, str(out), "online", traj)
+    assert [os.path.basename(p) for p in written] == ["fig_metrics_online.png", "fig_trajectories.png"]
+    assert all(open(p, "rb").read(8) == b"\x89PNG\r\n\x1a\n" for p in written)
+    path = report.write(cfg.out, str(out), str(tmp_path / "REPORT.md"), "cmd", str(tmp_path / "figs"))
+    text = open(path).read()
+    assert "| 10 | learned |" in text and "figs/fig_trajectories.png" in text and "Where the time goes" in text
 
 
 def test_counts_parse():
@@ -176,3 +199,22 @@ def test_trial_seeds_pair_with_the_controllers(daemon, scenario):
     assert [e["seed"] for e in theirs] == seeds
     for a, b in zip(ours, theirs):
         assert a == pytest.approx(b, rel=1e-9), (a, b)
+
+
+def test_a_truncation_within_held_steps_stays_a_truncation(daemon):
+    """max_steps 7 with decisions held for 5 steps: the episode is cut in the middle of the
+    second decision, and TorchRL must see a truncation (bootstrapped), not a termination."""
+    from torchrl.envs import FrameSkipTransform, TransformedEnv
+
+    from envopt.torchrl import EnvOptEnv
+
+    env = TransformedEnv(EnvOptEnv(num_worlds=2, endpoint=daemon.endpoint, config="max_steps = 7\n"), FrameSkipTransform(5))
+    try:
+        td = env.reset()
+        td.set(("obstacles", "action"), torch.zeros(2, 10, 2))
+        first = env.step(td)["next"]
+        assert not first["done"].any()
+        second = env.step(first.set(("obstacles", "action"), torch.zeros(2, 10, 2)))["next"]
+        assert second["truncated"].all() and not second["terminated"].any()
+    finally:
+        env.close()

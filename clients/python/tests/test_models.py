@@ -97,7 +97,14 @@ def test_masked_neighbours_are_ignored():
     agents = noisy[..., k : k + A * 8].reshape(3, 10, A, 8)
     agents += 100.0 * (1 - mask[..., :A]).unsqueeze(-1)  # only the unlisted slots change
     noisy[..., k : k + A * 8] = agents.reshape(3, 10, -1)
+    k += A * 9
+    obstacles = noisy[..., k : k + O * 6].reshape(3, 10, O, 6)
+    obstacles -= 50.0 * (1 - mask[..., A:]).unsqueeze(-1)
+    noisy[..., k : k + O * 6] = obstacles.reshape(3, 10, -1)
     torch.testing.assert_close(actor(noisy)[0], loc)
+    listed = obs.clone()
+    listed[..., 6:8] += 5.0 * mask[..., :1]  # a listed agent's offset does matter
+    assert not torch.allclose(actor(listed)[0], loc)
 
 
 def test_one_layer_action_depends_on_own_observation_only():

@@ -36,7 +36,11 @@ class EnvOptEnv(EnvBase):
         tag = uuid.uuid4().hex[:10]
         self.worlds = [f"trl-{tag}-{k}" for k in range(int(num_worlds))]
         toml = f"[online]\nobstacles = {int(obstacles)}\n{config}"
-        specs = [self.client.create(w, "online_continuous", toml) for w in self.worlds]
+        try:
+            specs = [self.client.create(w, "online_continuous", toml) for w in self.worlds]
+        except BaseException:
+            self.close()
+            raise
         spec = specs[0]
         B, M, D = int(num_worlds), spec["obstacles"], spec["observation"]["width"]
         self.num_obstacles, self.observation_width = M, D
@@ -58,6 +62,10 @@ class EnvOptEnv(EnvBase):
         self._episodes = np.zeros(B, np.int64)
         self._steps = np.zeros(B, np.int64)
         self._done = np.ones(B, bool)
+        # How each world's episode ended, repeated while it waits for its reset (so that a world
+        # truncated in an earlier held step of a FrameSkipTransform still reports truncation).
+        self._ended = np.zeros((B, 2), bool)
+        self._ended[:, 0] = True  # not reset yet: done
         self._obs = np.zeros((B, M, D), np.float32)
         self._seeds = np.random.default_rng()
         self._explicit = None
@@ -87,6 +95,7 @@ class EnvOptEnv(EnvBase):
             obs, episode = self.client.reset(self.worlds[k], seed)
             self._obs[k] = obs
             self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
+            self._ended[k] = False
         zeros = torch.zeros((B, 1), dtype=torch.bool, device=self.device)
         return TensorDict(
             {GROUP: TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=self.device)}, batch_size=(B, self.num_obstacles)), "done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()},
@@ -99,8 +108,8 @@ class EnvOptEnv(EnvBase):
         B, M = self.batch_size[0], self.num_obstacles
         actions = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float32).reshape(B, M, 2)
         rewards = np.zeros((B, M), np.float32)
-        terminated = self._done.copy()
-        truncated = np.zeros(B, bool)
+        terminated = self._ended[:, 0].copy()
+        truncated = self._ended[:, 1].copy()
         live = np.flatnonzero(~self._done)
         if len(live):
             refs = [(self.worlds[k], self._episodes[k], self._steps[k]) for k in live]
@@ -115,6 +124,7 @@ class EnvOptEnv(EnvBase):
                 self._steps[k] = o["step"]
                 terminated[k], truncated[k] = o["terminated"], o["truncated"]
                 self._done[k] = o["terminated"] or o["truncated"]
+                self._ended[k] = (o["terminated"], o["truncated"])
                 if o["info"].get("episode") is not None:
                     self.finished.append((int(k), o["info"]["episode"]))
         dev = self.device

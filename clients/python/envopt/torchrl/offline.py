@@ -63,6 +63,10 @@ class OfflineEnvOptEnv(EnvBase):
         self._episodes = np.zeros(B, np.int64)
         self._steps = np.zeros(B, np.int64)
         self._done = np.ones(B, bool)
+        # How each world's episode ended, repeated while it waits for its reset (so that a world
+        # truncated in an earlier held step of a FrameSkipTransform still reports truncation).
+        self._ended = np.zeros((B, 2), bool)
+        self._ended[:, 0] = True  # not reset yet: done
         self._obs = np.zeros(shape, np.float32)
         self._seeds = np.random.default_rng()
         self._explicit = None
@@ -91,6 +95,7 @@ class OfflineEnvOptEnv(EnvBase):
             obs, episode = self.client.reset(self.worlds[k], seed)
             self._obs[k] = obs.reshape(self._obs.shape[1:])
             self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
+            self._ended[k] = False
         zeros = torch.zeros((B, 1), dtype=torch.bool, device=self.device)
         return TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=self.device), "done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()}, batch_size=self.batch_size, device=self.device)
 
@@ -100,8 +105,8 @@ class OfflineEnvOptEnv(EnvBase):
         if ((actions < 0) | (actions >= MOVES)).any():
             raise ValueError(f"offline actions are moves 0..{MOVES - 1}, got {actions[(actions < 0) | (actions >= MOVES)][:5]}")
         rewards = np.zeros(B, np.float32)
-        terminated = self._done.copy()
-        truncated = np.zeros(B, bool)
+        terminated = self._ended[:, 0].copy()
+        truncated = self._ended[:, 1].copy()
         live = np.flatnonzero(~self._done)
         if len(live):
             refs = [(self.worlds[k], self._episodes[k], self._steps[k]) for k in live]
@@ -115,6 +120,7 @@ class OfflineEnvOptEnv(EnvBase):
                 self._steps[k] = o["step"]
                 terminated[k], truncated[k] = o["terminated"], o["truncated"]
                 self._done[k] = o["terminated"] or o["truncated"]
+                self._ended[k] = (o["terminated"], o["truncated"])
                 if o["info"].get("episode") is not None:
                     self.finished.append((int(k), o["info"]["episode"]))
         dev = self.device
