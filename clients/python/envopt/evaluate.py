@@ -109,8 +109,7 @@ class LearnedPolicy:
                         td = env.step(td)["next"].set(("obstacles", "action"), td.get(("obstacles", "action")))
                         if record_state and first_live:
                             states.append(_state(env, 0))
-            by_world = sorted(env.finished, key=lambda ks: ks[0])
-            return [_episode(s) for _, s in by_world], states
+            return finished_episodes(env), states
         finally:
             env.close()
 
@@ -126,9 +125,19 @@ class LearnedPolicy:
                     logits, _ = self.policy(td.get("observation"))
                     td.set("action", logits.argmax(-1))
                     td = env.step(td)["next"]
-            return [_episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
+            return finished_episodes(env)
         finally:
             env.close()
+
+
+def finished_episodes(env):
+    """The metrics of the episodes a batched env finished, in world order."""
+    return [_episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
+
+
+def _policy(p):
+    """A :class:`LearnedPolicy`, from itself or from a checkpoint path (None stays None)."""
+    return p if p is None or isinstance(p, LearnedPolicy) else LearnedPolicy(p)
 
 
 def _state(env, k):
@@ -156,9 +165,9 @@ def table(results):
 
 
 def evaluate(checkpoint, counts, trials, seed, endpoint, controllers=CONTROLLERS, energy_checkpoint=None, scenario="online"):
-    """{obstacles: {method: summary}} and the per-episode rows."""
-    learned = LearnedPolicy(checkpoint) if checkpoint else None
-    energy = LearnedPolicy(energy_checkpoint) if energy_checkpoint else None
+    """{obstacles: {method: summary}} and the per-episode rows. ``checkpoint`` and
+    ``energy_checkpoint``: paths or loaded :class:`LearnedPolicy` objects, or None."""
+    learned, energy = _policy(checkpoint), _policy(energy_checkpoint)
     results, episodes = {}, {}
     seeds = [seed + t for t in range(trials)]
     for m in counts:
@@ -290,13 +299,14 @@ def main(argv=None):
         bad = [c for c in controllers if c not in CONTROLLERS]
         if bad:
             raise ValueError(f"--controllers: unknown {bad} (known: {CONTROLLERS})")
-        policies = [LearnedPolicy(c) for c in (a.checkpoint, a.energy_checkpoint) if c]
-        scenarios = {p.config.scenario for p in policies}
-        if len(scenarios) > 1:
-            raise ValueError(f"--checkpoint and --energy-checkpoint hold policies of different scenarios: {sorted(scenarios)}")
-        scenario = a.scenario or (scenarios.pop() if scenarios else "online")
-        if policies and policies[0].config.scenario != scenario:
-            raise ValueError(f"{a.checkpoint} holds a {policies[0].config.scenario} policy, not {scenario}")
+        learned, energy = _policy(a.checkpoint), _policy(a.energy_checkpoint)
+        loaded = {p.path: p.config.scenario for p in (learned, energy) if p is not None}
+        if len(set(loaded.values())) > 1:
+            raise ValueError(f"--checkpoint and --energy-checkpoint hold policies of different scenarios: {loaded}")
+        scenario = a.scenario or next(iter(loaded.values()), "online")
+        for path, theirs in loaded.items():
+            if theirs != scenario:
+                raise ValueError(f"{path} holds a {theirs} policy, not {scenario}")
     except (ValueError, FileNotFoundError) as e:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2
@@ -304,7 +314,7 @@ def main(argv=None):
     daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
     endpoint = daemon.endpoint if daemon else a.endpoint
     try:
-        results, episodes = evaluate(a.checkpoint, counts, a.trials, a.seed, endpoint, controllers, a.energy_checkpoint, scenario)
+        results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario)
         os.makedirs(a.out, exist_ok=True)
         md = table(results)
         print(md)
@@ -314,8 +324,8 @@ def main(argv=None):
             fh.write(md + "\n")
         if not a.no_figures:
             traj = None
-            if a.checkpoint and scenario == "online":
-                traj = trajectory_pair(LearnedPolicy(a.checkpoint), counts[0], a.seed, endpoint)
+            if learned is not None and scenario == "online":
+                traj = trajectory_pair(learned, counts[0], a.seed, endpoint)
             for path in figures(results, a.out, scenario, traj, a.energy_at if a.energy_checkpoint else None):
                 print(f"wrote {path}")
     finally:

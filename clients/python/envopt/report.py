@@ -64,7 +64,8 @@ def simulation_speed(binary=None, episodes=20):
     t = time.perf_counter()
     done = subprocess.run(cmd, capture_output=True, text=True, check=True, timeout=600)
     seconds = time.perf_counter() - t
-    steps = sum(json.loads(x).get("steps", 0) for x in done.stdout.splitlines() if x.strip() and not json.loads(x).get("summary"))
+    rows = [json.loads(x) for x in done.stdout.splitlines() if x.strip()]
+    steps = sum(r.get("steps", 0) for r in rows if not r.get("summary"))
     return seconds / max(steps, 1)
 
 

@@ -192,7 +192,7 @@ def test_trial_seeds_pair_with_the_controllers(daemon, scenario):
             key = ("obstacles", "action") if scenario == "online" else "action"
             td.set(key, torch.zeros(env.full_action_spec[key].shape, dtype=env.full_action_spec[key].dtype))
             td = env.step(td)["next"]
-        ours = [E._episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
+        ours = E.finished_episodes(env)
     finally:
         env.close()
     theirs = E.run_controller("none", scenario, 10, 3, 3)
