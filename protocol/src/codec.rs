@@ -124,10 +124,17 @@ fn align(n: usize) -> usize {
 }
 
 /// Encodes a frame. Array offsets depend on the header's length, which depends on the offsets'
-/// digits: iterate until stable (twice at most in practice).
+/// digits: the header up to the array list is serialised once, then the (small) list is
+/// iterated until stable. The bytes are those of serialising the wire header struct (same keys, same
+/// order, no spaces).
 pub fn encode(frame: &Frame) -> Vec<u8> {
     let h = &frame.header;
-    let mut header_len_guess = 0usize;
+    let mut head = format!("{{\"v\":{},\"world\":", h.v).into_bytes();
+    serde_json::to_writer(&mut head, &h.world).expect("strings serialise");
+    head.extend_from_slice(format!(",\"episode\":{},\"step\":{},\"body\":", h.episode, h.step).as_bytes());
+    serde_json::to_writer(&mut head, &h.body).expect("bodies serialise");
+    head.extend_from_slice(b",\"arrays\":");
+    let mut header_len_guess = head.len() + 3;
     loop {
         let mut offset = align(PREFIX_BYTES + header_len_guess);
         let metas: Vec<ArrayMeta> = frame
@@ -145,24 +152,19 @@ pub fn encode(frame: &Frame) -> Vec<u8> {
                 m
             })
             .collect();
-        let wire = WireHeader {
-            v: h.v,
-            world: h.world.clone(),
-            episode: h.episode,
-            step: h.step,
-            body: h.body.clone(),
-            arrays: metas,
-        };
-        let json = serde_json::to_vec(&wire).expect("headers serialise");
-        if json.len() != header_len_guess {
-            header_len_guess = json.len();
+        let tail = serde_json::to_vec(&metas).expect("array lists serialise");
+        let header_len = head.len() + tail.len() + 1;
+        if header_len != header_len_guess {
+            header_len_guess = header_len;
             continue;
         }
         let mut out = Vec::with_capacity(offset);
         out.extend_from_slice(&MAGIC);
         out.extend_from_slice(&h.v.to_le_bytes());
-        out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-        out.extend_from_slice(&json);
+        out.extend_from_slice(&(header_len as u32).to_le_bytes());
+        out.extend_from_slice(&head);
+        out.extend_from_slice(&tail);
+        out.push(b'}');
         for a in &frame.arrays {
             out.resize(align(out.len()), 0);
             out.extend_from_slice(&a.data);
@@ -249,4 +251,36 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
     }
     let header = Header { v: wire.v, world: wire.world, episode: wire.episode, step: wire.step, body: wire.body };
     Ok(Frame { header, arrays })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::message::{StepInfo, WorldOutcome};
+
+    /// The single-pass header equals serialising the whole wire header, also when the array
+    /// offsets gain a digit between passes.
+    #[test]
+    fn encode_matches_the_wire_header_serialisation() {
+        for (worlds, values) in [(0usize, 0usize), (1, 3), (7, 100), (40, 2_000), (300, 40_000)] {
+            let outcomes = (0..worlds)
+                .map(|k| WorldOutcome {
+                    world: format!("w\"{k}\\"),
+                    episode: k as u64,
+                    step: 3,
+                    terminated: k % 2 == 0,
+                    truncated: false,
+                    info: StepInfo { blocked: vec![k as u32], ..Default::default() },
+                })
+                .collect();
+            let frame = Frame::new("wé", 2, 9, Body::StepReply { worlds: outcomes })
+                .with(Array::f32("observations", &[values as u32], &vec![0.5; values]))
+                .with(Array::u8("mask", &[5], &[1, 2, 3, 4, 5]));
+            let bytes = encode(&frame);
+            let len = u32::from_le_bytes([bytes[4], bytes[5], bytes[6], bytes[7]]) as usize;
+            let parsed: WireHeader = serde_json::from_slice(&bytes[PREFIX_BYTES..PREFIX_BYTES + len]).unwrap();
+            assert_eq!(serde_json::to_vec(&parsed).unwrap(), &bytes[PREFIX_BYTES..PREFIX_BYTES + len]);
+            assert_eq!(decode(&bytes).unwrap(), frame);
+        }
+    }
 }

@@ -12,7 +12,7 @@ import numpy as np
 import zenoh
 
 from . import protocol as P
-from .errors import DaemonUnavailable, ProtocolMismatch, Timeout, from_reply
+from .errors import DaemonUnavailable, EnvOptError, ProtocolMismatch, Timeout, from_reply
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _POLL = 0.0005
@@ -83,9 +83,28 @@ class Client:
     def request(self, key, frame, timeout=None):
         """Sends ``frame`` as a query to ``key`` and returns the decoded reply frame."""
         timeout = self.timeout if timeout is None else timeout
+        return self._receive(key, self._send(key, frame, timeout), time.monotonic() + timeout + 0.5, timeout)
+
+    def request_many(self, requests, timeout=None):
+        """Sends every ``(key, frame)`` before waiting for any reply, so that their round trips
+        overlap; returns the replies in order, with the exception in place of a failed one.
+        All share one deadline."""
+        timeout = self.timeout if timeout is None else timeout
+        pending = [(key, self._send(key, frame, timeout)) for key, frame in requests]
+        deadline = time.monotonic() + timeout + 0.5
+        out = []
+        for key, p in pending:
+            try:
+                out.append(self._receive(key, p, deadline, timeout))
+            except EnvOptError as e:
+                out.append(e)
+        return out
+
+    def _send(self, key, frame, timeout):
         # The first reply is handed over on zenoh's own thread (the callback only stores it and
-        # sets an event), which wakes this thread at once; polling a channel costs a sleep slice
-        # per request (0.2 ms of a 0.65 ms step). ``Event.wait`` stays interruptible by Ctrl-C.
+        # sets an event), which wakes the waiting thread at once; polling a channel costs a
+        # sleep slice per request (0.2 ms of a 0.65 ms step). ``Event.wait`` stays
+        # interruptible by Ctrl-C.
         got, box = threading.Event(), []
 
         def on_reply(r):
@@ -95,7 +114,12 @@ class Client:
 
         handler = zenoh.handlers.Callback(on_reply, got.set, indirect=False)
         self.session.get(key, payload=P.encode(frame), timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK, handler=handler)
-        got.wait(timeout + 0.5)
+        return got, box
+
+    @staticmethod
+    def _receive(key, pending, deadline, timeout):
+        got, box = pending
+        got.wait(max(deadline - time.monotonic(), 0.0))
         reply = box[0] if box else None
         if reply is None:
             raise Timeout(f"no reply from {key} within {timeout} s (is the daemon running?)")
@@ -134,6 +158,12 @@ class Client:
         """Starts an episode; returns ``(observations [rows, width], episode)``."""
         f = self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "reset", "seed": int(seed)}))
         return f.arrays["observations"], f.episode
+
+    def reset_many(self, worlds, seeds):
+        """Starts an episode in each world (requests overlapped); returns ``(observations,
+        episode)`` per world, or the exception where one failed."""
+        replies = self.request_many([(P.world_ctl(self.namespace, w), P.Frame(w, 0, 0, {"kind": "reset", "seed": int(s)})) for w, s in zip(worlds, seeds)])
+        return [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in replies]
 
     def step(self, world, episode, step, actions):
         """Steps one world with ``actions`` [rows, width]; returns ``(observations, rewards, outcome)``."""

@@ -59,26 +59,30 @@ def _align(n):
 
 
 def encode(frame):
-    """Bytes of a frame; array offsets depend on the header's length, so iterate to a fixed point."""
+    """Bytes of a frame. Array offsets depend on the header's length, which depends on the
+    offsets' digits: the (small) array list is iterated to a fixed point, the body is
+    serialised once."""
     arrays = [(name, np.ascontiguousarray(a)) for name, a in frame.arrays.items()]
     kinds = [_wire_dtype(name, a) for name, a in arrays]
-    guess = 0
+    # The same bytes as json.dumps of the whole header (keys in this order, no spaces).
+    head = '{"v":%d,"world":%s,"episode":%d,"step":%d,"body":%s,"arrays":' % (frame.v, json.dumps(frame.world), frame.episode, frame.step, json.dumps(frame.body, separators=(",", ":")))
+    guess = len(head) + 2
     while True:
         offset = _align(PREFIX.size + guess)
         metas = []
         for (name, a), kind in zip(arrays, kinds):
             metas.append({"name": name, "dtype": kind, "shape": list(a.shape), "offset": offset, "nbytes": a.nbytes})
             offset = _align(offset + a.nbytes)
-        header = {"v": frame.v, "world": frame.world, "episode": frame.episode, "step": frame.step, "body": frame.body, "arrays": metas}
-        text = json.dumps(header, separators=(",", ":")).encode()
+        text = (head + json.dumps(metas, separators=(",", ":")) + "}").encode()
         if len(text) == guess:
             break
         guess = len(text)
-    out = bytearray(PREFIX.pack(MAGIC, frame.v, len(text)))
-    out += text
+    end = metas[-1]["offset"] + metas[-1]["nbytes"] if metas else PREFIX.size + len(text)
+    out = bytearray(end)
+    out[: PREFIX.size] = PREFIX.pack(MAGIC, frame.v, len(text))
+    out[PREFIX.size : PREFIX.size + len(text)] = text
     for (name, a), m in zip(arrays, metas):
-        out += b"\0" * (m["offset"] - len(out))
-        out += a.astype(_DTYPES[m["dtype"]], copy=False).tobytes()
+        out[m["offset"] : m["offset"] + m["nbytes"]] = a.astype(_DTYPES[m["dtype"]], copy=False).tobytes()
     return bytes(out)
 
 

@@ -40,6 +40,18 @@ def test_the_same_seed_and_actions_give_the_same_trajectory(client):
     assert runs[0] == runs[1]
 
 
+def test_overlapped_resets_equal_one_by_one_and_report_each_failure(client):
+    worlds = ["m0", "m1", "m2"]
+    for w in worlds:
+        client.create(w)
+    one_by_one = [client.reset(w, seed=s)[0] for w, s in zip(worlds, (5, 6, 7))]
+    replies = client.reset_many(worlds[:2] + ["missing"] + worlds[2:], [5, 6, 0, 7])
+    assert isinstance(replies[2], WorldNotFound) and "missing" in str(replies[2])
+    for (obs, episode), expected in zip(replies[:2] + replies[3:], one_by_one):
+        assert episode == 2
+        np.testing.assert_array_equal(obs, expected)
+
+
 def test_invalid_actions_raise_with_the_daemons_reason(client):
     client.create("w1")
     _, ep = client.reset("w1", seed=1)

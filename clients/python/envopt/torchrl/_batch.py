@@ -71,38 +71,52 @@ class WorldBatch(EnvBase):
             self._explicit = None
 
     def _reset_worlds(self, tensordict):
-        """Resets the worlds TorchRL asks for (all, or those under ``_reset``); yields each
-        world's index and first observations."""
+        """Resets the worlds TorchRL asks for (all, or those under ``_reset``); returns the
+        observations tensor [B, …]."""
         B = self.batch_size[0]
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(B, -1).any(-1).cpu().numpy()
-        for k in np.arange(B) if mask is None else np.flatnonzero(mask):
-            seed = self._explicit[k] if self._explicit is not None else int(self._seeds.integers(2**62))
-            obs, episode = self.client.reset(self.worlds[k], seed)
+        live = np.arange(B) if mask is None else np.flatnonzero(mask)
+        seeds = [self._explicit[k] if self._explicit is not None else int(self._seeds.integers(2**62)) for k in live]
+        replies = self.client.reset_many([self.worlds[k] for k in live], seeds)
+        failed = next((r for r in replies if isinstance(r, Exception)), None)
+        if failed is not None:
+            raise failed  # the worlds that did reset stay marked done: the next reset redoes them
+        rows = np.empty((len(live),) + self._obs.shape[1:], np.float32)
+        for i, (k, (obs, episode)) in enumerate(zip(live, replies)):
+            rows[i] = obs.reshape(self._obs.shape[1:])
             self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
-            self._ended[k] = False
-            yield k, obs
+        self._ended[live] = False
+        return self._observations_after(live, rows)
 
     def _step_worlds(self, actions, width):
-        """Steps the worlds still running with ``actions`` [B, rows, width]; yields each stepped
-        world's index, observations and rewards. The episodes' ends land in ``_ended``."""
+        """Steps the worlds still running with ``actions`` [B, rows, width]; returns the stepped
+        worlds' indices, their observations [L, …] and rewards [L, obstacles]. The episodes'
+        ends land in ``_ended``."""
         live = np.flatnonzero(~self._done)
         if not len(live):
-            return
+            return live, None, None
         refs = [(self.worlds[k], self._episodes[k], self._steps[k]) for k in live]
         t = time.perf_counter()
         obs, rew, outcomes = self.client.step_many(refs, actions[live].reshape(-1, width))
         self.timing["request_s"] += time.perf_counter() - t
-        obs = obs.reshape(len(live), -1)
-        rew = rew.reshape(len(live), -1)
-        for i, (k, o) in enumerate(zip(live, outcomes)):
-            self._steps[k] = o["step"]
-            self._done[k] = o["terminated"] or o["truncated"]
-            self._ended[k] = (o["terminated"], o["truncated"])
+        self._steps[live] = [o["step"] for o in outcomes]
+        self._ended[live] = [(o["terminated"], o["truncated"]) for o in outcomes]
+        self._done[live] = self._ended[live].any(axis=1)
+        for k, o in zip(live, outcomes):
             if o["info"].get("episode") is not None:
                 self.finished.append((int(k), o["info"]["episode"]))
-            yield k, obs[i], rew[i]
+        return live, obs.reshape((len(live),) + self._obs.shape[1:]), rew.reshape(len(live), -1)
+
+    def _observations_after(self, live=(), rows=None):
+        """The observations tensor [B, …] once ``rows`` replaced worlds ``live``. Each call makes
+        a fresh array (the tensor shares it), so a tensor handed out earlier never changes."""
+        fresh = np.empty_like(self._obs) if len(live) == len(self._obs) else self._obs.copy()
+        if len(live):
+            fresh[live] = rows
+        self._obs = fresh
+        return torch.as_tensor(fresh, device=self.device)
 
     def _flags(self):
         """``done``, ``terminated``, ``truncated`` [B, 1] after a step."""

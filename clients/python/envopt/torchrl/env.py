@@ -36,25 +36,20 @@ class EnvOptEnv(WorldBatch):
         self.full_reward_spec = Composite({GROUP: Composite(reward=Unbounded(shape=(B, M, 1), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
         self._obs = np.zeros((B, M, D), np.float32)
 
-    def _observations(self, **extra):
-        B, M = self.batch_size[0], self.num_obstacles
-        group = TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=self.device), **extra}, batch_size=(B, M))
-        return group
-
     def _reset(self, tensordict=None, **kwargs):
-        for k, obs in self._reset_worlds(tensordict):
-            self._obs[k] = obs
-        return TensorDict({GROUP: self._observations(), **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
+        B, M = self.batch_size[0], self.num_obstacles
+        group = TensorDict({"observation": self._reset_worlds(tensordict)}, batch_size=(B, M))
+        return TensorDict({GROUP: group, **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict):
         t0 = time.perf_counter()
         B, M = self.batch_size[0], self.num_obstacles
-        actions = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float32).reshape(B, M, 2)
-        rewards = np.zeros((B, M), np.float32)
-        for k, obs, rew in self._step_worlds(actions, 2):
-            self._obs[k] = obs.reshape(M, -1)
-            rewards[k] = rew
-        reward = torch.as_tensor(rewards.reshape(B, M, 1), device=self.device)
-        out = TensorDict({GROUP: self._observations(reward=reward), **self._flags()}, batch_size=self.batch_size, device=self.device)
+        actions = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float32, copy=False).reshape(B, M, 2)
+        live, obs, rew = self._step_worlds(actions, 2)
+        rewards = np.zeros((B, M, 1), np.float32)
+        if len(live):
+            rewards[live, :, 0] = rew
+        group = TensorDict({"observation": self._observations_after(live, obs), "reward": torch.as_tensor(rewards, device=self.device)}, batch_size=(B, M))
+        out = TensorDict({GROUP: group, **self._flags()}, batch_size=self.batch_size, device=self.device)
         self.timing["step_s"] += time.perf_counter() - t0
         return out

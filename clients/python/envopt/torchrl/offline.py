@@ -44,9 +44,7 @@ class OfflineEnvOptEnv(WorldBatch):
         self._obs = np.zeros(shape, np.float32)
 
     def _reset(self, tensordict=None, **kwargs):
-        for k, obs in self._reset_worlds(tensordict):
-            self._obs[k] = obs.reshape(self._obs.shape[1:])
-        return TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=self.device), **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
+        return TensorDict({"observation": self._reset_worlds(tensordict), **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict):
         t0 = time.perf_counter()
@@ -56,10 +54,10 @@ class OfflineEnvOptEnv(WorldBatch):
         if bad.any():
             raise ValueError(f"offline actions are moves 0..{MOVES - 1}, got {actions[bad][:5]}")
         movers = self._steps % m  # design turn k moves obstacle k mod m
-        rewards = np.zeros(B, np.float32)
-        for k, obs, rew in self._step_worlds(actions.astype(np.float32).reshape(B, 1, 1), 1):
-            self._obs[k] = obs.reshape(self._obs.shape[1:])
-            rewards[k] = rew[movers[k]]
-        out = TensorDict({"observation": torch.as_tensor(self._obs.copy(), device=self.device), "reward": torch.as_tensor(rewards.reshape(B, 1), device=self.device), **self._flags()}, batch_size=self.batch_size, device=self.device)
+        live, obs, rew = self._step_worlds(actions.astype(np.float32).reshape(B, 1, 1), 1)
+        rewards = np.zeros((B, 1), np.float32)
+        if len(live):
+            rewards[live, 0] = rew[np.arange(len(live)), movers[live]]
+        out = TensorDict({"observation": self._observations_after(live, obs), "reward": torch.as_tensor(rewards, device=self.device), **self._flags()}, batch_size=self.batch_size, device=self.device)
         self.timing["step_s"] += time.perf_counter() - t0
         return out
