@@ -65,6 +65,10 @@ pub struct ServeArgs {
     /// Do not publish world states after every step.
     #[arg(long)]
     pub no_state: bool,
+    /// Never use shared memory: clients on this host then receive large replies through the
+    /// socket too (by default zenoh hands them over in /dev/shm).
+    #[arg(long)]
+    pub no_shared_memory: bool,
 }
 
 /// Options shared by every command that builds a scenario.
@@ -416,6 +420,7 @@ fn serve(a: ServeArgs) -> Result<(), CliError> {
         deadline: std::time::Duration::from_millis(a.deadline_ms),
         period: std::time::Duration::from_millis(a.period_ms),
         publish_state: !a.no_state,
+        shared_memory: !a.no_shared_memory,
     };
     crate::service::run_blocking(config).map(|_| ()).map_err(|e| match e {
         crate::service::ServeError::Config(m) => CliError::Input(SimError::config("serve", m)),

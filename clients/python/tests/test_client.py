@@ -1,5 +1,6 @@
 """The client against a real daemon over zenoh (loopback)."""
 
+import os
 import threading
 import time
 
@@ -50,6 +51,42 @@ def test_overlapped_resets_equal_one_by_one_and_report_each_failure(client):
     for (obs, episode), expected in zip(replies[:2] + replies[3:], one_by_one):
         assert episode == 2
         np.testing.assert_array_equal(obs, expected)
+
+
+def _batched_rollout(endpoint, worlds=24, steps=12):
+    """Observations, rewards and state hashes of a batched rollout (replies of ~100 KB)."""
+    rng = np.random.default_rng(3)
+    with Client(endpoint, timeout=5.0, connect_timeout=10.0) as c:
+        names = [f"s{k}" for k in range(worlds)]
+        for w in names:
+            c.create(w)
+        episodes = [e for _, e in c.reset_many(names, range(worlds))]
+        out = []
+        for t in range(steps):
+            obs, rew, outcomes = c.step_many([(w, e, t) for w, e in zip(names, episodes)], rng.uniform(-0.1, 0.1, (worlds * 10, 2)).astype(np.float32))
+            out.append((obs.copy(), rew.copy(), [o["info"]["state_hash"] for o in outcomes]))
+        return out
+
+
+def _maps_shared_memory(d):
+    with open(f"/proc/{d.proc.pid}/maps") as f:
+        return any("/dev/shm/" in line and line.rstrip().endswith(".zenoh") for line in f)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="needs Linux /proc")
+def test_shared_memory_and_socket_replies_are_identical(daemon):
+    socket_only = start_daemon("--no-shared-memory")
+    try:
+        plain = _batched_rollout(socket_only.endpoint)
+        assert not _maps_shared_memory(socket_only)
+    finally:
+        assert socket_only.stop() == 0
+    shared = _batched_rollout(daemon.endpoint)
+    assert _maps_shared_memory(daemon), "the daemon sent its replies without shared memory"
+    for (o1, r1, h1), (o2, r2, h2) in zip(plain, shared):
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        assert h1 == h2
 
 
 def test_invalid_actions_raise_with_the_daemons_reason(client):

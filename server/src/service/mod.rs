@@ -46,6 +46,8 @@ pub struct ServeConfig {
     pub period: Duration,
     /// Publish every world's state after every step (default: true).
     pub publish_state: bool,
+    /// Let zenoh hand large messages to same-host peers through shared memory (default: true).
+    pub shared_memory: bool,
 }
 
 impl Default for ServeConfig {
@@ -60,6 +62,7 @@ impl Default for ServeConfig {
             deadline: decentralized::DEFAULT_DEADLINE,
             period: decentralized::DEFAULT_PERIOD,
             publish_state: true,
+            shared_memory: true,
         }
     }
 }
@@ -93,6 +96,7 @@ pub fn zenoh_config(c: &ServeConfig) -> Result<zenoh::Config, ServeError> {
     set(&mut z, "listen/endpoints", &json(&c.listen))?;
     set(&mut z, "connect/endpoints", &json(&c.connect))?;
     set(&mut z, "scouting/multicast/enabled", if c.multicast { "true" } else { "false" })?;
+    set(&mut z, "transport/shared_memory/enabled", if c.shared_memory { "true" } else { "false" })?;
     Ok(z)
 }
 
