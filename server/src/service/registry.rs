@@ -12,8 +12,11 @@ use crate::scenarios::{ScenarioConfig, ScenarioKind};
 
 /// At most this many worlds per namespace.
 pub const MAX_WORLDS: usize = 4096;
-/// Batches of at least this many worlds step in parallel.
-const PARALLEL_BATCH: usize = 8;
+/// Batches of at least this many worlds step in parallel. Between requests rayon's workers go
+/// to sleep, and waking them costs more than it saves for small batches: on 2 cores, 64 worlds
+/// (0.3 ms of stepping) took p50 0.32–0.41 ms sequentially and 0.45–0.50 ms in parallel when
+/// batches came 1.5 ms apart, as a learner's requests do (December 2026).
+const PARALLEL_BATCH: usize = 128;
 
 /// Capabilities announced in the hello reply.
 pub const CAPABILITIES: [&str; 4] = ["batch_step", "lockstep", "realtime", "state"];
