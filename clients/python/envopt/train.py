@@ -78,7 +78,7 @@ class Trainer:
             self.value = make_value(config, self.critic)
             self.loss = make_loss(config, self.actor, self.value)
             self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.lr)
-            self.iteration, self.frames, self.seconds = 0, 0, 0.0
+            self.iteration, self.frames, self.seconds, self.sim_steps = 0, 0, 0.0, 0
             if state is not None:
                 self.load_state(state)
             self.collector = Collector(self.env, self.actor, frames_per_batch=config.worlds * config.steps_per_batch, total_frames=-1)
@@ -98,6 +98,7 @@ class Trainer:
             "optimizer": self.optim.state_dict(),
             "iteration": self.iteration,
             "frames": self.frames,
+            "sim_steps": self.sim_steps,
             "seconds": self.seconds,
             "torch_rng": torch.get_rng_state(),
             "episode_seeds": self.base_env._seeds.bit_generator.state,
@@ -108,6 +109,8 @@ class Trainer:
         self.critic.load_state_dict(state["critic"])
         self.optim.load_state_dict(state["optimizer"])
         self.iteration, self.frames, self.seconds = state["iteration"], state["frames"], state["seconds"]
+        # Checkpoints written before world-steps were counted: the upper bound.
+        self.sim_steps = state.get("sim_steps", self.frames * self.config.action_repeat)
         torch.set_rng_state(state["torch_rng"])
         self.base_env._seeds.bit_generator.state = state["episode_seeds"]
 
@@ -146,6 +149,9 @@ class Trainer:
                 self.collector.update_policy_weights_()
                 self.iteration += 1
                 self.frames += data.numel()
+                # Simulated world-steps: fewer than frames × action_repeat when an episode ends
+                # inside a held decision.
+                self.sim_steps += getattr(self.base_env, "timing", {}).get("world_steps", 0) - timing.get("world_steps", 0)
                 self.seconds += t2 - t0
                 row = self.row(data, losses, t1 - t0, t2 - t1, timing)
                 rows.append(row)
@@ -210,7 +216,7 @@ class Trainer:
         return {
             "iteration": self.iteration,
             "frames": self.frames,
-            "sim_steps": self.frames * self.config.action_repeat,
+            "sim_steps": self.sim_steps,
             "seconds": round(self.seconds, 3),
             "fps": data.numel() / max(collect_s + train_s, 1e-9),
             "reward": float(data.get(reward_key).mean()),

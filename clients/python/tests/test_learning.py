@@ -34,6 +34,7 @@ def test_training_smoke_checkpoint_and_resume(daemon, tmp_path):
         trainer.close()
     assert adam_steps and min(adam_steps) > 0
     assert [r["iteration"] for r in rows] == [1, 2] and rows[-1]["frames"] == 32
+    assert rows[-1]["sim_steps"] == trainer.base_env.timing["world_steps"] > rows[0]["sim_steps"] > 0
     for r in rows:
         for k in ("loss_objective", "loss_critic", "reward", "fps"):
             assert math.isfinite(r[k]), (k, r)
@@ -216,5 +217,7 @@ def test_a_truncation_within_held_steps_stays_a_truncation(daemon):
         assert not first["done"].any()
         second = env.step(first.set(("obstacles", "action"), torch.zeros(2, 10, 2)))["next"]
         assert second["truncated"].all() and not second["terminated"].any()
+        # 2 decisions of 5 steps each asked, 7 simulated: the trainer's sim_steps count these.
+        assert env.base_env.timing["world_steps"] == 2 * 7
     finally:
         env.close()

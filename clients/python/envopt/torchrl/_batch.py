@@ -20,7 +20,7 @@ class WorldBatch(EnvBase):
     ``obstacle_travel``, collision counts, ``seed``, ``steps``). ``reset_worlds(seeds)`` starts
     every world's next episode from an explicit seed; otherwise each reset draws a seed from the
     generator that ``set_seed`` seeds. ``timing`` accumulates the wall time inside daemon
-    requests (simulation + transport) and inside ``_step``.
+    requests (simulation + transport) and inside ``_step``, and the world-steps simulated.
     """
 
     def _open(self, num_worlds, prefix, scenario, toml, endpoint, namespace, spawn_daemon, timeout, device):
@@ -37,7 +37,7 @@ class WorldBatch(EnvBase):
         B = int(num_worlds)
         self.world_spec = specs[0]
         self.finished = []
-        self.timing = {"request_s": 0.0, "step_s": 0.0}
+        self.timing = {"request_s": 0.0, "step_s": 0.0, "world_steps": 0}
         self._episodes = np.zeros(B, np.int64)
         self._steps = np.zeros(B, np.int64)
         self._done = np.ones(B, bool)
@@ -101,6 +101,7 @@ class WorldBatch(EnvBase):
         t = time.perf_counter()
         obs, rew, outcomes = self.client.step_many(refs, actions[live].reshape(-1, width))
         self.timing["request_s"] += time.perf_counter() - t
+        self.timing["world_steps"] += len(live)
         self._steps[live] = [o["step"] for o in outcomes]
         self._ended[live] = [(o["terminated"], o["truncated"]) for o in outcomes]
         self._done[live] = self._ended[live].any(axis=1)
