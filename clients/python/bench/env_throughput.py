@@ -1,9 +1,10 @@
 """Env-steps per second of the online scenario through PettingZoo's ParallelEnv (1 world) and
 the batched TorchRL EnvOptEnv (1, 16, 64, 256 worlds), against VMAS's `navigation` scenario on
-CPU torch with the same numbers of environments and controlled entities, in the same run.
-Prints one JSON object per measurement, then the ratios.
+CPU torch with the same numbers of environments and controlled entities, in the same run:
+samples of the two alternate, and each line gives their medians and the ratio. Prints one JSON
+object per measurement.
 
-python clients/python/bench/env_throughput.py [--obstacles 10] [--seconds 3]
+python clients/python/bench/env_throughput.py [--obstacles 10] [--seconds 1] [--rounds 5]
 """
 
 import argparse
@@ -23,14 +24,25 @@ from envopt.torchrl import EnvOptEnv  # noqa: E402
 
 def timed(step, seconds):
     """Runs ``step`` (returns env-steps done) for about ``seconds``; env-steps per second."""
-    step()  # warm up
     done, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         done += step()
     return done / (time.perf_counter() - t0)
 
 
-def bench_parallel_env(endpoint, obstacles, seconds):
+def interleaved(steps, rounds, seconds):
+    """Median env-steps/s of each stepper, sampled alternately (``rounds`` samples of
+    ``seconds`` each), so that the machine's noise hits them alike."""
+    for step in steps:
+        step()  # warm up
+    samples = [[] for _ in steps]
+    for _ in range(rounds):
+        for out, step in zip(samples, steps):
+            out.append(timed(step, seconds))
+    return [float(np.median(s)) for s in samples]
+
+
+def parallel_env_stepper(endpoint, obstacles):
     env = online_v0.parallel_env(obstacles=obstacles, endpoint=endpoint)
     env.reset(seed=0)
     zero = np.zeros(2, np.float32)
@@ -41,13 +53,10 @@ def bench_parallel_env(endpoint, obstacles, seconds):
         env.step({a: zero for a in env.agents})
         return 1
 
-    try:
-        return timed(step, seconds)
-    finally:
-        env.close()
+    return env, step
 
 
-def bench_envopt(endpoint, worlds, obstacles, seconds):
+def envopt_stepper(endpoint, worlds, obstacles):
     env = EnvOptEnv(num_worlds=worlds, obstacles=obstacles, endpoint=endpoint)
     env.set_seed(0)
     td = env.reset()
@@ -62,13 +71,10 @@ def bench_envopt(endpoint, worlds, obstacles, seconds):
         td = nxt.set(("obstacles", "action"), torch.zeros(worlds, obstacles, 2))
         return worlds
 
-    try:
-        return timed(step, seconds)
-    finally:
-        env.close()
+    return env, step
 
 
-def bench_vmas(worlds, agents, seconds):
+def vmas_stepper(worlds, agents):
     import vmas
 
     env = vmas.make_env("navigation", num_envs=worlds, device="cpu", continuous_actions=True, n_agents=agents, seed=0)
@@ -79,27 +85,33 @@ def bench_vmas(worlds, agents, seconds):
         env.step(actions)
         return worlds
 
-    return timed(step, seconds)
+    return step
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--obstacles", type=int, default=10)
-    p.add_argument("--seconds", type=float, default=3.0)
+    p.add_argument("--seconds", type=float, default=1.0, help="length of one sample")
+    p.add_argument("--rounds", type=int, default=5, help="samples per stepper (medians are reported)")
     p.add_argument("--worlds", type=int, nargs="*", default=[1, 16, 64, 256])
     a = p.parse_args()
     torch.set_num_threads(2)
     daemon = SpawnedDaemon("--no-state")
-    rows = []
     try:
-        r = bench_parallel_env(daemon.endpoint, a.obstacles, a.seconds)
-        rows.append({"bench": "parallel_env", "worlds": 1, "obstacles": a.obstacles, "env_steps_per_s": round(r, 1)})
-        print(json.dumps(rows[-1]), flush=True)
+        env, step = parallel_env_stepper(daemon.endpoint, a.obstacles)
+        try:
+            (r,) = interleaved([step], a.rounds, a.seconds)
+        finally:
+            env.close()
+        print(json.dumps({"bench": "parallel_env", "worlds": 1, "obstacles": a.obstacles, "env_steps_per_s": round(r, 1)}), flush=True)
         for w in a.worlds:
-            ours = bench_envopt(daemon.endpoint, w, a.obstacles, a.seconds)
-            vm = bench_vmas(w, a.obstacles, a.seconds)
-            rows.append({"bench": "envopt_env", "worlds": w, "obstacles": a.obstacles, "env_steps_per_s": round(ours, 1), "vmas_navigation_env_steps_per_s": round(vm, 1), "ratio_vs_vmas": round(ours / vm, 3)})
-            print(json.dumps(rows[-1]), flush=True)
+            env, step = envopt_stepper(daemon.endpoint, w, a.obstacles)
+            try:
+                ours, vm = interleaved([step, vmas_stepper(w, a.obstacles)], a.rounds, a.seconds)
+            finally:
+                env.close()
+            row = {"bench": "envopt_env", "worlds": w, "obstacles": a.obstacles, "env_steps_per_s": round(ours, 1), "vmas_navigation_env_steps_per_s": round(vm, 1), "ratio_vs_vmas": round(ours / vm, 3)}
+            print(json.dumps(row), flush=True)
     finally:
         daemon.stop()
 
