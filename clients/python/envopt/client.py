@@ -90,8 +90,8 @@ class Client:
         overlap; returns the replies in order, with the exception in place of a failed one.
         All share one deadline."""
         timeout = self.timeout if timeout is None else timeout
-        pending = [(key, self._send(key, frame, timeout)) for key, frame in requests]
         deadline = time.monotonic() + timeout + 0.5
+        pending = [(key, self._send(key, frame, timeout)) for key, frame in requests]
         out = []
         for key, p in pending:
             try:

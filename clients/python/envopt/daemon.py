@@ -76,14 +76,15 @@ def connect(endpoint, namespace, spawn_daemon, timeout):
 
 def release(client, daemon, worlds):
     """Closes ``worlds`` (best effort), the client, and the private daemon if any."""
-    from .errors import EnvOptError
+    from . import protocol as P
 
     if client is not None and client.session is not None:
-        for w in worlds:
-            try:
-                client.close_world(w, timeout=1.0)
-            except EnvOptError:
-                break  # a daemon that does not answer one close will not answer the next
+        try:
+            # All at once, one deadline: a daemon that went away costs 1.5 s, not 1.5 s a world;
+            # a world that is gone already does not keep the others open.
+            client.request_many([(P.world_ctl(client.namespace, w), P.Frame(w, 0, 0, {"kind": "close"})) for w in worlds], timeout=1.0)
+        except Exception:  # noqa: BLE001 (best effort: a broken session must still be closed)
+            pass
         client.close()
     if daemon is not None:
         daemon.stop()

@@ -78,17 +78,26 @@ class WorldBatch(EnvBase):
         if tensordict is not None and "_reset" in tensordict.keys():
             mask = tensordict.get("_reset").reshape(B, -1).any(-1).cpu().numpy()
         live = np.arange(B) if mask is None else np.flatnonzero(mask)
+        drawn_from = self._seeds.bit_generator.state
         seeds = [self._explicit[k] if self._explicit is not None else int(self._seeds.integers(2**62)) for k in live]
         replies = self.client.reset_many([self.worlds[k] for k in live], seeds)
-        failed = next((r for r in replies if isinstance(r, Exception)), None)
-        if failed is not None:
-            raise failed  # the worlds that did reset stay marked done: the next reset redoes them
-        rows = np.empty((len(live),) + self._obs.shape[1:], np.float32)
-        for i, (k, (obs, episode)) in enumerate(zip(live, replies)):
+        ok = np.array([not isinstance(r, Exception) for r in replies], bool)
+        rows = np.empty((int(ok.sum()),) + self._obs.shape[1:], np.float32)
+        for i, (k, (obs, episode)) in enumerate((k, r) for k, r, good in zip(live, replies, ok) if good):
             rows[i] = obs.reshape(self._obs.shape[1:])
             self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
-        self._ended[live] = False
-        return self._observations_after(live, rows)
+        self._ended[live[ok]] = False
+        observations = self._observations_after(live[ok], rows)
+        if not ok.all():
+            # The requests went out together, so the other worlds did reset: they are recorded
+            # above. The failed ones are marked done (never stepped until a reset redoes them),
+            # and the seeds are drawn again by that reset, so that a retry is reproducible.
+            failed = live[~ok]
+            self._done[failed] = True
+            self._ended[failed] = (True, False)
+            self._seeds.bit_generator.state = drawn_from
+            raise next(r for r in replies if isinstance(r, Exception))
+        return observations
 
     def _step_worlds(self, actions, width):
         """Steps the worlds still running with ``actions`` [B, rows, width]; returns the stepped
@@ -111,13 +120,14 @@ class WorldBatch(EnvBase):
         return live, obs.reshape((len(live),) + self._obs.shape[1:]), rew.reshape(len(live), -1)
 
     def _observations_after(self, live=(), rows=None):
-        """The observations tensor [B, …] once ``rows`` replaced worlds ``live``. Each call makes
-        a fresh array (the tensor shares it), so a tensor handed out earlier never changes."""
+        """The observations tensor [B, …] once ``rows`` replaced worlds ``live``. The tensor is
+        the caller's own copy: neither a later step nor an in-place edit by the caller touches
+        the other."""
         fresh = np.empty_like(self._obs) if len(live) == len(self._obs) else self._obs.copy()
         if len(live):
             fresh[live] = rows
         self._obs = fresh
-        return torch.as_tensor(fresh, device=self.device)
+        return torch.tensor(fresh, device=self.device)
 
     def _flags(self):
         """``done``, ``terminated``, ``truncated`` [B, 1] after a step."""
