@@ -1,5 +1,7 @@
 """PettingZoo's own conformance tests, unmodified, on the environments."""
 
+import contextlib
+
 import numpy as np
 import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
@@ -12,27 +14,30 @@ def endpoint(daemon):
     return daemon.endpoint
 
 
-def test_parallel_api(endpoint):
-    env = online_v0.parallel_env(obstacles=12, endpoint=endpoint)
-    try:
-        parallel_api_test(env, num_cycles=300)
-    finally:
-        env.close()
-
-
-def test_parallel_seed(endpoint):
+@contextlib.contextmanager
+def env_factory(make):
+    """An ``env_fn`` for PettingZoo's seed tests, and the envs it made, closed on exit."""
     made = []
 
     def env_fn():
-        e = online_v0.parallel_env(obstacles=10, endpoint=endpoint)
-        made.append(e)
-        return e
+        made.append(make())
+        return made[-1]
 
     try:
-        parallel_seed_test(env_fn, num_cycles=50)
+        yield env_fn, made
     finally:
         for e in made:
             e.close()
+
+
+def test_parallel_api(endpoint):
+    with contextlib.closing(online_v0.parallel_env(obstacles=12, endpoint=endpoint)) as env:
+        parallel_api_test(env, num_cycles=300)
+
+
+def test_parallel_seed(endpoint):
+    with env_factory(lambda: online_v0.parallel_env(obstacles=10, endpoint=endpoint)) as (env_fn, made):
+        parallel_seed_test(env_fn, num_cycles=50)
     assert len(made) >= 2
 
 
@@ -82,26 +87,14 @@ def test_spawn_daemon_in_one_line():
 
 
 def test_offline_api(endpoint):
-    env = offline_v0.env(obstacles=10, endpoint=endpoint)
-    try:
+    with contextlib.closing(offline_v0.env(obstacles=10, endpoint=endpoint)) as env:
         api_test(env, num_cycles=200)
-    finally:
-        env.close()
 
 
 def test_offline_seed(endpoint):
-    made = []
-
-    def env_fn():
-        e = offline_v0.env(obstacles=10, endpoint=endpoint)
-        made.append(e)
-        return e
-
-    try:
+    with env_factory(lambda: offline_v0.env(obstacles=10, endpoint=endpoint)) as (env_fn, made):
         seed_test(env_fn, num_cycles=50)
-    finally:
-        for e in made:
-            e.close()
+    assert len(made) >= 2
 
 
 def test_offline_episode_ends_with_the_navigation_reward(endpoint):
