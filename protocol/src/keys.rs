@@ -78,6 +78,11 @@ pub fn state(ns: &str, world: &str) -> String {
     format!("{ROOT}/{ns}/{world}/state")
 }
 
+/// Matches every world's state key of a namespace.
+pub fn all_states(ns: &str) -> String {
+    format!("{ROOT}/{ns}/*/state")
+}
+
 pub fn episode(ns: &str, world: &str) -> String {
     format!("{ROOT}/{ns}/{world}/episode")
 }

@@ -273,3 +273,38 @@ async fn wildcard_queries_are_not_served() {
     }
     daemon.stop().await;
 }
+
+/// States are published while somebody subscribes: a subscriber declared just before a request
+/// gets that request's state (and every later one); steps taken before it subscribed or after
+/// it left send nothing its way, and a subscriber that comes back gets them again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn states_go_out_while_somebody_subscribes() {
+    let daemon = Daemon::start(ServeConfig::default()).await;
+    let s = client(&daemon.endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    request(&s, &keys::namespace_ctl("default"), &create("v", "online_continuous")).await;
+    let ctl = keys::world_ctl("default", "v");
+    request(&s, &ctl, &Frame::new("v", 0, 0, Body::Reset { seed: 4 })).await;
+    let zeros = vec![0.0f32; 20];
+    let mut t = 0u64;
+    for _ in 0..3 {
+        request(&s, &ctl, &step("v", 1, t, &zeros, 10, 2)).await;
+        t += 1;
+    }
+    for round in 0..2 {
+        let sub = s.declare_subscriber(keys::all_states("default")).await.unwrap();
+        for _ in 0..3 {
+            request(&s, &ctl, &step("v", 1, t, &zeros, 10, 2)).await;
+            t += 1;
+            let sample = tokio::time::timeout(TIMEOUT, sub.recv_async()).await.expect("a state").unwrap();
+            let f = decode(&sample.payload().to_bytes()).unwrap();
+            assert!(matches!(f.header.body, Body::State), "{f:?}");
+            assert_eq!(f.header.step, t, "round {round}: the state of the step just taken");
+        }
+        sub.undeclare().await.unwrap();
+        request(&s, &ctl, &step("v", 1, t, &zeros, 10, 2)).await;
+        t += 1;
+    }
+    // Only the 6 steps taken while subscribed built a state (not the reset, nor the other 5).
+    assert_eq!(daemon.stop().await.states, 6);
+}

@@ -137,6 +137,8 @@ pub struct ServeReport {
     pub dropped_actions: u64,
     /// Queries answered `overloaded` because the queue was full.
     pub overloaded: u64,
+    /// World states sent (built only while somebody subscribes).
+    pub states: u64,
 }
 
 /// Hands a query to the loop; when the queue is full, answers `overloaded` at once (from the
@@ -185,6 +187,7 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
     let mut tokens = Vec::new();
     let mut queryables = Vec::new();
     let mut subscribers = Vec::new();
+    let mut state_interest = Vec::new();
     for (i, ns) in config.namespaces.iter().enumerate() {
         let mut r = Registry::new(ns, config.defaults.clone());
         r.publish_state = config.publish_state;
@@ -239,6 +242,13 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
                 .await
                 .map_err(zerr)?,
         );
+        // Declared for its matching status only (puts go to each world's own key): states are
+        // built and sent only while somebody subscribes.
+        state_interest.push(if config.publish_state {
+            Some(session.declare_publisher(keys::all_states(ns)).await.map_err(zerr)?)
+        } else {
+            None
+        });
         tokens.push(session.liveliness().declare_token(keys::daemon_token(ns)).await.map_err(zerr)?);
         info!(namespace = %ns, listen = ?config.listen, connect = ?config.connect, "serving");
     }
@@ -254,10 +264,15 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
             }
         })
     };
+    let states = std::sync::atomic::AtomicU64::new(0);
     let enqueue = |publications: Vec<Publication>| {
         let pub_tx = pub_tx.clone();
+        let states = &states;
         async move {
             for p in publications {
+                if matches!(p.frame.header.body, Body::State) {
+                    states.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                }
                 if p.droppable {
                     let _ = pub_tx.try_send(p);
                 } else if pub_tx.send(p).await.is_err() {
@@ -272,6 +287,7 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
         // Due deadlines and ticks first: a stream of actions must not starve them.
         let now = Instant::now();
         if registries.iter().filter_map(Registry::next_due).any(|t| t <= now) {
+            refresh_state_interest(&mut registries, &state_interest).await;
             for r in registries.iter_mut() {
                 enqueue(r.on_timer(now)).await;
             }
@@ -290,6 +306,7 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
             incoming = rx.recv() => match incoming {
                 Some(Incoming::Query { ns, scope, query }) => {
                     report.requests += 1;
+                    refresh_state_interest(&mut registries, &state_interest).await;
                     let (reply, publications) = handle_query(&mut registries[ns], &scope, &query);
                     let mut bytes = encode(&reply);
                     if !envopt_protocol::codec::within_limits(&bytes) {
@@ -309,6 +326,7 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
                 }
                 Some(Incoming::Action { ns, world, obstacle, payload }) => {
                     report.actions += 1;
+                    refresh_state_interest(&mut registries, &state_interest).await;
                     let publications = registries[ns].on_action(&world, &obstacle, &payload, Instant::now());
                     enqueue(publications).await;
                 }
@@ -322,6 +340,9 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
     }
     for s in subscribers {
         s.undeclare().await.map_err(zerr)?;
+    }
+    for p in state_interest.into_iter().flatten() {
+        p.undeclare().await.map_err(zerr)?;
     }
     while let Ok(incoming) = rx.try_recv() {
         if let Incoming::Query { scope, query, .. } = incoming {
@@ -340,12 +361,14 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
     }
     report.dropped_actions = dropped_actions.load(std::sync::atomic::Ordering::Relaxed);
     report.overloaded = overloaded.load(std::sync::atomic::Ordering::Relaxed);
+    report.states = states.load(std::sync::atomic::Ordering::Relaxed);
     info!(
         requests = report.requests,
         errors = report.errors,
         actions = report.actions,
         dropped_actions = report.dropped_actions,
         overloaded = report.overloaded,
+        states = report.states,
         "shutting down"
     );
     drop(pub_tx);
@@ -356,6 +379,17 @@ pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> R
     }
     session.close().await.map_err(zerr)?;
     Ok(report)
+}
+
+/// Whether anybody subscribes to each namespace's states, asked just before a request, an
+/// action or a timer is handled. A subscriber declared before a request on the same session is
+/// routed before it, so its states are never missed; the question is a routing-table lookup.
+async fn refresh_state_interest(registries: &mut [Registry], interest: &[Option<zenoh::pubsub::Publisher<'static>>]) {
+    for (r, p) in registries.iter_mut().zip(interest) {
+        if let Some(p) = p {
+            r.state_wanted = p.matching_status().await.map(|m| m.matching()).unwrap_or(true);
+        }
+    }
 }
 
 /// Decodes and handles one query: exactly one reply frame.

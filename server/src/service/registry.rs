@@ -44,6 +44,9 @@ pub struct Registry {
     pub defaults: ScenarioConfig,
     /// Publish the full state after every step.
     pub publish_state: bool,
+    /// Whether anybody subscribes to a state key of the namespace now (kept by the serve loop;
+    /// without subscribers the state frames are not even built).
+    pub state_wanted: bool,
     /// Mode of worlds created without one.
     pub default_mode: Mode,
     pub default_deadline: std::time::Duration,
@@ -63,6 +66,7 @@ impl Registry {
             worlds: BTreeMap::new(),
             defaults,
             publish_state: true,
+            state_wanted: true,
             default_mode: Mode::Centralized,
             default_deadline: super::decentralized::DEFAULT_DEADLINE,
             default_period: super::decentralized::DEFAULT_PERIOD,
@@ -395,7 +399,7 @@ impl Registry {
     pub fn after_step(&self, world: &str, finished: Option<envopt_protocol::EpisodeSummary>) -> Vec<Publication> {
         let Some(e) = self.worlds.get(world) else { return Vec::new() };
         let mut out = Vec::new();
-        if self.publish_state {
+        if self.publish_state && self.state_wanted {
             let [agents, obstacles] = e.state_arrays();
             out.push(Publication {
                 key: keys::state(&self.namespace, world),
