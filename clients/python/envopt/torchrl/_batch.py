@@ -123,11 +123,9 @@ class WorldBatch(EnvBase):
         """The observations tensor [B, …] once ``rows`` replaced worlds ``live``. The tensor is
         the caller's own copy: neither a later step nor an in-place edit by the caller touches
         the other."""
-        fresh = np.empty_like(self._obs) if len(live) == len(self._obs) else self._obs.copy()
         if len(live):
-            fresh[live] = rows
-        self._obs = fresh
-        return torch.tensor(fresh, device=self.device)
+            self._obs[live] = rows
+        return torch.tensor(self._obs, device=self.device)
 
     def _flags(self):
         """``done``, ``terminated``, ``truncated`` [B, 1] after a step."""
