@@ -51,10 +51,12 @@ test-python: setup build
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/random_rollout.py --spawn
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/render_rollout.py --spawn --out target/frames --every 50
 
-# Formatting and clippy, warnings as errors.
-lint:
+# Formatting and clippy, warnings as errors; ruff (lint and format) over the Python client.
+lint: setup
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
+	$(VENV)/bin/ruff check clients/python
+	$(VENV)/bin/ruff format --check clients/python
 
 examples: build
 	$(CARGO) run --release --example online_heuristic -- 14 1

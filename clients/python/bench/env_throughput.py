@@ -110,7 +110,14 @@ def main():
                 ours, vm = interleaved([step, vmas_stepper(w, a.obstacles)], a.rounds, a.seconds)
             finally:
                 env.close()
-            row = {"bench": "envopt_env", "worlds": w, "obstacles": a.obstacles, "env_steps_per_s": round(ours, 1), "vmas_navigation_env_steps_per_s": round(vm, 1), "ratio_vs_vmas": round(ours / vm, 3)}
+            row = {
+                "bench": "envopt_env",
+                "worlds": w,
+                "obstacles": a.obstacles,
+                "env_steps_per_s": round(ours, 1),
+                "vmas_navigation_env_steps_per_s": round(vm, 1),
+                "ratio_vs_vmas": round(ours / vm, 3),
+            }
             print(json.dumps(row), flush=True)
     finally:
         daemon.stop()

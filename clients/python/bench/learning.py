@@ -45,7 +45,20 @@ def main():
                 trainer.close()
             collect = sum(r["collect_s"] for r in rows)
             update = sum(r["train_s"] for r in rows)
-            print(json.dumps({"bench": "training", "frames": trainer.frames, "iterations": len(rows), "seconds": round(seconds, 1), "frames_per_s": round(trainer.frames / seconds, 1), "collect_s": round(collect, 1), "update_s": round(update, 1)}), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "bench": "training",
+                        "frames": trainer.frames,
+                        "iterations": len(rows),
+                        "seconds": round(seconds, 1),
+                        "frames_per_s": round(trainer.frames / seconds, 1),
+                        "collect_s": round(collect, 1),
+                        "update_s": round(update, 1),
+                    }
+                ),
+                flush=True,
+            )
             seeds = [a.seed + t for t in range(a.trials)]
             spl = {}
             for name, path in (("learned", os.path.join(cfg.out, "checkpoint.pt")), ("initial", initial)):
@@ -54,7 +67,19 @@ def main():
             for c in ("none", "heuristic"):
                 spl[c] = E.summarize(E.run_controller(c, "online", a.obstacles, a.trials, a.seed))["spl"]
             for name, s in spl.items():
-                print(json.dumps({"bench": "evaluation", "method": name, "obstacles": a.obstacles, "trials": a.trials, "spl_mean": round(s["mean"], 4), "spl_std": round(s["std"], 4)}), flush=True)
+                print(
+                    json.dumps(
+                        {
+                            "bench": "evaluation",
+                            "method": name,
+                            "obstacles": a.obstacles,
+                            "trials": a.trials,
+                            "spl_mean": round(s["mean"], 4),
+                            "spl_std": round(s["std"], 4),
+                        }
+                    ),
+                    flush=True,
+                )
     finally:
         daemon.stop()
     learned = spl["learned"]["mean"]

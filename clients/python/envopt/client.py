@@ -169,7 +169,9 @@ class Client:
         """Steps one world with ``actions`` [rows, width]; returns ``(observations, rewards, outcome)``."""
         a = np.asarray(actions, dtype=np.float32)
         body = {"kind": "step", "worlds": [{"world": world, "episode": int(episode), "step": int(step)}]}
-        f = self.request(P.world_ctl(self.namespace, world), P.Frame(world, int(episode), int(step), body, {"actions": a.reshape(-1, a.shape[-1]) if a.ndim else a}))
+        f = self.request(
+            P.world_ctl(self.namespace, world), P.Frame(world, int(episode), int(step), body, {"actions": a.reshape(-1, a.shape[-1]) if a.ndim else a})
+        )
         return f.arrays["observations"], f.arrays["rewards"], f.body["worlds"][0]
 
     def step_many(self, refs, actions):

@@ -28,7 +28,9 @@ class TrainConfig:
     worlds: int = field(default=32, metadata={"help": "worlds stepped per request (batched EnvOptEnv)"})
     steps_per_batch: int = field(default=50, metadata={"help": "steps per world in one collected batch"})
     action_repeat: int = field(default=5, metadata={"help": "simulation steps each decision is held for (TorchRL FrameSkipTransform)"})
-    reward_scale: float = field(default=0.1, metadata={"help": "factor on the rewards the learner sees (TorchRL RewardScaling); SPL and the other episode metrics are unaffected"})
+    reward_scale: float = field(
+        default=0.1, metadata={"help": "factor on the rewards the learner sees (TorchRL RewardScaling); SPL and the other episode metrics are unaffected"}
+    )
     frames: int = field(default=160_000, metadata={"help": "total decisions to train for, summed over the worlds (TorchRL frames)"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop after this many minutes (0: no limit)"})
     # model
@@ -51,12 +53,28 @@ class TrainConfig:
 
     def validate(self):
         if self.scenario == "offline" and self.action_repeat != 1:
-            raise ValueError(f"action_repeat must be 1 for the offline scenario (each decision is the design turn of a different obstacle), got {self.action_repeat}")
+            raise ValueError(
+                f"action_repeat must be 1 for the offline scenario (each decision is the design turn of a different obstacle), got {self.action_repeat}"
+            )
         for f in dataclasses.fields(self):
             choices = f.metadata.get("choices")
             if choices and getattr(self, f.name) not in choices:
                 raise ValueError(f"{f.name} must be one of {choices}, got {getattr(self, f.name)!r}")
-        positive = ["obstacles", "action_repeat", "worlds", "steps_per_batch", "frames", "hidden", "layers", "epochs", "minibatch", "lr", "checkpoint_every", "threads", "reward_scale"]
+        positive = [
+            "obstacles",
+            "action_repeat",
+            "worlds",
+            "steps_per_batch",
+            "frames",
+            "hidden",
+            "layers",
+            "epochs",
+            "minibatch",
+            "lr",
+            "checkpoint_every",
+            "threads",
+            "reward_scale",
+        ]
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
@@ -90,7 +108,17 @@ class TrainConfig:
 # The offline designer's settings where they differ: one decision per design turn, a sparse
 # reward at the end of a 20-turn episode (γ 0.99, unscaled), β = 0.1 and an entropy bonus (with
 # β = 0.5 the stopped-move penalty swamped the team reward and the designer learned to stay put).
-OFFLINE_DEFAULTS = {"action_repeat": 1, "gamma": 0.99, "lmbda": 0.95, "reward_scale": 1.0, "minibatch": 400, "beta": 0.1, "entropy_coef": 0.01, "frames": 300_000, "out": "runs/offline"}
+OFFLINE_DEFAULTS = {
+    "action_repeat": 1,
+    "gamma": 0.99,
+    "lmbda": 0.95,
+    "reward_scale": 1.0,
+    "minibatch": 400,
+    "beta": 0.1,
+    "entropy_coef": 0.01,
+    "frames": 300_000,
+    "out": "runs/offline",
+}
 
 
 def defaults(scenario):

@@ -45,7 +45,9 @@ class SpawnedDaemon:
         if not binary.exists():
             raise FileNotFoundError(f"no envopt binary at {binary}: build it (make build) or set ENVOPT_BIN")
         self.endpoint = free_endpoint()
-        self.proc = subprocess.Popen([str(binary), "serve", "--listen", self.endpoint, *extra_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        self.proc = subprocess.Popen(
+            [str(binary), "serve", "--listen", self.endpoint, *extra_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent
+        )
 
     def stop(self, timeout=5.0):
         """SIGTERM, then SIGKILL after ``timeout``; returns the exit code."""

@@ -63,7 +63,21 @@ def _episode(summary):
 
 def run_controller(controller, scenario, obstacles, trials, seed, binary=None):
     """Per-episode metrics of a daemon controller (``envopt simulate --json``)."""
-    cmd = [str(binary or find_binary()), "simulate", "--scenario", SCENARIO[scenario], "--controller", controller, "--obstacles", str(obstacles), "--episodes", str(trials), "--seed", str(seed), "--json"]
+    cmd = [
+        str(binary or find_binary()),
+        "simulate",
+        "--scenario",
+        SCENARIO[scenario],
+        "--controller",
+        controller,
+        "--obstacles",
+        str(obstacles),
+        "--episodes",
+        str(trials),
+        "--seed",
+        str(seed),
+        "--json",
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip()}")
@@ -160,7 +174,9 @@ def table(results):
     for m, methods in results.items():
         for name, s in methods.items():
             f = lambda k: f"{s[k]['mean']:.3f} ± {s[k]['std']:.3f}"  # noqa: E731
-            lines.append(f"| {m} | {name} | {f('spl')} | {f('pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |")
+            lines.append(
+                f"| {m} | {name} | {f('spl')} | {f('pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |"
+            )
     return "\n".join(lines)
 
 
@@ -218,7 +234,13 @@ def figures(results, out, scenario, trajectory=None, energy_at=None):
         fig, axes = plt.subplots(1, 3, figsize=(10, 3.5))
         for ax, key, label in zip(axes, ("spl", "pct_speed", "obstacle_travel"), ("SPL", "PCTSpeed", "obstacle travel (m)")):
             names = ["learned", "learned_energy"]
-            ax.bar(["plain", "energy-saving"], [r[n][key]["mean"] for n in names], yerr=[r[n][key]["std"] for n in names], capsize=4, color=["tab:blue", "tab:green"])
+            ax.bar(
+                ["plain", "energy-saving"],
+                [r[n][key]["mean"] for n in names],
+                yerr=[r[n][key]["std"] for n in names],
+                capsize=4,
+                color=["tab:blue", "tab:green"],
+            )
             ax.set_title(label)
         fig.suptitle(f"energy saving at {energy_at} obstacles")
         fig.tight_layout()
@@ -266,7 +288,20 @@ def trajectory_pair(policy, obstacles, seed, endpoint, binary=None):
 
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "t.jsonl")
-        cmd = [str(binary or find_binary()), "simulate", "--scenario", "online_continuous", "--controller", "none", "--obstacles", str(obstacles), "--seed", str(seed), "--trajectory", path]
+        cmd = [
+            str(binary or find_binary()),
+            "simulate",
+            "--scenario",
+            "online_continuous",
+            "--controller",
+            "none",
+            "--obstacles",
+            str(obstacles),
+            "--seed",
+            str(seed),
+            "--trajectory",
+            path,
+        ]
         subprocess.run(cmd, check=True, capture_output=True, timeout=300)
         lines = [json.loads(x) for x in open(path)]
     header = lines[0]
@@ -319,7 +354,18 @@ def main(argv=None):
         md = table(results)
         print(md)
         with open(os.path.join(a.out, "results.json"), "w") as fh:
-            json.dump({"checkpoint": a.checkpoint, "energy_checkpoint": a.energy_checkpoint, "seed": a.seed, "trials": a.trials, "results": results, "episodes": episodes}, fh, indent=1)
+            json.dump(
+                {
+                    "checkpoint": a.checkpoint,
+                    "energy_checkpoint": a.energy_checkpoint,
+                    "seed": a.seed,
+                    "trials": a.trials,
+                    "results": results,
+                    "episodes": episodes,
+                },
+                fh,
+                indent=1,
+            )
         with open(os.path.join(a.out, "results.md"), "w") as fh:
             fh.write(md + "\n")
         if not a.no_figures:

@@ -98,7 +98,17 @@ def split_observation(obs, layout, scales):
     position = own[..., 0:2]
     own_n = torch.cat([(own[..., 0:1] - cx) / scales.extent, (own[..., 1:2] - cy) / scales.extent, own[..., 2:4] / v, own[..., 4:6] / r], -1)
     # agents: offset, velocity, goal offset (scaled by the world's extent), radius, arrived
-    a = torch.cat([agents[..., 0:2] / r, agents[..., 2:4] / v, agents[..., 4:6] / scales.extent, agents[..., 6:7] / r, agents[..., 7:8], torch.ones_like(agents[..., :1])], -1)
+    a = torch.cat(
+        [
+            agents[..., 0:2] / r,
+            agents[..., 2:4] / v,
+            agents[..., 4:6] / scales.extent,
+            agents[..., 6:7] / r,
+            agents[..., 7:8],
+            torch.ones_like(agents[..., :1]),
+        ],
+        -1,
+    )
     zero = torch.zeros_like(obstacles[..., :2])
     o = torch.cat([obstacles[..., 0:2] / r, obstacles[..., 2:4] / v, obstacles[..., 4:6] / r, zero, torch.zeros_like(obstacles[..., :1])], -1)
     neighbours = torch.cat([a, o], -2)
@@ -245,4 +255,3 @@ class CNNDesigner(nn.Module):
 
 def count_parameters(module):
     return sum(p.numel() for p in module.parameters())
-

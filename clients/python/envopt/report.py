@@ -92,7 +92,11 @@ def write(run, evaluation, out, command="", figures=None):
     data = json.load(open(os.path.join(evaluation, "results.json")))
     results = data["results"]
     counts = sorted(int(m) for m in results)
-    figs = [p for p in ("fig_metrics_online.png", "fig_trajectories.png", "fig_metrics_offline.png", "fig_energy.png") if os.path.exists(os.path.join(evaluation, p))]
+    figs = [
+        p
+        for p in ("fig_metrics_online.png", "fig_trajectories.png", "fig_metrics_offline.png", "fig_energy.png")
+        if os.path.exists(os.path.join(evaluation, p))
+    ]
     where = evaluation
     if figures:  # copies beside the report, so that it can be kept while the run folder is not
         os.makedirs(figures, exist_ok=True)

@@ -45,7 +45,26 @@ GROUP = "obstacles"
 # ``reward``: the mean reward the learner saw per decision (after ``reward_scale``, summed over the
 # ``action_repeat`` steps of a decision); spl, pct_speed, success_rate, obstacle_travel: means over
 # the episodes that ended in the iteration (stochastic policy).
-METRICS = ["iteration", "frames", "sim_steps", "seconds", "fps", "reward", "episodes", "spl", "pct_speed", "success_rate", "obstacle_travel", "loss_objective", "loss_critic", "loss_entropy", "collect_s", "request_s", "env_s", "train_s"]
+METRICS = [
+    "iteration",
+    "frames",
+    "sim_steps",
+    "seconds",
+    "fps",
+    "reward",
+    "episodes",
+    "spl",
+    "pct_speed",
+    "success_rate",
+    "obstacle_travel",
+    "loss_objective",
+    "loss_critic",
+    "loss_entropy",
+    "collect_s",
+    "request_s",
+    "env_s",
+    "train_s",
+]
 
 
 class Trainer:
@@ -58,11 +77,15 @@ class Trainer:
         if config.scenario == "online":
             from .torchrl import EnvOptEnv
 
-            self.base_env = EnvOptEnv(num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml())
+            self.base_env = EnvOptEnv(
+                num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml()
+            )
         else:
             from .torchrl import OfflineEnvOptEnv
 
-            self.base_env = OfflineEnvOptEnv(num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml())
+            self.base_env = OfflineEnvOptEnv(
+                num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml()
+            )
         self.env = self.base_env
         try:
             transforms = []
@@ -406,7 +429,9 @@ def main(argv=None):
     finally:
         trainer.close()
     last = rows[-1] if rows else {}
-    print(f"trained {trainer.frames} frames in {trainer.seconds:.0f} s; last SPL {last.get('spl', float('nan')):.3f}; checkpoint {os.path.join(config.out, 'checkpoint.pt')}")
+    print(
+        f"trained {trainer.frames} frames in {trainer.seconds:.0f} s; last SPL {last.get('spl', float('nan')):.3f}; checkpoint {os.path.join(config.out, 'checkpoint.pt')}"
+    )
     return 0
 
 

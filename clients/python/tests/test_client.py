@@ -158,7 +158,13 @@ def test_a_trajectory_through_python_equals_the_rust_simulation(client, tmp_path
 
     seed = 9
     traj = tmp_path / "t.jsonl"
-    out = subprocess.run([str(BINARY), "simulate", "--scenario", "online_continuous", "--controller", "none", "--seed", str(seed), "--json", "--trajectory", str(traj)], capture_output=True, text=True, timeout=60, check=True)
+    out = subprocess.run(
+        [str(BINARY), "simulate", "--scenario", "online_continuous", "--controller", "none", "--seed", str(seed), "--json", "--trajectory", str(traj)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
     rust_metrics = json.loads(out.stdout.splitlines()[0])
     frames = [json.loads(line) for line in traj.read_text().splitlines() if '"frame"' in line]
     client.create("cmp")

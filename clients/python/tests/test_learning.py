@@ -61,7 +61,27 @@ def test_training_smoke_checkpoint_and_resume(daemon, tmp_path):
 
 def test_resume_from_the_command_line(daemon, tmp_path):
     out = tmp_path / "cli"
-    args = ["--worlds", "2", "--steps-per-batch", "4", "--frames", "8", "--minibatch", "4", "--hidden", "8", "--epochs", "1", "--threads", "1", "--out", str(out), "--endpoint", daemon.endpoint, "--no-progress"]
+    args = [
+        "--worlds",
+        "2",
+        "--steps-per-batch",
+        "4",
+        "--frames",
+        "8",
+        "--minibatch",
+        "4",
+        "--hidden",
+        "8",
+        "--epochs",
+        "1",
+        "--threads",
+        "1",
+        "--out",
+        str(out),
+        "--endpoint",
+        daemon.endpoint,
+        "--no-progress",
+    ]
     assert main(args) == 0
     assert load_checkpoint(out / "checkpoint.pt")["frames"] == 8
     assert main(["--resume", str(out / "checkpoint.pt"), "--frames", "16", "--endpoint", daemon.endpoint, "--no-progress"]) == 0

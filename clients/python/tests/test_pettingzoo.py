@@ -70,7 +70,7 @@ def test_rgb_array_render(endpoint):
         img = env.render()
         assert img.dtype == np.uint8 and img.shape == (400, 400, 3)
         # Obstacles (grey), agents (red) and goals (green) are all drawn.
-        colors = {tuple(c) for c in img.reshape(-1, 3)[:: 7]}
+        colors = {tuple(c) for c in img.reshape(-1, 3)[::7]}
         assert (120, 120, 130) in colors and (200, 60, 50) in colors and (40, 150, 60) in colors
     finally:
         env.close()

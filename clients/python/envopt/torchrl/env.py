@@ -31,9 +31,17 @@ class EnvOptEnv(WorldBatch):
         B, M, D = int(num_worlds), spec["obstacles"], spec["observation"]["width"]
         self.num_obstacles, self.observation_width = M, D
         high = float(spec["action"]["high"])
-        self.full_observation_spec = Composite({GROUP: Composite(observation=Unbounded(shape=(B, M, D), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
-        self.full_action_spec = Composite({GROUP: Composite(action=Bounded(low=-high, high=high, shape=(B, M, 2), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
-        self.full_reward_spec = Composite({GROUP: Composite(reward=Unbounded(shape=(B, M, 1), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device)
+        self.full_observation_spec = Composite(
+            {GROUP: Composite(observation=Unbounded(shape=(B, M, D), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device
+        )
+        self.full_action_spec = Composite(
+            {GROUP: Composite(action=Bounded(low=-high, high=high, shape=(B, M, 2), dtype=torch.float32, device=device), shape=(B, M))},
+            shape=(B,),
+            device=device,
+        )
+        self.full_reward_spec = Composite(
+            {GROUP: Composite(reward=Unbounded(shape=(B, M, 1), dtype=torch.float32, device=device), shape=(B, M))}, shape=(B,), device=device
+        )
         self._obs = np.zeros((B, M, D), np.float32)
 
     def _reset(self, tensordict=None, **kwargs):

@@ -58,6 +58,10 @@ class OfflineEnvOptEnv(WorldBatch):
         rewards = np.zeros((B, 1), np.float32)
         if len(live):
             rewards[live, 0] = rew[np.arange(len(live)), movers[live]]
-        out = TensorDict({"observation": self._observations_after(live, obs), "reward": torch.as_tensor(rewards, device=self.device), **self._flags()}, batch_size=self.batch_size, device=self.device)
+        out = TensorDict(
+            {"observation": self._observations_after(live, obs), "reward": torch.as_tensor(rewards, device=self.device), **self._flags()},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
         self.timing["step_s"] += time.perf_counter() - t0
         return out
