@@ -37,7 +37,7 @@ def interleaved(steps, rounds, seconds):
         step()  # warm up
     samples = [[] for _ in steps]
     for _ in range(rounds):
-        for out, step in zip(samples, steps):
+        for out, step in zip(samples, steps, strict=True):
             out.append(timed(step, seconds))
     return [float(np.median(s)) for s in samples]
 

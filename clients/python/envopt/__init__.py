@@ -9,6 +9,7 @@ Layout
 - ``pettingzoo``: PettingZoo environments over the daemon.
 """
 
+from .client import Client
 from .errors import (
     DaemonUnavailable,
     EnvOptError,
@@ -17,7 +18,6 @@ from .errors import (
     Timeout,
     WorldNotFound,
 )
-from .client import Client
 
 __all__ = [
     "Client",

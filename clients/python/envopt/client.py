@@ -162,7 +162,9 @@ class Client:
     def reset_many(self, worlds, seeds):
         """Starts an episode in each world (requests overlapped); returns ``(observations,
         episode)`` per world, or the exception where one failed."""
-        replies = self.request_many([(P.world_ctl(self.namespace, w), P.Frame(w, 0, 0, {"kind": "reset", "seed": int(s)})) for w, s in zip(worlds, seeds)])
+        replies = self.request_many(
+            [(P.world_ctl(self.namespace, w), P.Frame(w, 0, 0, {"kind": "reset", "seed": int(s)})) for w, s in zip(worlds, seeds, strict=True)]
+        )
         return [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in replies]
 
     def step(self, world, episode, step, actions):

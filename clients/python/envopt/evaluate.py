@@ -169,13 +169,16 @@ def summarize(episodes):
     return out
 
 
+def _mean_std(summary, key):
+    return f"{summary[key]['mean']:.3f} ± {summary[key]['std']:.3f}"
+
+
 def table(results):
     lines = ["| obstacles | method | SPL | PCTSpeed | success | collisions | obstacle travel (m) |", "|---|---|---|---|---|---|---|"]
     for m, methods in results.items():
         for name, s in methods.items():
-            f = lambda k: f"{s[k]['mean']:.3f} ± {s[k]['std']:.3f}"  # noqa: E731
             lines.append(
-                f"| {m} | {name} | {f('spl')} | {f('pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |"
+                f"| {m} | {name} | {_mean_std(s, 'spl')} | {_mean_std(s, 'pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |"
             )
     return "\n".join(lines)
 
@@ -232,7 +235,7 @@ def figures(results, out, scenario, trajectory=None, energy_at=None):
     if energy_at is not None and "learned_energy" in results.get(energy_at, {}):
         r = results[energy_at]
         fig, axes = plt.subplots(1, 3, figsize=(10, 3.5))
-        for ax, key, label in zip(axes, ("spl", "pct_speed", "obstacle_travel"), ("SPL", "PCTSpeed", "obstacle travel (m)")):
+        for ax, key, label in zip(axes, ("spl", "pct_speed", "obstacle_travel"), ("SPL", "PCTSpeed", "obstacle travel (m)"), strict=True):
             names = ["learned", "learned_energy"]
             ax.bar(
                 ["plain", "energy-saving"],

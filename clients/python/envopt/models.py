@@ -82,17 +82,17 @@ def split_observation(obs, layout, scales):
     """Flat observations [..., D] → (own [..., 6], neighbours [..., A+O, 9], mask [..., A+O], position [..., 2])."""
     if obs.shape[-1] != layout.width:
         raise ValueError(f"observations have width {obs.shape[-1]}, the layout needs {layout.width}")
-    A, O = layout.max_agents, layout.max_obstacles
+    max_agents, max_obstacles = layout.max_agents, layout.max_obstacles
     lead = obs.shape[:-1]
     k = OWN
     own = obs[..., :k]
-    agents = obs[..., k : k + A * AGENT].reshape(*lead, A, AGENT)
-    k += A * AGENT
-    agent_mask = obs[..., k : k + A]
-    k += A
-    obstacles = obs[..., k : k + O * OBSTACLE].reshape(*lead, O, OBSTACLE)
-    k += O * OBSTACLE
-    obstacle_mask = obs[..., k : k + O]
+    agents = obs[..., k : k + max_agents * AGENT].reshape(*lead, max_agents, AGENT)
+    k += max_agents * AGENT
+    agent_mask = obs[..., k : k + max_agents]
+    k += max_agents
+    obstacles = obs[..., k : k + max_obstacles * OBSTACLE].reshape(*lead, max_obstacles, OBSTACLE)
+    k += max_obstacles * OBSTACLE
+    obstacle_mask = obs[..., k : k + max_obstacles]
     r, v = scales.radius, scales.speed
     cx, cy = scales.center
     position = own[..., 0:2]
@@ -166,7 +166,7 @@ class GNN(nn.Module):
         offset = (position.unsqueeze(-3) - position.unsqueeze(-2)) / self.scales.radius  # [..., i, j, 2] = p_j − p_i
         m = obs.shape[-2]
         adjacency = ((offset.norm(dim=-1) <= 1.0) & ~torch.eye(m, dtype=torch.bool, device=obs.device)).to(h.dtype)
-        for message, update in zip(self.messages, self.updates):
+        for message, update in zip(self.messages, self.updates, strict=True):
             hj = h.unsqueeze(-3).expand(*h.shape[:-2], m, m, self.hidden)
             h = torch.tanh(update(torch.cat([h, message(h, torch.cat([hj, offset], -1), adjacency)], -1)))
         return h

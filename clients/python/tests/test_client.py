@@ -7,10 +7,9 @@ import time
 import numpy as np
 import pytest
 
+from conftest import free_endpoint, start_daemon
 from envopt import Client, DaemonUnavailable, InvalidAction, WorldNotFound
 from envopt.errors import EnvOptError, Timeout
-
-from conftest import free_endpoint, start_daemon
 
 
 def test_hello_create_reset_step(client):
@@ -45,10 +44,10 @@ def test_overlapped_resets_equal_one_by_one_and_report_each_failure(client):
     worlds = ["m0", "m1", "m2"]
     for w in worlds:
         client.create(w)
-    one_by_one = [client.reset(w, seed=s)[0] for w, s in zip(worlds, (5, 6, 7))]
+    one_by_one = [client.reset(w, seed=s)[0] for w, s in zip(worlds, (5, 6, 7), strict=True)]
     replies = client.reset_many(worlds[:2] + ["missing"] + worlds[2:], [5, 6, 0, 7])
     assert isinstance(replies[2], WorldNotFound) and "missing" in str(replies[2])
-    for (obs, episode), expected in zip(replies[:2] + replies[3:], one_by_one):
+    for (obs, episode), expected in zip(replies[:2] + replies[3:], one_by_one, strict=True):
         assert episode == 2
         np.testing.assert_array_equal(obs, expected)
 
@@ -63,7 +62,9 @@ def _batched_rollout(endpoint, worlds=24, steps=12):
         episodes = [e for _, e in c.reset_many(names, range(worlds))]
         out = []
         for t in range(steps):
-            obs, rew, outcomes = c.step_many([(w, e, t) for w, e in zip(names, episodes)], rng.uniform(-0.1, 0.1, (worlds * 10, 2)).astype(np.float32))
+            obs, rew, outcomes = c.step_many(
+                [(w, e, t) for w, e in zip(names, episodes, strict=True)], rng.uniform(-0.1, 0.1, (worlds * 10, 2)).astype(np.float32)
+            )
             out.append((obs.copy(), rew.copy(), [o["info"]["state_hash"] for o in outcomes]))
         return out
 
@@ -83,7 +84,7 @@ def test_shared_memory_and_socket_replies_are_identical(daemon):
         assert socket_only.stop() == 0
     shared = _batched_rollout(daemon.endpoint)
     assert _maps_shared_memory(daemon), "the daemon sent its replies without shared memory"
-    for (o1, r1, h1), (o2, r2, h2) in zip(plain, shared):
+    for (o1, r1, h1), (o2, r2, h2) in zip(plain, shared, strict=True):
         np.testing.assert_array_equal(o1, o2)
         np.testing.assert_array_equal(r1, r2)
         assert h1 == h2

@@ -218,7 +218,7 @@ def test_trial_seeds_pair_with_the_controllers(daemon, scenario):
         env.close()
     theirs = E.run_controller("none", scenario, 10, 3, 3)
     assert [e["seed"] for e in theirs] == seeds
-    for a, b in zip(ours, theirs):
+    for a, b in zip(ours, theirs, strict=True):
         assert a == pytest.approx(b, rel=1e-9), (a, b)
 
 

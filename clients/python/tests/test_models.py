@@ -9,17 +9,17 @@ torch = pytest.importorskip("torch")
 from envopt.models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales, distribution, split_observation  # noqa: E402
 
 LAYOUT = Layout()
-A, O = LAYOUT.max_agents, LAYOUT.max_obstacles
+MAX_AGENTS, MAX_OBSTACLES = LAYOUT.max_agents, LAYOUT.max_obstacles
 
 
 def random_observations(B=3, M=10, seed=0):
     """Observations with the daemon's layout: random features, random neighbour masks."""
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(B, M, LAYOUT.width, generator=g)
-    k = 6 + A * 8
-    obs[..., k : k + A] = (torch.rand(B, M, A, generator=g) < 0.5).float()
-    k += A + O * 6
-    obs[..., k : k + O] = (torch.rand(B, M, O, generator=g) < 0.5).float()
+    k = 6 + MAX_AGENTS * 8
+    obs[..., k : k + MAX_AGENTS] = (torch.rand(B, M, MAX_AGENTS, generator=g) < 0.5).float()
+    k += MAX_AGENTS + MAX_OBSTACLES * 6
+    obs[..., k : k + MAX_OBSTACLES] = (torch.rand(B, M, MAX_OBSTACLES, generator=g) < 0.5).float()
     obs[..., 0:2] = torch.rand(B, M, 2, generator=g) * 10  # absolute positions in the 10 m world
     return obs
 
@@ -76,12 +76,12 @@ def test_permuting_neighbours_leaves_actions_unchanged():
     actor = randomized(GNNActor(hidden=16))
     obs = random_observations()
     loc, _ = actor(obs)
-    agents = obs[..., 6 : 6 + A * 8].reshape(3, 10, A, 8)
-    amask = obs[..., 6 + A * 8 : 6 + A * 9]
+    agents = obs[..., 6 : 6 + MAX_AGENTS * 8].reshape(3, 10, MAX_AGENTS, 8)
+    amask = obs[..., 6 + MAX_AGENTS * 8 : 6 + MAX_AGENTS * 9]
     perm = torch.tensor([2, 0, 3, 1])
     shuffled = obs.clone()
-    shuffled[..., 6 : 6 + A * 8] = agents[..., perm, :].reshape(3, 10, -1)
-    shuffled[..., 6 + A * 8 : 6 + A * 9] = amask[..., perm]
+    shuffled[..., 6 : 6 + MAX_AGENTS * 8] = agents[..., perm, :].reshape(3, 10, -1)
+    shuffled[..., 6 + MAX_AGENTS * 8 : 6 + MAX_AGENTS * 9] = amask[..., perm]
     torch.testing.assert_close(actor(shuffled)[0], loc, rtol=1e-5, atol=1e-6)
 
 
@@ -94,13 +94,13 @@ def test_masked_neighbours_are_ignored():
     noisy = obs.clone()
     mask = masks(obs)
     k = 6
-    agents = noisy[..., k : k + A * 8].reshape(3, 10, A, 8)
-    agents += 100.0 * (1 - mask[..., :A]).unsqueeze(-1)  # only the unlisted slots change
-    noisy[..., k : k + A * 8] = agents.reshape(3, 10, -1)
-    k += A * 9
-    obstacles = noisy[..., k : k + O * 6].reshape(3, 10, O, 6)
-    obstacles -= 50.0 * (1 - mask[..., A:]).unsqueeze(-1)
-    noisy[..., k : k + O * 6] = obstacles.reshape(3, 10, -1)
+    agents = noisy[..., k : k + MAX_AGENTS * 8].reshape(3, 10, MAX_AGENTS, 8)
+    agents += 100.0 * (1 - mask[..., :MAX_AGENTS]).unsqueeze(-1)  # only the unlisted slots change
+    noisy[..., k : k + MAX_AGENTS * 8] = agents.reshape(3, 10, -1)
+    k += MAX_AGENTS * 9
+    obstacles = noisy[..., k : k + MAX_OBSTACLES * 6].reshape(3, 10, MAX_OBSTACLES, 6)
+    obstacles -= 50.0 * (1 - mask[..., MAX_AGENTS:]).unsqueeze(-1)
+    noisy[..., k : k + MAX_OBSTACLES * 6] = obstacles.reshape(3, 10, -1)
     torch.testing.assert_close(actor(noisy)[0], loc)
     listed = obs.clone()
     listed[..., 6:8] += 5.0 * mask[..., :1]  # a listed agent's offset does matter

@@ -102,7 +102,7 @@ def test_offline_episode_ends_with_the_navigation_reward(endpoint):
     try:
         env.reset(seed=3)
         turns = 0
-        for agent in env.agent_iter(max_iter=200):
+        for _agent in env.agent_iter(max_iter=200):
             obs, reward, term, trunc, info = env.last()
             assert obs.shape == (4, 8, 8)
             if term or trunc:

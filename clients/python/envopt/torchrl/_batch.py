@@ -83,7 +83,7 @@ class WorldBatch(EnvBase):
         replies = self.client.reset_many([self.worlds[k] for k in live], seeds)
         ok = np.array([not isinstance(r, Exception) for r in replies], bool)
         rows = np.empty((int(ok.sum()),) + self._obs.shape[1:], np.float32)
-        for i, (k, (obs, episode)) in enumerate((k, r) for k, r, good in zip(live, replies, ok) if good):
+        for i, (k, (obs, episode)) in enumerate((k, r) for k, r, good in zip(live, replies, ok, strict=True) if good):
             rows[i] = obs.reshape(self._obs.shape[1:])
             self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
         self._ended[live[ok]] = False
@@ -114,7 +114,7 @@ class WorldBatch(EnvBase):
         self._steps[live] = [o["step"] for o in outcomes]
         self._ended[live] = [(o["terminated"], o["truncated"]) for o in outcomes]
         self._done[live] = self._ended[live].any(axis=1)
-        for k, o in zip(live, outcomes):
+        for k, o in zip(live, outcomes, strict=True):
             if o["info"].get("episode") is not None:
                 self.finished.append((int(k), o["info"]["episode"]))
         return live, obs.reshape((len(live),) + self._obs.shape[1:]), rew.reshape(len(live), -1)
