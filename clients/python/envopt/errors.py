@@ -4,7 +4,7 @@
 class EnvOptError(Exception):
     """Any error reported by the daemon or met while talking to it."""
 
-    def __init__(self, message, code=None):
+    def __init__(self, message: str, code: str | None = None) -> None:
         super().__init__(message)
         self.code = code
         self.message = message
@@ -30,15 +30,28 @@ class Timeout(EnvOptError):
     """A reply did not arrive before the deadline."""
 
 
+class LimitExceeded(EnvOptError):
+    """A request beyond one of the daemon's documented limits (worlds, batch size, reply size…);
+    the message names the limit and its value."""
+
+
+class Overloaded(EnvOptError):
+    """The daemon's request queue is full: retry later, or send fewer requests at a time."""
+
+
 _BY_CODE = {
     "version_mismatch": ProtocolMismatch,
     "malformed": ProtocolMismatch,
     "invalid_action": InvalidAction,
     "world_not_found": WorldNotFound,
     "shutting_down": DaemonUnavailable,
+    "limit_exceeded": LimitExceeded,
+    # A reply that would exceed the frame limits is a limit too (use smaller batches).
+    "too_large": LimitExceeded,
+    "overloaded": Overloaded,
 }
 
 
-def from_reply(code, message):
-    """The exception for an error reply."""
+def from_reply(code: str | None, message: str) -> EnvOptError:
+    """The exception for an error reply (:class:`EnvOptError` itself for codes without a class)."""
     return _BY_CODE.get(code, EnvOptError)(message, code)
