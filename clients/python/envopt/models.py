@@ -26,8 +26,10 @@ is, and a value head.
 """
 
 from dataclasses import dataclass
+from typing import Self
 
 import torch
+from numpy.typing import ArrayLike
 from torch import nn
 
 OWN, AGENT, OBSTACLE = 6, 8, 6
@@ -42,11 +44,11 @@ class Layout:
     max_obstacles: int = 8
 
     @property
-    def width(self):
+    def width(self) -> int:
         return OWN + self.max_agents * (AGENT + 1) + self.max_obstacles * (OBSTACLE + 1)
 
     @classmethod
-    def from_spec(cls, spec):
+    def from_spec(cls, spec: dict) -> Self:
         layout = cls(int(spec["max_observed_agents"]), int(spec["max_observed_obstacles"]))
         width = int(spec["observation"]["width"])
         if layout.width != width:
@@ -60,16 +62,17 @@ class Scales:
 
     radius: float = 2.0
     speed: float = 0.1
-    center: tuple = (5.0, 5.0)
+    center: tuple[float, float] = (5.0, 5.0)
     extent: float = 5.0
 
     @classmethod
-    def from_spec(cls, spec):
+    def from_spec(cls, spec: dict) -> Self:
         x0, y0, x1, y1 = spec["bounds"]
         return cls(float(spec["communication_radius"]), float(spec["action"]["high"]), ((x0 + x1) / 2, (y0 + y1) / 2), max(x1 - x0, y1 - y0) / 2)
 
 
-def mlp(inputs, hidden, outputs, depth=2):
+def mlp(inputs: int, hidden: int, outputs: int, depth: int = 2) -> nn.Sequential:
+    """``depth`` linear layers with tanh between them."""
     layers, width = [], inputs
     for _ in range(depth - 1):
         layers += [nn.Linear(width, hidden), nn.Tanh()]
@@ -78,7 +81,7 @@ def mlp(inputs, hidden, outputs, depth=2):
     return nn.Sequential(*layers)
 
 
-def split_observation(obs, layout, scales):
+def split_observation(obs: torch.Tensor, layout: Layout, scales: Scales) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Flat observations [..., D] → (own [..., 6], neighbours [..., A+O, 9], mask [..., A+O], position [..., 2])."""
     if obs.shape[-1] != layout.width:
         raise ValueError(f"observations have width {obs.shape[-1]}, the layout needs {layout.width}")
@@ -122,13 +125,13 @@ class EdgeMLP(nn.Module):
     (Σ_j W2 z_j + b2 = W2 Σ_j z_j + n_i b2): the same function at a fraction of the cost, since
     only the first layer runs per edge."""
 
-    def __init__(self, node, edge, hidden, out):
+    def __init__(self, node: int, edge: int, hidden: int, out: int) -> None:
         super().__init__()
         self.node = nn.Linear(node, hidden)
         self.edge = nn.Linear(edge, hidden, bias=False)
         self.out = nn.Linear(hidden, out)
 
-    def forward(self, h, x, mask):
+    def forward(self, h: torch.Tensor, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """h [..., node], x [..., N, edge], mask [..., N] → Σ_j mask_j F_m(h, x_j)  [..., out]."""
         z = torch.tanh(self.node(h).unsqueeze(-2) + self.edge(x))
         total = (z * mask.unsqueeze(-1)).sum(-2)
@@ -138,7 +141,7 @@ class EdgeMLP(nn.Module):
 class GNN(nn.Module):
     """The message-passing encoder: observations [..., M, D] → node features [..., M, hidden]."""
 
-    def __init__(self, layout=Layout(), scales=Scales(), hidden=64, layers=1):
+    def __init__(self, layout: Layout = Layout(), scales: Scales = Scales(), hidden: int = 64, layers: int = 1) -> None:
         super().__init__()
         if layers < 1:
             raise ValueError(f"a GNN needs at least 1 layer, got {layers}")
@@ -151,13 +154,13 @@ class GNN(nn.Module):
         self.messages = nn.ModuleList(EdgeMLP(hidden, hidden + 2, hidden, hidden) for _ in range(layers - 1))
         self.updates = nn.ModuleList(mlp(2 * hidden, hidden, hidden) for _ in range(layers - 1))
 
-    def local(self, obs):
+    def local(self, obs: torch.Tensor) -> torch.Tensor:
         """The first layer, per obstacle from its own observation only: [..., D] → [..., hidden]."""
         own, neighbours, mask, _ = split_observation(obs, self.layout, self.scales)
         e = self.embed(own)
         return torch.tanh(self.update(torch.cat([e, self.message(e, neighbours, mask)], -1)))
 
-    def forward(self, obs):
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
         h = self.local(obs)
         if self.layers == 1:
             return h
@@ -175,7 +178,7 @@ class GNN(nn.Module):
 class GNNActor(nn.Module):
     """Observations [..., M, D] → (loc [..., M, 2], scale [..., M, 2]) of a tanh-normal velocity."""
 
-    def __init__(self, layout=Layout(), scales=Scales(), hidden=64, layers=1, min_scale=1e-3):
+    def __init__(self, layout: Layout = Layout(), scales: Scales = Scales(), hidden: int = 64, layers: int = 1, min_scale: float = 1e-3) -> None:
         super().__init__()
         self.gnn = GNN(layout, scales, hidden, layers)
         self.head = nn.Linear(hidden, 4)
@@ -184,14 +187,15 @@ class GNNActor(nn.Module):
         with torch.no_grad():  # start near the zero velocity with a moderate spread
             self.head.bias.copy_(torch.tensor([0.0, 0.0, -0.5, -0.5]))
 
-    def params(self, h):
+    def params(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Node features [..., hidden] → (loc, scale) [..., 2]."""
         out = self.head(h)
         return out[..., :2], nn.functional.softplus(out[..., 2:]) + self.min_scale
 
-    def forward(self, obs):
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.params(self.gnn(obs))
 
-    def act_one(self, observation, high):
+    def act_one(self, observation: ArrayLike | torch.Tensor, high: float) -> torch.Tensor:
         """One obstacle's deterministic desired velocity [2] from its own observation [D] alone
         (the path each obstacle's own process runs; needs K = 1)."""
         if self.gnn.layers != 1:
@@ -204,7 +208,7 @@ class GNNActor(nn.Module):
             return distribution(loc, scale, high).deterministic_sample
 
 
-def distribution(loc, scale, high):
+def distribution(loc: torch.Tensor, scale: torch.Tensor, high: float):
     """The action distribution the trainer uses: TorchRL's tanh-normal on [−high, high]."""
     from torchrl.modules import TanhNormal
 
@@ -214,13 +218,13 @@ def distribution(loc, scale, high):
 class GNNCritic(nn.Module):
     """Values [..., M, 1]: local (IPPO) from h_i, or centralized (MAPPO) from (h_i, mean_j h_j)."""
 
-    def __init__(self, layout=Layout(), scales=Scales(), hidden=64, layers=1, central=True):
+    def __init__(self, layout: Layout = Layout(), scales: Scales = Scales(), hidden: int = 64, layers: int = 1, central: bool = True) -> None:
         super().__init__()
         self.gnn = GNN(layout, scales, hidden, layers)
         self.central = central
         self.value = mlp(2 * hidden if central else hidden, hidden, 1)
 
-    def forward(self, obs):
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
         h = self.gnn(obs)
         if self.central:
             h = torch.cat([h, h.mean(-2, keepdim=True).expand_as(h)], -1)
@@ -230,7 +234,7 @@ class GNNCritic(nn.Module):
 class CNNDesigner(nn.Module):
     """Offline designer: planes [..., C, H, W] → (logits over 5 moves [..., 5], value [..., 1])."""
 
-    def __init__(self, channels=4, size=8, features=25, layers=4, moves=5):
+    def __init__(self, channels: int = 4, size: int = 8, features: int = 25, layers: int = 4, moves: int = 5) -> None:
         super().__init__()
         convs, c, s = [], channels, size
         for _ in range(layers):
@@ -243,15 +247,16 @@ class CNNDesigner(nn.Module):
         self.policy = nn.Linear(self.flat, moves)
         self.value_head = nn.Linear(self.flat, 1)
 
-    def features(self, planes):
+    def features(self, planes: torch.Tensor) -> torch.Tensor:
+        """Planes [..., C, H, W] → flattened convolution features [..., F]."""
         lead = planes.shape[:-3]
         x = self.convs(planes.reshape(-1, *planes.shape[-3:]))
         return x.reshape(*lead, self.flat)
 
-    def forward(self, planes):
+    def forward(self, planes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         f = self.features(planes)
         return self.policy(f), self.value_head(f)
 
 
-def count_parameters(module):
+def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())

@@ -3,9 +3,11 @@ in one request; episode and step bookkeeping, seeds, finished-episode summaries,
 
 import time
 import uuid
+from collections.abc import Sequence
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 from torchrl.data import Categorical, Composite
 from torchrl.envs import EnvBase
 
@@ -59,7 +61,7 @@ class WorldBatch(EnvBase):
     def _set_seed(self, seed):
         self._seeds = np.random.default_rng(seed)
 
-    def reset_worlds(self, seeds):
+    def reset_worlds(self, seeds: Sequence[int]) -> TensorDict:
         """Resets every world, world k from ``seeds[k]``; returns the reset tensordict."""
         seeds = [int(s) for s in seeds]
         if len(seeds) != self.batch_size[0]:
@@ -138,7 +140,7 @@ class WorldBatch(EnvBase):
         zeros = torch.zeros((self.batch_size[0], 1), dtype=torch.bool, device=self.device)
         return {"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()}
 
-    def close(self, *, raise_if_closed=True):
+    def close(self, *, raise_if_closed: bool = True) -> None:
         release(getattr(self, "client", None), getattr(self, "_daemon", None), getattr(self, "worlds", []))
         self._daemon = None
         try:

@@ -25,7 +25,19 @@ GROUP = "obstacles"
 
 
 class EnvOptEnv(WorldBatch):
-    def __init__(self, num_worlds=1, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, config="", timeout=10.0, device="cpu"):
+    """``num_worlds`` worlds of the online scenario with ``obstacles`` obstacles each (tensordict layout: see the module)."""
+
+    def __init__(
+        self,
+        num_worlds: int = 1,
+        obstacles: int = 10,
+        endpoint: str = DEFAULT_ENDPOINT,
+        namespace: str = "default",
+        spawn_daemon: bool = False,
+        config: str = "",
+        timeout: float = 10.0,
+        device: str | torch.device = "cpu",
+    ) -> None:
         toml = f"[online]\nobstacles = {int(obstacles)}\n{config}"
         spec = self._open(num_worlds, "trl", "online_continuous", toml, endpoint, namespace, spawn_daemon, timeout, device)
         B, M, D = int(num_worlds), spec["obstacles"], spec["observation"]["width"]
@@ -44,12 +56,12 @@ class EnvOptEnv(WorldBatch):
         )
         self._obs = np.zeros((B, M, D), np.float32)
 
-    def _reset(self, tensordict=None, **kwargs):
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
         B, M = self.batch_size[0], self.num_obstacles
         group = TensorDict({"observation": self._reset_worlds(tensordict)}, batch_size=(B, M))
         return TensorDict({GROUP: group, **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
 
-    def _step(self, tensordict):
+    def _step(self, tensordict: TensorDict) -> TensorDict:
         t0 = time.perf_counter()
         B, M = self.batch_size[0], self.num_obstacles
         actions = tensordict.get((GROUP, "action")).detach().cpu().numpy().astype(np.float32, copy=False).reshape(B, M, 2)

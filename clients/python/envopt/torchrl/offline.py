@@ -26,7 +26,19 @@ PLANES = 4
 
 
 class OfflineEnvOptEnv(WorldBatch):
-    def __init__(self, num_worlds=1, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, config="", timeout=10.0, device="cpu"):
+    """``num_worlds`` worlds of the offline scenario, one design turn per step (layout: see the module)."""
+
+    def __init__(
+        self,
+        num_worlds: int = 1,
+        obstacles: int = 10,
+        endpoint: str = DEFAULT_ENDPOINT,
+        namespace: str = "default",
+        spawn_daemon: bool = False,
+        config: str = "",
+        timeout: float = 10.0,
+        device: str | torch.device = "cpu",
+    ) -> None:
         toml = f"[offline]\nobstacles = {int(obstacles)}\n{config}"
         spec = self._open(num_worlds, "trl-off", "offline_grid", toml, endpoint, namespace, spawn_daemon, timeout, device)
         width = int(spec["observation"]["width"])
@@ -43,10 +55,10 @@ class OfflineEnvOptEnv(WorldBatch):
         self.reward_spec = Unbounded(shape=(B, 1), dtype=torch.float32, device=device)
         self._obs = np.zeros(shape, np.float32)
 
-    def _reset(self, tensordict=None, **kwargs):
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
         return TensorDict({"observation": self._reset_worlds(tensordict), **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
 
-    def _step(self, tensordict):
+    def _step(self, tensordict: TensorDict) -> TensorDict:
         t0 = time.perf_counter()
         B, m = self.batch_size[0], self.num_obstacles
         actions = tensordict.get("action").detach().cpu().numpy().reshape(B)
