@@ -2,27 +2,66 @@
 
 Every receive has a deadline and polls in short slices, so Ctrl-C works and nothing hangs;
 ``close()`` returns promptly. Errors from the daemon become typed exceptions carrying its
-message (see :mod:`envopt.errors`).
+message (see :mod:`envopt.errors`). A query that zenoh completes without any reply means that
+no daemon serves its key any more (it was killed, or its route went away): that is
+:class:`DaemonUnavailable`, raised at once; :class:`Timeout` is kept for a daemon that is there
+but did not answer in time.
 """
 
+import json
+import re
 import threading
 import time
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 import zenoh
+from numpy.typing import ArrayLike
 
 from . import protocol as P
 from .errors import DaemonUnavailable, EnvOptError, ProtocolMismatch, Timeout, from_reply
+from .state import WorldState
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 _POLL = 0.0005
+# Locators whose address is ``host:port`` (zenoh's other transports, e.g. unix sockets, take a path).
+_HOST_PORT_PROTOCOLS = {"tcp", "udp", "tls", "quic", "ws"}
+# zenoh appends the Rust source location to its errors (" at /…/orchestrator.rs:447."): not for users.
+_RUST_LOCATION = re.compile(r"\s*\bat \S+\.rs:\d+\.?")
+# The payload zenoh puts in the error reply it delivers when a query's own timeout expires.
+_ZENOH_TIMEOUT = b"Timeout"
 
 
-def zenoh_config(endpoint):
-    """Client-mode config connecting to ``endpoint``, multicast scouting off (as the daemon)."""
+def zenoh_reason(error: BaseException | str) -> str:
+    """A zenoh error's message without the Rust source paths zenoh appends to it."""
+    return " ".join(_RUST_LOCATION.sub("", str(error)).split())
+
+
+def check_endpoint(endpoint: str) -> str:
+    """``endpoint`` if it is a zenoh locator (``<protocol>/<address>[?<metadata>][#<config>]``,
+    with ``host:port`` for tcp, udp, tls, quic and ws); raises ``ValueError`` naming it otherwise.
+    zenoh itself cannot tell a malformed address from an unreachable one."""
+    protocol, slash, rest = str(endpoint).partition("/")
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    if not slash or not protocol or not address:
+        raise ValueError(f"endpoint {endpoint!r} is not of the form <protocol>/<address>, e.g. {DEFAULT_ENDPOINT}")
+    if protocol in _HOST_PORT_PROTOCOLS:
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+            raise ValueError(f"endpoint {endpoint!r}: a {protocol} address is <host>:<port> with a port in 1..65535, e.g. {DEFAULT_ENDPOINT}")
+    return endpoint
+
+
+def zenoh_config(endpoint: str) -> zenoh.Config:
+    """Client-mode config connecting to ``endpoint``, multicast scouting off (as the daemon);
+    raises ``ValueError`` for a malformed endpoint."""
+    check_endpoint(endpoint)
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", f'["{endpoint}"]')
+    try:
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    except zenoh.ZError as e:
+        raise ValueError(f"endpoint {endpoint!r}: {zenoh_reason(e)}") from None
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
 
@@ -31,33 +70,36 @@ class Client:
     """A session to the daemon at ``endpoint`` serving ``namespace``.
 
     Waits up to ``connect_timeout`` seconds for the daemon (its liveliness token), then does
-    the hello handshake; raises :class:`DaemonUnavailable` when nobody answers.
+    the hello handshake; raises :class:`DaemonUnavailable` when nobody answers, ``ValueError``
+    at once for a malformed endpoint.
     """
 
-    def __init__(self, endpoint=DEFAULT_ENDPOINT, namespace="default", timeout=5.0, connect_timeout=5.0):
+    def __init__(self, endpoint: str = DEFAULT_ENDPOINT, namespace: str = "default", timeout: float = 5.0, connect_timeout: float = 5.0) -> None:
         self.endpoint = endpoint
         self.namespace = namespace
         self.timeout = timeout
-        self.session = None
+        self.session: zenoh.Session | None = None
+        conf = zenoh_config(endpoint)  # a malformed endpoint is a ValueError, not a missing daemon
         deadline = time.monotonic() + connect_timeout
         # A client-mode session cannot open while nothing listens: retry until the deadline.
         while self.session is None:
             try:
-                self.session = zenoh.open(zenoh_config(endpoint))
-            except Exception as e:  # zenoh raises its own ZError
+                self.session = zenoh.open(conf)
+            except zenoh.ZError as e:
                 if time.monotonic() >= deadline:
-                    raise DaemonUnavailable(f"no envopt daemon at {endpoint} within {connect_timeout} s: {e}") from None
+                    raise DaemonUnavailable(f"no envopt daemon at {endpoint} within {connect_timeout} s: {zenoh_reason(e)}") from None
                 time.sleep(0.05)
         try:
             self._wait_for_daemon(max(deadline - time.monotonic(), 0.5))
-            self.hello_reply = self.request(P.namespace_ctl(namespace), P.Frame("", 0, 0, {"kind": "hello", "client": "envopt-python", "capabilities": []}))
+            hello = P.Frame("", 0, 0, {"kind": "hello", "client": "envopt-python", "capabilities": []})
+            self.hello_reply: P.Frame = self.request(P.namespace_ctl(namespace), hello)
         except BaseException:
             self.close()
             raise
 
     # -- plumbing -----------------------------------------------------------------------------
 
-    def _wait_for_daemon(self, timeout):
+    def _wait_for_daemon(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout
         while True:
             replies = self.session.liveliness().get(P.daemon_token(self.namespace), timeout=0.5)
@@ -68,7 +110,7 @@ class Client:
             time.sleep(0.02)
 
     @staticmethod
-    def _first(replies, deadline):
+    def _first(replies, deadline: float):
         """The first reply before ``deadline``, or None (also when the query completed empty)."""
         while time.monotonic() < deadline:
             try:
@@ -80,12 +122,16 @@ class Client:
             time.sleep(_POLL)
         return None
 
-    def request(self, key, frame, timeout=None):
-        """Sends ``frame`` as a query to ``key`` and returns the decoded reply frame."""
+    def request(self, key: str, frame: P.Frame, timeout: float | None = None) -> P.Frame:
+        """Sends ``frame`` as a query to ``key`` and returns the decoded reply frame.
+
+        Raises :class:`Timeout` when no reply came within ``timeout`` seconds (default: the
+        client's), :class:`DaemonUnavailable` as soon as the query completes without a reply
+        (no daemon serves ``key``: it went away), or the exception of the daemon's error reply."""
         timeout = self.timeout if timeout is None else timeout
         return self._receive(key, self._send(key, frame, timeout), time.monotonic() + timeout + 0.5, timeout)
 
-    def request_many(self, requests, timeout=None):
+    def request_many(self, requests: Iterable[tuple[str, P.Frame]], timeout: float | None = None) -> list[P.Frame | EnvOptError]:
         """Sends every ``(key, frame)`` before waiting for any reply, so that their round trips
         overlap; returns the replies in order, with the exception in place of a failed one.
         All share one deadline."""
@@ -100,11 +146,12 @@ class Client:
                 out.append(e)
         return out
 
-    def _send(self, key, frame, timeout):
+    def _send(self, key: str, frame: P.Frame, timeout: float):
         # The first reply is handed over on zenoh's own thread (the callback only stores it and
         # sets an event), which wakes the waiting thread at once; polling a channel costs a
         # sleep slice per request (0.2 ms of a 0.65 ms step). ``Event.wait`` stays
-        # interruptible by Ctrl-C.
+        # interruptible by Ctrl-C. The drop callback runs when zenoh completes the query: with
+        # the box still empty, that is a query nobody answered.
         got, box = threading.Event(), []
 
         def on_reply(r):
@@ -113,18 +160,25 @@ class Client:
                 got.set()
 
         handler = zenoh.handlers.Callback(on_reply, got.set, indirect=False)
+        if self.session is None:
+            raise DaemonUnavailable(f"{key}: the client is closed")
         self.session.get(key, payload=P.encode(frame), timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK, handler=handler)
         return got, box
 
     @staticmethod
-    def _receive(key, pending, deadline, timeout):
+    def _receive(key: str, pending, deadline: float, timeout: float) -> P.Frame:
         got, box = pending
-        got.wait(max(deadline - time.monotonic(), 0.0))
+        completed = got.wait(max(deadline - time.monotonic(), 0.0))
         reply = box[0] if box else None
         if reply is None:
-            raise Timeout(f"no reply from {key} within {timeout} s (is the daemon running?)")
+            if completed:
+                raise DaemonUnavailable(f"no daemon answered {key}: the query completed without a reply (the daemon went away, or none serves this key)")
+            raise Timeout(f"no reply from {key} within {timeout} s")
         if reply.ok is None:
-            raise DaemonUnavailable(f"{key}: {reply.err.payload.to_bytes()!r}")
+            reason = reply.err.payload.to_bytes()
+            if reason == _ZENOH_TIMEOUT:  # zenoh's own deadline for the query (the same timeout)
+                raise Timeout(f"no reply from {key} within {timeout} s")
+            raise DaemonUnavailable(f"{key}: {zenoh_reason(reason.decode(errors='replace'))}")
         try:
             f = P.decode(reply.ok.payload.to_bytes())
         except P.VersionMismatch as e:
@@ -135,31 +189,41 @@ class Client:
             raise from_reply(f.body.get("code"), f.body.get("message", ""))
         return f
 
-    def close(self):
+    def close(self) -> None:
+        """Closes the session (idempotent); the daemon and its worlds live on."""
         s = getattr(self, "session", None)
         if s is not None:
             self.session = None
             s.close()
 
-    def __enter__(self):
+    def __enter__(self) -> "Client":
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # -- requests -----------------------------------------------------------------------------
 
-    def create(self, world, scenario="online_continuous", config=None, mode=None, deadline_ms=None, period_ms=None):
-        """Creates a world; returns its spec (a dict)."""
+    def create(
+        self,
+        world: str,
+        scenario: str = "online_continuous",
+        config: str | None = None,
+        mode: str | None = None,
+        deadline_ms: int | None = None,
+        period_ms: int | None = None,
+    ) -> dict:
+        """Creates a world; returns its spec (a dict). ``config``: TOML text for the scenario;
+        ``mode``: ``"lockstep"`` or ``"realtime"`` (default: the daemon's)."""
         body = {"kind": "create", "world": world, "scenario": scenario, "config": config, "mode": mode, "deadline_ms": deadline_ms, "period_ms": period_ms}
         return self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, body)).body["spec"]
 
-    def reset(self, world, seed):
+    def reset(self, world: str, seed: int) -> tuple[np.ndarray, int]:
         """Starts an episode; returns ``(observations [rows, width], episode)``."""
         f = self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "reset", "seed": int(seed)}))
         return f.arrays["observations"], f.episode
 
-    def reset_many(self, worlds, seeds):
+    def reset_many(self, worlds: Sequence[str], seeds: Sequence[int]) -> list[tuple[np.ndarray, int] | EnvOptError]:
         """Starts an episode in each world (requests overlapped); returns ``(observations,
         episode)`` per world, or the exception where one failed."""
         replies = self.request_many(
@@ -167,7 +231,7 @@ class Client:
         )
         return [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in replies]
 
-    def step(self, world, episode, step, actions):
+    def step(self, world: str, episode: int, step: int, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, dict]:
         """Steps one world with ``actions`` [rows, width]; returns ``(observations, rewards, outcome)``."""
         a = np.asarray(actions, dtype=np.float32)
         body = {"kind": "step", "worlds": [{"world": world, "episode": int(episode), "step": int(step)}]}
@@ -176,17 +240,24 @@ class Client:
         )
         return f.arrays["observations"], f.arrays["rewards"], f.body["worlds"][0]
 
-    def step_many(self, refs, actions):
+    def step_many(self, refs: Iterable[tuple[str, int, int]], actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, list[dict]]:
         """Steps several worlds in one request. ``refs``: [(world, episode, step)]; ``actions``: [Σ rows, width]."""
         body = {"kind": "step", "worlds": [{"world": w, "episode": int(e), "step": int(s)} for w, e, s in refs]}
         f = self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, body, {"actions": np.asarray(actions, dtype=np.float32)}))
         return f.arrays["observations"], f.arrays["rewards"], f.body["worlds"]
 
-    def spec(self, world):
+    def spec(self, world: str) -> dict:
+        """The world's spec (a dict, as :meth:`create` returned it)."""
         return self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "spec"})).body["spec"]
 
-    def close_world(self, world, timeout=None):
+    def state(self, world: str) -> WorldState:
+        """A snapshot of the world: its episode and step, every agent and every obstacle."""
+        return WorldState.from_frame(self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "state"})))
+
+    def close_world(self, world: str, timeout: float | None = None) -> None:
+        """Closes the world on the daemon."""
         self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "close"}), timeout=timeout)
 
-    def worlds(self):
+    def worlds(self) -> list[str]:
+        """The ids of the namespace's worlds."""
         return self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, {"kind": "list"})).body["worlds"]

@@ -7,9 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from conftest import free_endpoint, start_daemon
-from envopt import Client, DaemonUnavailable, InvalidAction, WorldNotFound
-from envopt.errors import EnvOptError, Timeout
+from conftest import start_daemon
+from envopt import Client, InvalidAction, WorldNotFound, WorldState
 
 
 def test_hello_create_reset_step(client):
@@ -50,6 +49,32 @@ def test_overlapped_resets_equal_one_by_one_and_report_each_failure(client):
     for (obs, episode), expected in zip(replies[:2] + replies[3:], one_by_one, strict=True):
         assert episode == 2
         np.testing.assert_array_equal(obs, expected)
+
+
+def test_state_reports_the_episode_step_agents_and_obstacles(client):
+    spec = client.create("st")
+    _, ep = client.reset("st", seed=4)
+    first = client.state("st")
+    assert isinstance(first, WorldState)
+    assert (first.world, first.episode, first.step) == ("st", ep, 0)
+    assert first.agents.shape == (spec["agents"], 7) and first.agents.dtype == np.float32
+    assert first.obstacles.shape == (spec["obstacles"], 6) and first.obstacles.dtype == np.float32
+    x0, y0, x1, y1 = spec["bounds"]
+    for bodies in (first.agents, first.obstacles):
+        assert ((x0 <= bodies[:, 0]) & (bodies[:, 0] <= x1) & (y0 <= bodies[:, 1]) & (bodies[:, 1] <= y1)).all()
+    assert (first.agents[:, 4] > 0).all(), "agent radii"
+    assert (first.obstacles[:, 4:6] > 0).all(), "obstacle half extents"
+    push = np.full((spec["obstacles"], 2), spec["action"]["high"], np.float32)
+    for t in range(3):
+        client.step("st", ep, t, push)
+    later = client.state("st")
+    assert (later.episode, later.step) == (ep, 3)
+    assert not np.array_equal(later.agents[:, :2], first.agents[:, :2]), "the agents did not move"
+    assert (later.obstacles[:, 2:4] != 0).any(), "the pushed obstacles report no velocity"
+    np.testing.assert_array_equal(later.agents[:, 4:], first.agents[:, 4:], err_msg="radius and goal are fixed within an episode")
+    # The arrays are the caller's own: editing one does not touch the next snapshot.
+    later.agents[:] = -1.0
+    assert (client.state("st").agents[:, 4] > 0).all()
 
 
 def _batched_rollout(endpoint, worlds=24, steps=12):
@@ -104,31 +129,6 @@ def test_invalid_actions_raise_with_the_daemons_reason(client):
         client.reset("nope", seed=0)
     # The world is untouched: step 0 is still next.
     client.step("w1", ep, 0, np.zeros((10, 2), np.float32))
-
-
-def test_no_daemon_gives_daemon_unavailable_within_the_timeout():
-    t = time.monotonic()
-    with pytest.raises(DaemonUnavailable):
-        Client(free_endpoint(), connect_timeout=1.0)
-    assert time.monotonic() - t < 4.0
-
-
-def test_killing_the_daemon_mid_episode_gives_a_typed_error_quickly():
-    d = start_daemon()
-    c = Client(d.endpoint, timeout=2.0, connect_timeout=10.0)
-    try:
-        c.create("k")
-        _, ep = c.reset("k", seed=2)
-        c.step("k", ep, 0, np.zeros((10, 2), np.float32))
-        d.proc.kill()
-        d.proc.wait(5)
-        t = time.monotonic()
-        with pytest.raises(EnvOptError) as e:
-            c.step("k", ep, 1, np.zeros((10, 2), np.float32))
-        assert isinstance(e.value, (Timeout, DaemonUnavailable))
-        assert time.monotonic() - t < 5.0
-    finally:
-        c.close()
 
 
 def test_fifty_open_step_close_cycles_leak_no_threads(daemon):

@@ -11,7 +11,6 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 
-from .. import protocol as P
 from ..client import DEFAULT_ENDPOINT
 from ..daemon import connect, release
 from . import render as R
@@ -20,7 +19,16 @@ from . import render as R
 class OfflineAECEnv(AECEnv):
     metadata = {"name": "envopt_offline_v0", "render_modes": ["rgb_array"], "is_parallelizable": False, "render_fps": 4}
 
-    def __init__(self, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, render_mode=None, config="", timeout=10.0):
+    def __init__(
+        self,
+        obstacles: int = 10,
+        endpoint: str = DEFAULT_ENDPOINT,
+        namespace: str = "default",
+        spawn_daemon: bool = False,
+        render_mode: str | None = None,
+        config: str = "",
+        timeout: float = 10.0,
+    ) -> None:
         super().__init__()
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
@@ -37,16 +45,16 @@ class OfflineAECEnv(AECEnv):
         self._seeds = np.random.default_rng()
         self.agents = []
 
-    def observation_space(self, agent):
+    def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
 
-    def action_space(self, agent):
+    def action_space(self, agent: str) -> spaces.Discrete:
         return self._action_spaces[agent]
 
-    def observe(self, agent):
+    def observe(self, agent: str) -> np.ndarray:
         return self._grid.copy()
 
-    def reset(self, seed=None, options=None):
+    def reset(self, seed: int | None = None, options: dict | None = None) -> None:
         if seed is not None:
             self._seeds = np.random.default_rng(seed)
         episode_seed = int(seed) if seed is not None else int(self._seeds.integers(2**62))
@@ -61,7 +69,7 @@ class OfflineAECEnv(AECEnv):
         self.infos = {a: {} for a in self.agents}
         self.agent_selection = self.agents[0]
 
-    def step(self, action):
+    def step(self, action: int | None) -> None:
         agent = self.agent_selection
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
@@ -81,12 +89,12 @@ class OfflineAECEnv(AECEnv):
             self.agent_selection = self.possible_agents[self._step_index % len(self.possible_agents)]
         self._accumulate_rewards()
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
-        f = self.client.request(P.world_ctl(self.client.namespace, self.world), P.Frame(self.world, 0, 0, {"kind": "state"}))
-        return R.draw(self.spec["bounds"], f.arrays["agents"], f.arrays["obstacles"])
+        s = self.client.state(self.world)
+        return R.draw(self.spec["bounds"], s.agents, s.obstacles)
 
-    def close(self):
+    def close(self) -> None:
         release(getattr(self, "client", None), getattr(self, "_daemon", None), [getattr(self, "world", "")])
         self._daemon = None

@@ -4,9 +4,9 @@ import uuid
 
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 from pettingzoo import ParallelEnv
 
-from .. import protocol as P
 from ..client import DEFAULT_ENDPOINT
 from ..daemon import connect, release
 from . import render as R
@@ -19,7 +19,16 @@ class OnlineParallelEnv(ParallelEnv):
 
     metadata = {"name": "envopt_online_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 10}
 
-    def __init__(self, obstacles=10, endpoint=DEFAULT_ENDPOINT, namespace="default", spawn_daemon=False, render_mode=None, config="", timeout=10.0):
+    def __init__(
+        self,
+        obstacles: int = 10,
+        endpoint: str = DEFAULT_ENDPOINT,
+        namespace: str = "default",
+        spawn_daemon: bool = False,
+        render_mode: str | None = None,
+        config: str = "",
+        timeout: float = 10.0,
+    ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
         if not 1 <= int(obstacles) <= 100_000:
@@ -41,16 +50,16 @@ class OnlineParallelEnv(ParallelEnv):
         self._seeds = np.random.default_rng()
         self._trails = []
 
-    def observation_space(self, agent):
+    def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
 
-    def action_space(self, agent):
+    def action_space(self, agent: str) -> spaces.Box:
         return self._action_spaces[agent]
 
-    def _split(self, rows):
+    def _split(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         return {a: rows[j] for j, a in enumerate(self.possible_agents)}
 
-    def reset(self, seed=None, options=None):
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         if seed is not None:
             self._seeds = np.random.default_rng(seed)
         episode_seed = int(seed) if seed is not None else int(self._seeds.integers(2**62))
@@ -60,7 +69,7 @@ class OnlineParallelEnv(ParallelEnv):
         self._trails = []
         return self._split(obs.copy()), {a: {} for a in self.agents}
 
-    def step(self, actions):
+    def step(self, actions: dict[str, ArrayLike | None]) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
         if not self.agents:
             raise RuntimeError("step() after the episode ended: call reset()")
         rows = np.zeros((len(self.possible_agents), 2), np.float32)
@@ -84,17 +93,17 @@ class OnlineParallelEnv(ParallelEnv):
             self.agents = []
         return observations, rew, terminations, truncations, infos
 
-    def _state(self):
-        f = self.client.request(P.world_ctl(self.client.namespace, self.world), P.Frame(self.world, 0, 0, {"kind": "state"}))
-        return f.arrays["agents"], f.arrays["obstacles"]
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        s = self.client.state(self.world)
+        return s.agents, s.obstacles
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
         agents, obstacles = self._state()
         trails = [np.array([t[i] for t in self._trails]) for i in range(len(agents))] if self._trails else []
         return R.draw(self.spec["bounds"], agents, obstacles, trails)
 
-    def close(self):
+    def close(self) -> None:
         release(getattr(self, "client", None), getattr(self, "_daemon", None), [getattr(self, "world", "")])
         self._daemon = None
