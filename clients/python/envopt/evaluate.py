@@ -24,6 +24,7 @@ import os
 import subprocess
 import sys
 import warnings
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -38,8 +39,15 @@ CONTROLLERS = ["none", "random", "heuristic", "constructive"]
 SCENARIO = {"online": "online_continuous", "offline": "offline_grid"}
 KEYS = ["spl", "pct_speed", "success_rate", "collisions", "obstacle_travel"]
 
+# One episode's metrics (KEYS and its seed); a summary {"trials": n, key: {"mean", "std"}};
+# results {obstacles: {method: summary}}; one step's agent positions [n, 2] and obstacles [m, 6].
+Episode = dict[str, float]
+Summary = dict[str, int | dict[str, float]]
+Results = dict[int, dict[str, Summary]]
+AgentsAndObstacles = tuple[np.ndarray, np.ndarray]
 
-def parse_counts(text):
+
+def parse_counts(text: str) -> list[int]:
     """``10-18`` (every count), ``10,14,18`` or ``10``."""
     try:
         if "-" in text:
@@ -61,7 +69,7 @@ def _episode(summary):
     return out
 
 
-def run_controller(controller, scenario, obstacles, trials, seed, binary=None):
+def run_controller(controller: str, scenario: str, obstacles: int, trials: int, seed: int, binary: str | os.PathLike | None = None) -> list[Episode]:
     """Per-episode metrics of a daemon controller (``envopt simulate --json``)."""
     cmd = [
         str(binary or find_binary()),
@@ -88,7 +96,7 @@ def run_controller(controller, scenario, obstacles, trials, seed, binary=None):
 class LearnedPolicy:
     """A checkpoint's policy, acting deterministically."""
 
-    def __init__(self, path):
+    def __init__(self, path: str | os.PathLike) -> None:
         from .train import build_networks, load_checkpoint
 
         state = load_checkpoint(path)
@@ -99,7 +107,7 @@ class LearnedPolicy:
         self.policy.eval()
         self.frames = state["frames"]
 
-    def rollout(self, obstacles, seeds, endpoint, record_state=False):
+    def rollout(self, obstacles: int, seeds: Sequence[int], endpoint: str, record_state: bool = False) -> tuple[list[Episode], list[AgentsAndObstacles]]:
         """Runs one episode per seed (all in one batched env); per-episode metrics in seed order,
         and the states of the first world per step when ``record_state``."""
         if self.config.scenario == "offline":
@@ -144,7 +152,7 @@ class LearnedPolicy:
             env.close()
 
 
-def finished_episodes(env):
+def finished_episodes(env) -> list[Episode]:
     """The metrics of the episodes a batched env finished, in world order."""
     return [_episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
 
@@ -155,13 +163,13 @@ def _policy(p):
 
 
 def _state(env, k):
-    from . import protocol as P
+    """Agent positions [n, 2] and obstacles [m, 6] of world ``k`` of a batched env."""
+    s = env.client.state(env.worlds[k])
+    return s.agents[:, :2].copy(), s.obstacles
 
-    f = env.client.request(P.world_ctl(env.client.namespace, env.worlds[k]), P.Frame(env.worlds[k], 0, 0, {"kind": "state"}))
-    return f.arrays["agents"][:, :2].copy(), f.arrays["obstacles"].copy()
 
-
-def summarize(episodes):
+def summarize(episodes: Sequence[Episode]) -> Summary:
+    """Trial count, and mean and std of each metric in ``KEYS``."""
     out = {"trials": len(episodes)}
     for k in KEYS:
         v = np.array([e[k] for e in episodes], float)
@@ -173,7 +181,8 @@ def _mean_std(summary, key):
     return f"{summary[key]['mean']:.3f} ± {summary[key]['std']:.3f}"
 
 
-def table(results):
+def table(results: Results) -> str:
+    """A Markdown table of ``results`` ({obstacles: {method: summary}})."""
     lines = ["| obstacles | method | SPL | PCTSpeed | success | collisions | obstacle travel (m) |", "|---|---|---|---|---|---|---|"]
     for m, methods in results.items():
         for name, s in methods.items():
@@ -183,7 +192,16 @@ def table(results):
     return "\n".join(lines)
 
 
-def evaluate(checkpoint, counts, trials, seed, endpoint, controllers=CONTROLLERS, energy_checkpoint=None, scenario="online"):
+def evaluate(
+    checkpoint: "str | os.PathLike | LearnedPolicy | None",
+    counts: Sequence[int],
+    trials: int,
+    seed: int,
+    endpoint: str,
+    controllers: Sequence[str] = CONTROLLERS,
+    energy_checkpoint: "str | os.PathLike | LearnedPolicy | None" = None,
+    scenario: str = "online",
+) -> tuple[Results, dict[int, dict[str, list[Episode]]]]:
     """{obstacles: {method: summary}} and the per-episode rows. ``checkpoint`` and
     ``energy_checkpoint``: paths or loaded :class:`LearnedPolicy` objects, or None."""
     learned, energy = _policy(checkpoint), _policy(energy_checkpoint)
@@ -201,7 +219,8 @@ def evaluate(checkpoint, counts, trials, seed, endpoint, controllers=CONTROLLERS
     return results, episodes
 
 
-def figures(results, out, scenario, trajectory=None, energy_at=None):
+def figures(results: Results, out: str, scenario: str, trajectory: dict | None = None, energy_at: int | None = None) -> list[str]:
+    """Writes the figures of ``results`` into ``out`` (see the module); returns their paths."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -254,7 +273,7 @@ def figures(results, out, scenario, trajectory=None, energy_at=None):
     return written
 
 
-def plot_trajectories(trajectory, path, plt):
+def plot_trajectories(trajectory: dict, path: str, plt) -> None:
     """trajectory: {"bounds", "before": [(agents [n,2], obstacles [m,6])...], "after": [...]}."""
     from matplotlib.patches import Rectangle
 
@@ -285,7 +304,7 @@ def plot_trajectories(trajectory, path, plt):
     plt.close(fig)
 
 
-def trajectory_pair(policy, obstacles, seed, endpoint, binary=None):
+def trajectory_pair(policy: "LearnedPolicy", obstacles: int, seed: int, endpoint: str, binary: str | os.PathLike | None = None) -> dict:
     """States per step of one trial: unmodified (from ``envopt simulate --trajectory``) and learned."""
     import tempfile
 
@@ -314,7 +333,7 @@ def trajectory_pair(policy, obstacles, seed, endpoint, binary=None):
     return {"bounds": header["bounds"], "before": before, "after": after}
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", help="trained policy (from python -m envopt.train); baselines only without it")
     p.add_argument("--energy-checkpoint", help="energy-saving policy to compare with (Fig. 4b)")

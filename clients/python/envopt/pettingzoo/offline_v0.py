@@ -1,11 +1,13 @@
 """``offline_v0``: the paper's offline scenario (§V-A); obstacles take turns within a round."""
 
+from pettingzoo import AECEnv
 from pettingzoo.utils import wrappers
 
 from .offline import OfflineAECEnv
 
 
-def env(**kwargs):
+def env(**kwargs) -> AECEnv:
+    """The wrapped :class:`OfflineAECEnv` (bounds and call order checked); kwargs as its."""
     e = OfflineAECEnv(**kwargs)
     e = wrappers.AssertOutOfBoundsWrapper(e)
     return wrappers.OrderEnforcingWrapper(e)

@@ -3,7 +3,8 @@
 from .online import OnlineParallelEnv
 
 
-def parallel_env(**kwargs):
+def parallel_env(**kwargs) -> OnlineParallelEnv:
+    """An :class:`OnlineParallelEnv`; kwargs as its."""
     return OnlineParallelEnv(**kwargs)
 
 

@@ -1,11 +1,13 @@
 """Draws a world state as an RGB array with numpy only (no plotting library)."""
 
+from collections.abc import Iterable, Sequence
+
 import numpy as np
 
 COLORS = {"background": (250, 250, 250), "obstacle": (120, 120, 130), "agent": (200, 60, 50), "goal": (40, 150, 60), "trail": (240, 170, 60)}
 
 
-def draw(bounds, agents, obstacles, trails=(), size=400):
+def draw(bounds: Sequence[float], agents: np.ndarray, obstacles: np.ndarray, trails: Iterable[np.ndarray] = (), size: int = 400) -> np.ndarray:
     """``agents`` [n, 7] (x, y, vx, vy, r, gx, gy), ``obstacles`` [m, 6] (x, y, vx, vy, hw, hh)."""
     x0, y0, x1, y1 = bounds
     scale = size / max(x1 - x0, y1 - y0)
