@@ -8,9 +8,14 @@ import signal
 import socket
 import subprocess
 import sys
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .client import Client
 
 
-def find_binary():
+def find_binary() -> pathlib.Path:
     """``$ENVOPT_BIN``, else ``envopt`` on the PATH, else the repository's release build."""
     env = os.environ.get("ENVOPT_BIN")
     if env:
@@ -21,7 +26,8 @@ def find_binary():
     return pathlib.Path(__file__).resolve().parents[3] / "target" / "release" / "envopt"
 
 
-def free_endpoint():
+def free_endpoint() -> str:
+    """A ``tcp/127.0.0.1:<port>`` endpoint on a port that was free a moment ago."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
@@ -40,7 +46,7 @@ def _die_with_parent():
 class SpawnedDaemon:
     """An ``envopt serve`` child process on a free loopback port."""
 
-    def __init__(self, *extra_args, binary=None):
+    def __init__(self, *extra_args: str, binary: str | os.PathLike | None = None) -> None:
         binary = pathlib.Path(binary) if binary else find_binary()
         if not binary.exists():
             raise FileNotFoundError(f"no envopt binary at {binary}: build it (make build) or set ENVOPT_BIN")
@@ -49,7 +55,7 @@ class SpawnedDaemon:
             [str(binary), "serve", "--listen", self.endpoint, *extra_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent
         )
 
-    def stop(self, timeout=5.0):
+    def stop(self, timeout: float = 5.0) -> int:
         """SIGTERM, then SIGKILL after ``timeout``; returns the exit code."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
@@ -61,7 +67,7 @@ class SpawnedDaemon:
         return self.proc.returncode
 
 
-def connect(endpoint, namespace, spawn_daemon, timeout):
+def connect(endpoint: str, namespace: str, spawn_daemon: bool, timeout: float) -> tuple["Client", SpawnedDaemon | None]:
     """A client to ``endpoint`` (or to a private daemon when ``spawn_daemon``); returns
     ``(client, daemon or None)``."""
     from .client import Client
@@ -76,14 +82,14 @@ def connect(endpoint, namespace, spawn_daemon, timeout):
     return client, daemon
 
 
-def release(client, daemon, worlds):
+def release(client: "Client | None", daemon: SpawnedDaemon | None, worlds: Iterable[str]) -> None:
     """Closes ``worlds`` (best effort), the client, and the private daemon if any."""
     from . import protocol as P
 
     if client is not None and client.session is not None:
         try:
-            # All at once, one deadline: a daemon that went away costs 1.5 s, not 1.5 s a world;
-            # a world that is gone already does not keep the others open.
+            # All at once, one deadline: a daemon that went away fails at once, a stopped one costs
+            # 1.5 s, not 1.5 s a world; a world that is gone already does not keep the others open.
             client.request_many([(P.world_ctl(client.namespace, w), P.Frame(w, 0, 0, {"kind": "close"})) for w in worlds], timeout=1.0)
         except Exception:  # noqa: BLE001 (best effort: a broken session must still be closed)
             pass

@@ -193,13 +193,13 @@ def table(results: Results) -> str:
 
 
 def evaluate(
-    checkpoint: "str | os.PathLike | LearnedPolicy | None",
+    checkpoint: str | os.PathLike | LearnedPolicy | None,
     counts: Sequence[int],
     trials: int,
     seed: int,
     endpoint: str,
     controllers: Sequence[str] = CONTROLLERS,
-    energy_checkpoint: "str | os.PathLike | LearnedPolicy | None" = None,
+    energy_checkpoint: str | os.PathLike | LearnedPolicy | None = None,
     scenario: str = "online",
 ) -> tuple[Results, dict[int, dict[str, list[Episode]]]]:
     """{obstacles: {method: summary}} and the per-episode rows. ``checkpoint`` and
@@ -304,7 +304,7 @@ def plot_trajectories(trajectory: dict, path: str, plt) -> None:
     plt.close(fig)
 
 
-def trajectory_pair(policy: "LearnedPolicy", obstacles: int, seed: int, endpoint: str, binary: str | os.PathLike | None = None) -> dict:
+def trajectory_pair(policy: LearnedPolicy, obstacles: int, seed: int, endpoint: str, binary: str | os.PathLike | None = None) -> dict:
     """States per step of one trial: unmodified (from ``envopt simulate --trajectory``) and learned."""
     import tempfile
 
