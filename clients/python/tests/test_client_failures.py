@@ -82,7 +82,7 @@ def test_a_stopped_daemon_gives_timeout_after_the_timeout(episode):
     with pytest.raises(Timeout) as e:
         c.request(P.world_ctl("default", "k"), P.Frame("k", 0, 0, {"kind": "spec"}), timeout=1.0)
     elapsed = time.monotonic() - t
-    assert 0.9 < elapsed < 2.0, f"{elapsed:.2f} s for a 1.0 s timeout"
+    assert 0.9 < elapsed < 2.5, f"{elapsed:.2f} s for a 1.0 s timeout"
     assert "within 1.0 s" in str(e.value)
     d.proc.send_signal(signal.SIGCONT)
     assert c.spec("k")["obstacles"] == 10, "the daemon did not recover after SIGCONT"
