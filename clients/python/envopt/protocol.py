@@ -65,12 +65,18 @@ def encode(frame):
     arrays = [(name, np.ascontiguousarray(a)) for name, a in frame.arrays.items()]
     kinds = [_wire_dtype(name, a) for name, a in arrays]
     # The same bytes as json.dumps of the whole header (keys in this order, no spaces).
-    head = '{"v":%d,"world":%s,"episode":%d,"step":%d,"body":%s,"arrays":' % (frame.v, json.dumps(frame.world), frame.episode, frame.step, json.dumps(frame.body, separators=(",", ":")))
+    head = '{"v":%d,"world":%s,"episode":%d,"step":%d,"body":%s,"arrays":' % (  # noqa: UP031 (the template shows the header's JSON as it is sent)
+        frame.v,
+        json.dumps(frame.world),
+        frame.episode,
+        frame.step,
+        json.dumps(frame.body, separators=(",", ":")),
+    )
     guess = len(head) + 2
     while True:
         offset = _align(PREFIX.size + guess)
         metas = []
-        for (name, a), kind in zip(arrays, kinds):
+        for (name, a), kind in zip(arrays, kinds, strict=True):
             metas.append({"name": name, "dtype": kind, "shape": list(a.shape), "offset": offset, "nbytes": a.nbytes})
             offset = _align(offset + a.nbytes)
         text = (head + json.dumps(metas, separators=(",", ":")) + "}").encode()
@@ -81,7 +87,7 @@ def encode(frame):
     out = bytearray(end)
     out[: PREFIX.size] = PREFIX.pack(MAGIC, frame.v, len(text))
     out[PREFIX.size : PREFIX.size + len(text)] = text
-    for (name, a), m in zip(arrays, metas):
+    for (_, a), m in zip(arrays, metas, strict=True):
         out[m["offset"] : m["offset"] + m["nbytes"]] = a.astype(_DTYPES[m["dtype"]], copy=False).tobytes()
     return bytes(out)
 
@@ -103,7 +109,7 @@ def decode(buf):
         raise DecodeError(f"header length {hlen} exceeds the frame")
     end = PREFIX.size + hlen
     try:
-        header = json.loads(bytes(buf[PREFIX.size:end]))
+        header = json.loads(bytes(buf[PREFIX.size : end]))
         world, episode, step, body = header["world"], header["episode"], header["step"], header["body"]
         metas = header.get("arrays", [])
         if not isinstance(body, dict) or not isinstance(metas, list):
