@@ -64,12 +64,14 @@ examples: build
 	scripts/daemon-examples.sh
 
 # Simulation (criterion report, then JSON lines with ratios against dodgy_2d) and daemon
-# (JSON lines: step latency against a raw zenoh echo, batched worlds, decentralized).
+# (JSON lines: step latency against a raw zenoh echo, batched worlds, decentralized); Python:
+# env-steps/s against VMAS, and a 64-world EnvOptEnv.step against its floor (z_floor).
 bench: setup build
 	$(CARGO) bench --bench orca
 	$(CARGO) bench --bench daemon
 	$(VENV)/bin/pip install --quiet vmas==1.5.2
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/env_throughput.py
+	ENVOPT_BIN=$(BIN) ENVOPT_FLOOR_BIN=target/release/examples/z_floor $(PY) clients/python/bench/step_floor.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/learning.py
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.
