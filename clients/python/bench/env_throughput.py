@@ -1,10 +1,10 @@
 """Env-steps per second of the online scenario through PettingZoo's ParallelEnv (1 world) and
-the batched TorchRL EnvOptEnv (1, 16, 64, 256 worlds), against VMAS's `navigation` scenario on
+the batched TorchRL EnvOptEnv (1, 16, 64, 256, 1024 worlds), against VMAS's `navigation` scenario on
 CPU torch with the same numbers of environments and controlled entities, in the same run:
 samples of the two alternate, and each line gives their medians and the ratio. Prints one JSON
 object per measurement.
 
-python clients/python/bench/env_throughput.py [--obstacles 10] [--seconds 1] [--rounds 5]
+python clients/python/bench/env_throughput.py [--obstacles 10] [--seconds 1] [--rounds 5] [--big-rounds 3]
 """
 
 import argparse
@@ -93,7 +93,11 @@ def main():
     p.add_argument("--obstacles", type=int, default=10)
     p.add_argument("--seconds", type=float, default=1.0, help="length of one sample")
     p.add_argument("--rounds", type=int, default=5, help="samples per stepper (medians are reported)")
-    p.add_argument("--worlds", type=int, nargs="*", default=[1, 16, 64, 256])
+    p.add_argument("--worlds", type=int, nargs="*", default=[1, 16, 64, 256, 1024])
+    # 1024 worlds is VMAS's best case on CPU (vectorised torch over the envs). A sample there
+    # holds only ~30 steps of either, and creating the worlds and the first steps cost a few
+    # seconds, so it takes fewer samples to keep `make bench` short.
+    p.add_argument("--big-rounds", type=int, default=3, help="samples per stepper from 1024 worlds up")
     a = p.parse_args()
     torch.set_num_threads(2)
     daemon = SpawnedDaemon("--no-state")
@@ -107,7 +111,8 @@ def main():
         for w in a.worlds:
             env, step = envopt_stepper(daemon.endpoint, w, a.obstacles)
             try:
-                ours, vm = interleaved([step, vmas_stepper(w, a.obstacles)], a.rounds, a.seconds)
+                rounds = a.big_rounds if w >= 1024 else a.rounds
+                ours, vm = interleaved([step, vmas_stepper(w, a.obstacles)], rounds, a.seconds)
             finally:
                 env.close()
             row = {
@@ -117,6 +122,7 @@ def main():
                 "env_steps_per_s": round(ours, 1),
                 "vmas_navigation_env_steps_per_s": round(vm, 1),
                 "ratio_vs_vmas": round(ours / vm, 3),
+                "samples": rounds,
             }
             print(json.dumps(row), flush=True)
     finally:
