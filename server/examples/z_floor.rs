@@ -81,7 +81,7 @@ impl Sim {
         let high = self.worlds[0].spec.action.high.unwrap_or(0.1);
         let mut times = Vec::with_capacity(reps);
         for _ in 0..reps.max(1) {
-            for w in self.worlds.iter_mut().filter(|w| w.check_running().is_err()) {
+            for w in self.worlds.iter_mut().filter(|w| w.scenario.as_dyn().done()) {
                 self.seed += 1;
                 w.reset(self.seed).map_err(request_error)?;
             }
