@@ -65,6 +65,9 @@ pub enum ErrorCode {
     Overloaded,
     /// The reply would exceed the frame limits (use smaller batches).
     TooLarge,
+    /// The request goes beyond one of the daemon's limits (`envopt serve --help`); the message
+    /// names the limit, its value and what was asked.
+    LimitExceeded,
     /// Anything else (a bug): the message says what.
     Internal,
 }

@@ -7,12 +7,14 @@
 //! - [`codec`]: the frame format — a fixed prefix, a JSON header, then little-endian numeric
 //!   arrays that Python reads with `numpy.frombuffer` (see `protocol/README.md`).
 //! - [`keys`]: key-expression builders and id validation.
+//! - [`requests`]: constructors for the messages clients send.
 //! - [`error`]: typed decode and validation errors, and the error codes sent on the wire.
 
 pub mod codec;
 pub mod error;
 pub mod keys;
 pub mod message;
+pub mod requests;
 
 pub use codec::{decode, encode, Array, Frame, MAX_FRAME_BYTES, MAX_HEADER_BYTES};
 pub use error::{DecodeError, ErrorCode, KeyError};

@@ -205,14 +205,14 @@ pub enum Body {
     StepReply {
         worlds: Vec<WorldOutcome>,
     },
-    Spec,
+    Spec {},
     SpecReply {
         spec: Spec,
     },
-    Close,
-    Closed,
+    Close {},
+    Closed {},
     /// List the namespace's worlds.
-    List,
+    List {},
     ListReply {
         worlds: Vec<String>,
     },
@@ -234,7 +234,7 @@ pub enum Body {
     },
     /// Full world state. Arrays: `agents` f32 [n, 7] (x, y, vx, vy, radius, goal x, goal y),
     /// `obstacles` f32 [m, 6] (x, y, vx, vy, half width, half height).
-    State,
+    State {},
     Event(Event),
 }
 
@@ -250,17 +250,17 @@ impl Body {
             Body::ResetReply { .. } => "reset_reply",
             Body::Step { .. } => "step",
             Body::StepReply { .. } => "step_reply",
-            Body::Spec => "spec",
+            Body::Spec {} => "spec",
             Body::SpecReply { .. } => "spec_reply",
-            Body::Close => "close",
-            Body::Closed => "closed",
-            Body::List => "list",
+            Body::Close {} => "close",
+            Body::Closed {} => "closed",
+            Body::List {} => "list",
             Body::ListReply { .. } => "list_reply",
             Body::Error { .. } => "error",
             Body::Observation { .. } => "observation",
             Body::Action { .. } => "action",
             Body::Episode { .. } => "episode",
-            Body::State => "state",
+            Body::State {} => "state",
             Body::Event(_) => "event",
         }
     }

@@ -104,7 +104,7 @@ async fn main() -> Result<(), Error> {
         args.steps as f64 / secs,
         total_reward / (args.steps as f64 * spec.obstacles as f64)
     );
-    request(&session, &ctl, Frame::new(&args.world, 0, 0, Body::Close)).await?;
+    request(&session, &ctl, Frame::new(&args.world, 0, 0, Body::Close {})).await?;
     session.close().await?;
     Ok(())
 }

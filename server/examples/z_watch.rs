@@ -39,7 +39,7 @@ async fn main() -> Result<(), Error> {
         let frame = decode(&sample.payload().to_bytes())?;
         let h = &frame.header;
         match &h.body {
-            Body::State => {
+            Body::State {} => {
                 let agents = frame.array("agents")?.to_f32()?;
                 println!(
                     "{} episode {} step {}: agent 0 at ({:.2}, {:.2})",

@@ -13,6 +13,7 @@ use crate::controllers::{constructive, ControllerKind};
 use crate::metrics::{mean_std, EpisodeMetrics};
 use crate::runner::{run_episode, JsonlRecorder, Recorder, RunError};
 use crate::scenarios::{AnyScenario, ScenarioConfig, ScenarioKind};
+use crate::service::Limits;
 use crate::sim::SimError;
 
 #[derive(Parser, Debug)]
@@ -69,6 +70,71 @@ pub struct ServeArgs {
     /// socket too (by default zenoh hands them over in /dev/shm).
     #[arg(long)]
     pub no_shared_memory: bool,
+    #[command(flatten)]
+    pub limits: LimitArgs,
+}
+
+/// What one client may ask of the daemon (beyond a limit: a `limit_exceeded` error naming it).
+#[derive(Args, Debug, Clone)]
+pub struct LimitArgs {
+    /// Agents plus obstacles in one world.
+    #[arg(long, default_value_t = Limits::default().bodies_per_world)]
+    pub max_bodies: usize,
+    /// Agents plus obstacles over all worlds of a namespace.
+    #[arg(long, default_value_t = Limits::default().bodies_per_namespace)]
+    pub max_namespace_bodies: usize,
+    /// Worlds per namespace.
+    #[arg(long, default_value_t = Limits::default().worlds_per_namespace)]
+    pub max_worlds: usize,
+    /// Longest padded neighbour list of the online observation (max_observed_agents and
+    /// max_observed_obstacles).
+    #[arg(long, default_value_t = Limits::default().observed_neighbors)]
+    pub max_observed: usize,
+    /// Bytes of one request.
+    #[arg(long, default_value_t = Limits::default().request_bytes)]
+    pub max_request_bytes: usize,
+    /// Bytes of one decentralized action message.
+    #[arg(long, default_value_t = Limits::default().action_bytes)]
+    pub max_action_bytes: usize,
+    /// Bytes of requests and actions waiting to be handled.
+    #[arg(long, default_value_t = Limits::default().queued_bytes)]
+    pub max_queued_bytes: usize,
+    /// Body-steps (bodies × simulation steps, summed over worlds) one request may simulate.
+    #[arg(long, default_value_t = Limits::default().work_per_request)]
+    pub max_work: u64,
+}
+
+impl LimitArgs {
+    fn limits(&self) -> Result<Limits, SimError> {
+        let positive = [
+            ("--max-bodies", self.max_bodies as u64),
+            ("--max-namespace-bodies", self.max_namespace_bodies as u64),
+            ("--max-worlds", self.max_worlds as u64),
+            ("--max-request-bytes", self.max_request_bytes as u64),
+            ("--max-action-bytes", self.max_action_bytes as u64),
+            ("--max-queued-bytes", self.max_queued_bytes as u64),
+            ("--max-work", self.max_work),
+        ];
+        if let Some((flag, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(SimError::config(*flag, "must be at least 1"));
+        }
+        if self.max_request_bytes > envopt_protocol::MAX_FRAME_BYTES {
+            return Err(SimError::config(
+                "--max-request-bytes",
+                format!("must be at most the frame limit, {} bytes", envopt_protocol::MAX_FRAME_BYTES),
+            ));
+        }
+        Ok(Limits {
+            bodies_per_world: self.max_bodies,
+            bodies_per_namespace: self.max_namespace_bodies,
+            worlds_per_namespace: self.max_worlds,
+            observed_neighbors: self.max_observed,
+            request_bytes: self.max_request_bytes,
+            action_bytes: self.max_action_bytes,
+            queued_bytes: self.max_queued_bytes,
+            work_per_request: self.max_work,
+        })
+    }
 }
 
 /// Options shared by every command that builds a scenario.
@@ -421,6 +487,7 @@ fn serve(a: ServeArgs) -> Result<(), CliError> {
         period: std::time::Duration::from_millis(a.period_ms),
         publish_state: !a.no_state,
         shared_memory: !a.no_shared_memory,
+        limits: a.limits.limits()?,
     };
     crate::service::run_blocking(config).map(|_| ()).map_err(|e| match e {
         crate::service::ServeError::Config(m) => CliError::Input(SimError::config("serve", m)),

@@ -114,7 +114,7 @@ async fn typed_errors_for_bad_requests() {
     assert_eq!(expect_error(&request(&s, &ns, &create("w2", "maze")).await).0, ErrorCode::InvalidRequest);
     // A world-level request at the namespace key.
     assert_eq!(
-        expect_error(&request(&s, &ns, &Frame::new("", 0, 0, Body::Spec)).await).0,
+        expect_error(&request(&s, &ns, &Frame::new("", 0, 0, Body::Spec {})).await).0,
         ErrorCode::UnexpectedMessage
     );
     // The world is untouched by all of that: the first valid step is step 0.
@@ -145,17 +145,19 @@ async fn malformed_payloads_get_errors_and_the_daemon_keeps_serving() {
         ("empty", Vec::new()),
         ("truncated", good[..good.len() / 2].to_vec()),
         ("wrong types", wrong_type),
-        ("oversized", vec![b'E'; MAX_FRAME_BYTES + 16]),
     ];
     for (name, bytes) in cases {
         let reply = decode(&request_raw(&s, &ns, bytes).await).unwrap();
         assert_eq!(expect_error(&reply).0, ErrorCode::Malformed, "{name}");
     }
+    // Beyond the request limit (16 MiB by default): refused by name before it is queued.
+    let reply = decode(&request_raw(&s, &ns, vec![b'E'; MAX_FRAME_BYTES + 16]).await).unwrap();
+    assert_eq!(expect_error(&reply).0, ErrorCode::LimitExceeded, "oversized");
     // Still serving.
-    let r = request(&s, &ns, &Frame::new("", 0, 0, Body::List)).await;
+    let r = request(&s, &ns, &Frame::new("", 0, 0, Body::List {})).await;
     assert!(matches!(r.header.body, Body::ListReply { .. }));
     let report = daemon.stop().await;
-    assert!(report.errors >= 5, "{report:?}");
+    assert!(report.errors >= 4 && report.oversized == 1, "{report:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -205,7 +207,7 @@ async fn batched_step_over_many_worlds() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn refused_batches_change_nothing_and_replays_are_stale() {
+async fn refused_batches_change_nothing_retries_are_answered_and_replays_are_stale() {
     let daemon = Daemon::start(ServeConfig::default()).await;
     let s = client(&daemon.endpoint).await;
     wait_for_daemon(&s, "default").await;
@@ -231,20 +233,21 @@ async fn refused_batches_change_nothing_and_replays_are_stale() {
     let (code, msg) = expect_error(&e);
     assert_eq!(code, ErrorCode::InvalidRequest, "{msg}");
     for w in ["on", "off"] {
-        let spec = request(&s, &keys::world_ctl("default", w), &Frame::new(w, 0, 0, Body::Spec)).await;
+        let spec = request(&s, &keys::world_ctl("default", w), &Frame::new(w, 0, 0, Body::Spec {})).await;
         assert_eq!((spec.header.episode, spec.header.step), (1, 0), "{w} moved");
     }
-    // Step 0, then the same request again: the replay is stale, and the error carries the
-    // world's current episode and step.
+    // Step 0, then the same request again: a retry, answered with the same reply. With other
+    // actions it is a stale replay, and the error carries the world's current episode and step.
     let ctl = keys::world_ctl("default", "on");
-    request(&s, &ctl, &step("on", 1, 0, &[0.0; 20], 10, 2)).await;
-    let e = request(&s, &ctl, &step("on", 1, 0, &[0.0; 20], 10, 2)).await;
+    let first = request(&s, &ctl, &step("on", 1, 0, &[0.0; 20], 10, 2)).await;
+    assert_eq!(request(&s, &ctl, &step("on", 1, 0, &[0.0; 20], 10, 2)).await, first);
+    let e = request(&s, &ctl, &step("on", 1, 0, &[0.01; 20], 10, 2)).await;
     assert_eq!(expect_error(&e).0, ErrorCode::StaleMessage);
     assert_eq!((e.header.episode, e.header.step), (1, 1));
     // A wrong episode id is stale too.
     assert_eq!(expect_error(&request(&s, &ctl, &step("on", 7, 1, &[0.0; 20], 10, 2)).await).0, ErrorCode::StaleMessage);
     // Close and re-create: episode ids go on, so the old episode's messages stay stale.
-    request(&s, &ctl, &Frame::new("on", 0, 0, Body::Close)).await;
+    request(&s, &ctl, &Frame::new("on", 0, 0, Body::Close {})).await;
     request(&s, &ns, &create("on", "online_continuous")).await;
     let r = request(&s, &ctl, &Frame::new("on", 0, 0, Body::Reset { seed: 4 })).await;
     assert_eq!(r.header.episode, 2);
@@ -268,7 +271,7 @@ async fn wildcard_queries_are_not_served() {
     }
     // Nothing was created anywhere.
     for ns in ["default", "other"] {
-        let l = request(&s, &keys::namespace_ctl(ns), &Frame::new("", 0, 0, Body::List)).await;
+        let l = request(&s, &keys::namespace_ctl(ns), &Frame::new("", 0, 0, Body::List {})).await;
         assert_eq!(l.header.body, Body::ListReply { worlds: vec![] });
     }
     daemon.stop().await;
@@ -298,7 +301,7 @@ async fn states_go_out_while_somebody_subscribes() {
             t += 1;
             let sample = tokio::time::timeout(TIMEOUT, sub.recv_async()).await.expect("a state").unwrap();
             let f = decode(&sample.payload().to_bytes()).unwrap();
-            assert!(matches!(f.header.body, Body::State), "{f:?}");
+            assert!(matches!(f.header.body, Body::State {}), "{f:?}");
             assert_eq!(f.header.step, t, "round {round}: the state of the step just taken");
         }
         sub.undeclare().await.unwrap();

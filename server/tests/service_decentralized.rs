@@ -120,7 +120,7 @@ async fn lockstep_steps_as_soon_as_all_actions_arrive_and_rejects_bad_ones() {
         ]
     );
     // Nothing stepped: the spec still reports step 0.
-    let spec = request(&s, &keys::world_ctl("default", "q"), &Frame::new("q", 0, 0, Body::Spec)).await;
+    let spec = request(&s, &keys::world_ctl("default", "q"), &Frame::new("q", 0, 0, Body::Spec {})).await;
     assert_eq!(spec.header.step, 0);
     // Now everyone else answers: the world steps at once.
     let t = Instant::now();
@@ -206,7 +206,7 @@ async fn two_namespaces_see_zero_cross_talk() {
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(beta_traffic.try_recv().unwrap().is_none(), "alpha's traffic leaked into beta");
     // beta's world never stepped; its own publications do arrive.
-    let spec = request(&s, &keys::world_ctl("beta", "w"), &Frame::new("w", 0, 0, Body::Spec)).await;
+    let spec = request(&s, &keys::world_ctl("beta", "w"), &Frame::new("w", 0, 0, Body::Spec {})).await;
     assert_eq!((spec.header.episode, spec.header.step), (0, 0));
     request(&s, &keys::world_ctl("beta", "w"), &Frame::new("w", 0, 0, Body::Reset { seed: 1 })).await;
     let got =

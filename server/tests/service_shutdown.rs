@@ -1,5 +1,6 @@
 //! The `envopt serve` binary: comes up, serves, and on SIGTERM (or SIGINT) under load finishes
-//! the step in flight and exits 0 within 2 s.
+//! the step in flight and exits 0 within 2 s; exits within 2 s even in the middle of a long
+//! request; and answers a retried step after a lost reply.
 
 mod common;
 
@@ -10,8 +11,13 @@ use common::*;
 use envopt_protocol::*;
 
 fn spawn(endpoint: &str) -> Child {
+    spawn_with(endpoint, &[])
+}
+
+fn spawn_with(endpoint: &str, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_envopt"))
         .args(["serve", "--listen", endpoint, "--namespace", "default"])
+        .args(extra)
         .env("RUST_LOG", "warn,envopt=info")
         .stdout(Stdio::null())
         // Not piped: an undrained pipe would block the daemon's logging.
@@ -158,6 +164,8 @@ fn bad_serve_arguments_are_one_line_errors() {
         (vec!["serve", "--mode", "turbo"], "--mode"),
         (vec!["serve", "--deadline-ms", "0"], "--deadline-ms"),
         (vec!["serve", "--listen", "carrier-pigeon/1.2.3.4"], "listen"),
+        (vec!["serve", "--max-work", "0"], "--max-work"),
+        (vec!["serve", "--max-request-bytes", "100000000"], "--max-request-bytes"),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_envopt")).args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
@@ -165,4 +173,107 @@ fn bad_serve_arguments_are_one_line_errors() {
         let last = err.trim_end().lines().last().unwrap_or("");
         assert!(last.starts_with("error: ") && last.contains(needle), "{args:?}: {err}");
     }
+}
+
+/// Sends a query and waits for its reply at most `limit`; `None` when none came.
+async fn try_request(s: &zenoh::Session, key: &str, frame: &Frame, limit: Duration) -> Option<Frame> {
+    let replies = s
+        .get(key)
+        .payload(encode(frame))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .timeout(limit)
+        .await
+        .ok()?;
+    let reply = tokio::time::timeout(limit + Duration::from_millis(200), replies.recv_async()).await.ok()?.ok()?;
+    decode(&reply.result().ok()?.payload().to_bytes()).ok()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_in_the_middle_of_a_long_request_exits_within_two_seconds() {
+    // An offline navigation that runs for minutes inside one step (allowed by a raised
+    // --max-work): SIGTERM must still end the daemon within 2 s.
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut child = spawn_with(&endpoint, &["--max-work", "1000000000000"]);
+    let s = client(&endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    let crawl =
+        "[offline]\nrounds = 0\nagent_max_speed = 0.0000001\nagent_pref_speed = 0.0000001\nmax_steps = 100000000\n";
+    let created = request(
+        &s,
+        &keys::namespace_ctl("default"),
+        &requests::create("slow", "offline_grid").with_config(crawl).frame(),
+    )
+    .await;
+    assert!(matches!(created.header.body, Body::Created { .. }), "{created:?}");
+    let reset = request(&s, &keys::world_ctl("default", "slow"), &requests::reset("slow", 0)).await;
+    let step = requests::step("slow", reset.header.episode, 0, &[0.0], 1);
+    let long = {
+        let s = s.clone();
+        tokio::spawn(async move {
+            try_request(&s, &keys::world_ctl("default", "slow"), &step, Duration::from_secs(20)).await
+        })
+    };
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    assert!(!long.is_finished(), "the long step should still be running");
+    let t = Instant::now();
+    signal(&child, "TERM");
+    let status = tokio::task::spawn_blocking(move || {
+        let status = wait_exit(&mut child, Duration::from_secs(5));
+        if status.is_none() {
+            let _ = child.kill();
+        }
+        status
+    })
+    .await
+    .unwrap();
+    let took = t.elapsed();
+    assert!(status.is_some(), "the daemon did not exit within 5 s of SIGTERM");
+    assert!(took < Duration::from_secs(2), "SIGTERM took {took:?}");
+    eprintln!("SIGTERM during a long step: exited ({status:?}) after {took:?}");
+    long.abort();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_step_retried_after_a_lost_reply_gets_its_reply() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut child = spawn(&endpoint);
+    let s = client(&endpoint).await;
+    wait_for_daemon(&s, "default").await;
+    let ctl = keys::world_ctl("default", "w");
+    request(&s, &keys::namespace_ctl("default"), &requests::create("w", "online_continuous").frame()).await;
+    let episode = request(&s, &ctl, &requests::reset("w", 5)).await.header.episode;
+    let actions: Vec<f32> = (0..20).map(|k| if k % 2 == 0 { 0.05 } else { -0.05 }).collect();
+    let step = requests::step("w", episode, 0, &actions, 2);
+
+    // The same world, simulated here.
+    let mut local = envopt::service::world_entry::WorldEntry::new(
+        "w",
+        envopt::scenarios::ScenarioKind::OnlineContinuous,
+        &envopt::scenarios::ScenarioConfig::default(),
+        Mode::Centralized,
+    )
+    .unwrap();
+    local.reset(5).unwrap();
+    let expected = local.apply(&local.parse_actions(&actions).unwrap()).unwrap();
+
+    // The daemon stops; the client gives up on the step; the daemon resumes and applies it.
+    signal(&child, "STOP");
+    let lost = try_request(&s, &ctl, &step, Duration::from_millis(800)).await;
+    signal(&child, "CONT");
+    assert!(lost.is_none(), "the reply should have been lost: {lost:?}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // The retry gets the step's reply, not `stale_message`, and the world stepped once.
+    let retry = request(&s, &ctl, &step).await;
+    let Body::StepReply { worlds } = &retry.header.body else { panic!("retry: {retry:?}") };
+    assert_eq!(worlds[0].step, 1);
+    assert_eq!(worlds[0].info.state_hash, expected.info.state_hash);
+    assert_eq!(retry.array("observations").unwrap().to_f32().unwrap(), expected.observations);
+    let spec = request(&s, &ctl, &requests::spec("w")).await;
+    assert_eq!(spec.header.step, 1, "the world stepped exactly once");
+    // And the episode goes on.
+    let next = request(&s, &ctl, &requests::step("w", episode, 1, &actions, 2)).await;
+    assert!(matches!(next.header.body, Body::StepReply { .. }), "{next:?}");
+    signal(&child, "TERM");
+    let status = tokio::task::spawn_blocking(move || wait_exit(&mut child, Duration::from_secs(5))).await.unwrap();
+    assert!(status.is_some_and(|s| s.success()), "{status:?}");
 }

@@ -3,27 +3,39 @@
 //! One zenoh session (router mode by default, listening on `tcp/127.0.0.1:7447`, multicast
 //! scouting off) serves one or more namespaces. Per namespace it declares a liveliness token,
 //! the namespace and world control queryables, and a subscriber for decentralized actions.
-//! Everything that arrives goes through one channel into one loop that owns the worlds, so
-//! requests are handled one at a time, in arrival order: no locks, and a step in flight always
-//! finishes before shutdown. Batched steps use both cores inside that loop.
+//! Everything that arrives for a namespace goes through its own bounded queue into its own loop,
+//! which owns that namespace's worlds: requests are handled one at a time, in arrival order, no
+//! locks, and a step in flight always finishes before shutdown. Namespaces run apart, so a long
+//! request in one does not hold up another.
 //!
-//! - [`registry`]: control requests → one reply + publications (no network).
-//! - [`world_entry`]: a world and its wire conversions.
-//! - [`decentralized`]: lockstep and realtime modes.
+//! ## Layout (dependencies point down only)
+//! - [`Daemon`] (this file): zenoh declarations, the loops, shutdown and drain.
+//! - [`registry`]: the only place that turns requests, actions and ticks into replies and
+//!   publications (no network).
+//! - [`world_entry`]: one world and its wire conversions.
+//! - [`decentralized`]: the lockstep/realtime bookkeeping, a pure state machine.
+//! - [`limits`], [`request`]: the daemon's limits; scopes, typed errors and publications.
 
 pub mod decentralized;
+pub mod limits;
 pub mod registry;
+pub mod request;
 pub mod world_entry;
 
 use std::future::Future;
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use envopt_protocol::{decode, encode, keys, Body, ErrorCode, Frame};
-use tracing::{debug, info, warn};
+use tokio::sync::{mpsc, watch};
+use tracing::{debug, error, info, warn};
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::scenarios::ScenarioConfig;
-use registry::{Publication, Registry, Scope};
+pub use limits::Limits;
+use registry::{Registry, WorldDefaults};
+use request::{Publication, RequestError, Scope};
 
 /// How the daemon runs.
 #[derive(Clone, Debug)]
@@ -48,6 +60,8 @@ pub struct ServeConfig {
     pub publish_state: bool,
     /// Let zenoh hand large messages to same-host peers through shared memory (default: true).
     pub shared_memory: bool,
+    /// What one client may ask (default: see [`Limits`]).
+    pub limits: Limits,
 }
 
 impl Default for ServeConfig {
@@ -63,6 +77,7 @@ impl Default for ServeConfig {
             period: decentralized::DEFAULT_PERIOD,
             publish_state: true,
             shared_memory: true,
+            limits: Limits::default(),
         }
     }
 }
@@ -97,6 +112,10 @@ pub fn zenoh_config(c: &ServeConfig) -> Result<zenoh::Config, ServeError> {
     set(&mut z, "connect/endpoints", &json(&c.connect))?;
     set(&mut z, "scouting/multicast/enabled", if c.multicast { "true" } else { "false" })?;
     set(&mut z, "transport/shared_memory/enabled", if c.shared_memory { "true" } else { "false" })?;
+    // zenoh reassembles fragmented messages up to 1 GiB by default; no valid frame is larger
+    // than the protocol's limit, so nothing larger is let into the daemon's memory.
+    let max_message = envopt_protocol::MAX_FRAME_BYTES.max(c.limits.request_bytes) + (64 << 10);
+    set(&mut z, "transport/link/rx/max_message_size", &max_message.to_string())?;
     Ok(z)
 }
 
@@ -114,18 +133,30 @@ fn check_endpoint(field: &str, e: &str) -> Result<(), ServeError> {
     Ok(())
 }
 
-/// What arrives in the loop.
+/// What arrives in a namespace's loop, with the bytes it holds of the queue budget.
 enum Incoming {
-    Query { ns: usize, scope: Scope, query: zenoh::query::Query },
-    Action { ns: usize, world: String, obstacle: String, payload: Vec<u8> },
+    Query { scope: Scope, query: zenoh::query::Query, bytes: usize },
+    Action { world: String, obstacle: String, payload: Vec<u8> },
 }
 
-/// Requests and actions waiting for the loop, at most. Beyond it a query is answered
-/// `overloaded` at once and an action is dropped (and counted), so memory stays bounded.
+impl Incoming {
+    fn bytes(&self) -> usize {
+        match self {
+            Incoming::Query { bytes, .. } => *bytes,
+            Incoming::Action { payload, .. } => payload.len(),
+        }
+    }
+}
+
+/// Requests and actions waiting for one namespace's loop, at most (the bytes they hold are
+/// bounded by [`Limits::queued_bytes`]). Beyond either a query is answered `overloaded` at once
+/// and an action is dropped (and counted), so memory stays bounded.
 const QUEUE_CAPACITY: usize = 4096;
 /// Publications waiting for the publisher task, at most; droppable ones (state, realtime
 /// observations) are dropped beyond it, the others wait.
 const PUBLISH_CAPACITY: usize = 65_536;
+/// How long queued publications (episode summaries) may take to go out at shutdown.
+const PUBLISH_GRACE: Duration = Duration::from_millis(500);
 
 /// Counters reported when the daemon stops.
 #[derive(Clone, Debug, Default)]
@@ -137,31 +168,421 @@ pub struct ServeReport {
     pub dropped_actions: u64,
     /// Queries answered `overloaded` because the queue was full.
     pub overloaded: u64,
+    /// Requests refused and actions dropped for their size (beyond `request_bytes` or
+    /// `action_bytes`).
+    pub oversized: u64,
     /// World states sent (built only while somebody subscribes).
     pub states: u64,
 }
 
-/// Hands a query to the loop; when the queue is full, answers `overloaded` at once (from the
-/// zenoh callback thread, synchronously).
+/// Counters and the queue budget, shared by the zenoh callbacks and the loops.
+#[derive(Default)]
+struct Shared {
+    requests: AtomicU64,
+    errors: AtomicU64,
+    actions: AtomicU64,
+    dropped_actions: AtomicU64,
+    overloaded: AtomicU64,
+    oversized: AtomicU64,
+    states: AtomicU64,
+    /// Bytes of the requests and actions in every queue now.
+    queued_bytes: AtomicUsize,
+}
+
+impl Shared {
+    fn report(&self) -> ServeReport {
+        let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        ServeReport {
+            requests: get(&self.requests),
+            errors: get(&self.errors),
+            actions: get(&self.actions),
+            dropped_actions: get(&self.dropped_actions),
+            overloaded: get(&self.overloaded),
+            oversized: get(&self.oversized),
+            states: get(&self.states),
+        }
+    }
+
+    /// Takes `bytes` of the queue budget, or says there is not enough left.
+    fn reserve(&self, bytes: usize, budget: usize) -> bool {
+        let before = self.queued_bytes.fetch_add(bytes, Ordering::Relaxed);
+        if before + bytes > budget {
+            self.queued_bytes.fetch_sub(bytes, Ordering::Relaxed);
+            return false;
+        }
+        true
+    }
+
+    fn release(&self, bytes: usize) {
+        self.queued_bytes.fetch_sub(bytes, Ordering::Relaxed);
+    }
+}
+
+/// The daemon: declared on one session, run until shutdown, then drained.
+pub struct Daemon {
+    /// The one zenoh session every declaration below lives on; closed last.
+    session: zenoh::Session,
+    /// Each namespace's worlds and the queue its queryables and subscriber feed.
+    namespaces: Vec<Namespace>,
+    /// The control queryables: undeclared first when draining, so that no request arrives after
+    /// the loops stop.
+    queryables: Vec<zenoh::query::Queryable<()>>,
+    /// The action subscribers (decentralized modes), undeclared with the queryables.
+    subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    /// One liveliness token per namespace, which clients wait for; undeclared last, so that
+    /// clients see the daemon for as long as it answers.
+    tokens: Vec<zenoh::liveliness::LivelinessToken>,
+    /// Publications go out from their own task, so that a slow subscriber cannot stall a loop
+    /// (and with it every world of the namespace).
+    publish: mpsc::Sender<Publication>,
+    publisher: tokio::task::JoinHandle<()>,
+    shared: Arc<Shared>,
+    /// Set when the daemon stops: a long offline navigation in flight gives up, so that the
+    /// exit is not held up by it.
+    cancel: Arc<std::sync::atomic::AtomicBool>,
+    /// Only with several namespaces do the loops step off the runtime's workers
+    /// (`block_in_place`), so that one namespace's long request cannot hold up another's.
+    isolate: bool,
+}
+
+/// One namespace: its registry and the loop that owns it.
+struct Namespace {
+    registry: Registry,
+    rx: mpsc::Receiver<Incoming>,
+    /// Declared for its matching status only (puts go to each world's own key): states are
+    /// built and sent only while somebody subscribes.
+    state_interest: Option<zenoh::pubsub::Publisher<'static>>,
+}
+
+impl Daemon {
+    /// Opens the session and declares every namespace's queryables, subscriber and token.
+    pub async fn declare(config: &ServeConfig) -> Result<Daemon, ServeError> {
+        for ns in &config.namespaces {
+            keys::namespace(ns).map_err(|e| ServeError::Config(e.to_string()))?;
+        }
+        if config.namespaces.is_empty() {
+            return Err(ServeError::Config("no namespace to serve".into()));
+        }
+        let session = zenoh::open(zenoh_config(config)?).await.map_err(zerr)?;
+        let shared = Arc::new(Shared::default());
+        let limits = Arc::new(config.limits.clone());
+        let defaults = WorldDefaults {
+            scenario: config.defaults.clone(),
+            mode: config.default_mode,
+            deadline: config.deadline,
+            period: config.period,
+        };
+        let (mut namespaces, mut queryables, mut subscribers, mut tokens) = (vec![], vec![], vec![], vec![]);
+        let cancel = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        for ns in &config.namespaces {
+            let (tx, rx) = mpsc::channel::<Incoming>(QUEUE_CAPACITY);
+            let mut registry = Registry::new(ns, defaults.clone(), config.limits.clone());
+            registry.publish_state = config.publish_state;
+            registry.cancel = cancel.clone();
+            let ns_key = keys::namespace_ctl(ns);
+            let (t, sh, l) = (tx.clone(), shared.clone(), limits.clone());
+            queryables.push(
+                session
+                    .declare_queryable(ns_key.clone())
+                    .callback(move |query| {
+                        // Wildcard queries could reach several namespaces: not served.
+                        if query.key_expr().as_str() == ns_key {
+                            queue_query(&t, &sh, &l, Scope::Namespace, query);
+                        }
+                    })
+                    .await
+                    .map_err(zerr)?,
+            );
+            let (t, sh, l) = (tx.clone(), shared.clone(), limits.clone());
+            queryables.push(
+                session
+                    .declare_queryable(keys::all_world_ctl(ns))
+                    .callback(move |query| {
+                        let key = query.key_expr().as_str();
+                        let Some(world) = keys::parse(key).map(|(_, w, _)| w.to_string()) else { return };
+                        if literal(key) && keys::world(&world).is_ok() {
+                            queue_query(&t, &sh, &l, Scope::World(world), query);
+                        }
+                    })
+                    .await
+                    .map_err(zerr)?,
+            );
+            let (t, sh, l) = (tx, shared.clone(), limits.clone());
+            subscribers.push(
+                session
+                    .declare_subscriber(keys::all_actions(ns))
+                    .callback(move |sample| queue_action(&t, &sh, &l, sample))
+                    .await
+                    .map_err(zerr)?,
+            );
+            let state_interest = if config.publish_state {
+                Some(session.declare_publisher(keys::all_states(ns)).await.map_err(zerr)?)
+            } else {
+                None
+            };
+            tokens.push(session.liveliness().declare_token(keys::daemon_token(ns)).await.map_err(zerr)?);
+            namespaces.push(Namespace { registry, rx, state_interest });
+            info!(namespace = %ns, listen = ?config.listen, connect = ?config.connect, "serving");
+        }
+        let (publish, mut pub_rx) = mpsc::channel::<Publication>(PUBLISH_CAPACITY);
+        let publisher = {
+            let session = session.clone();
+            tokio::spawn(async move {
+                while let Some(p) = pub_rx.recv().await {
+                    publish_one(&session, p).await;
+                }
+            })
+        };
+        let isolate = namespaces.len() > 1;
+        Ok(Daemon { session, namespaces, queryables, subscribers, tokens, publish, publisher, shared, cancel, isolate })
+    }
+
+    /// Serves until `shutdown` resolves, then drains.
+    pub async fn run(mut self, shutdown: impl Future<Output = ()>) -> Result<ServeReport, ServeError> {
+        let (stop, stopped) = watch::channel(false);
+        let loops: Vec<_> = std::mem::take(&mut self.namespaces)
+            .into_iter()
+            .map(|ns| {
+                let ctx = LoopContext {
+                    stop: stopped.clone(),
+                    publish: self.publish.clone(),
+                    shared: self.shared.clone(),
+                    isolate: self.isolate,
+                };
+                tokio::spawn(ns.run(ctx))
+            })
+            .collect();
+        shutdown.await;
+        self.cancel.store(true, Ordering::Relaxed);
+        let _ = stop.send(true);
+        for l in loops {
+            match l.await {
+                Ok(ns) => self.namespaces.push(ns),
+                Err(e) => error!(error = %e, "a namespace loop failed"),
+            }
+        }
+        self.drain().await
+    }
+
+    /// Stops taking requests, answers the ones still queued with `shutting_down`, lets queued
+    /// publications go out briefly, undeclares everything and closes the session.
+    async fn drain(mut self) -> Result<ServeReport, ServeError> {
+        for q in self.queryables.drain(..) {
+            q.undeclare().await.map_err(zerr)?;
+        }
+        for s in self.subscribers.drain(..) {
+            s.undeclare().await.map_err(zerr)?;
+        }
+        for ns in &mut self.namespaces {
+            if let Some(p) = ns.state_interest.take() {
+                p.undeclare().await.map_err(zerr)?;
+            }
+            while let Ok(incoming) = ns.rx.try_recv() {
+                if let Incoming::Query { scope, query, .. } = incoming {
+                    let e = RequestError::new(ErrorCode::ShuttingDown, "the daemon is shutting down");
+                    let _ = query.reply(query.key_expr().clone(), encode(&e.frame(scope.world(), 0, 0))).await;
+                }
+            }
+        }
+        let report = self.shared.report();
+        info!(
+            requests = report.requests,
+            errors = report.errors,
+            actions = report.actions,
+            dropped_actions = report.dropped_actions,
+            overloaded = report.overloaded,
+            oversized = report.oversized,
+            states = report.states,
+            "shutting down"
+        );
+        drop(self.publish);
+        let _ = tokio::time::timeout(PUBLISH_GRACE, self.publisher).await;
+        for t in self.tokens {
+            t.undeclare().await.map_err(zerr)?;
+        }
+        self.session.close().await.map_err(zerr)?;
+        Ok(report)
+    }
+}
+
+/// Runs the daemon until `shutdown` resolves; then drains it (see [`Daemon`]).
+pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> Result<ServeReport, ServeError> {
+    Daemon::declare(&config).await?.run(shutdown).await
+}
+
+/// What every namespace loop shares with the daemon.
+struct LoopContext {
+    stop: watch::Receiver<bool>,
+    publish: mpsc::Sender<Publication>,
+    shared: Arc<Shared>,
+    isolate: bool,
+}
+
+impl LoopContext {
+    /// Runs the registry's (possibly long) work: off the runtime's worker when namespaces must
+    /// not wait for each other.
+    fn compute<R>(&self, work: impl FnOnce() -> R) -> R {
+        let multi = tokio::runtime::Handle::try_current()
+            .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread);
+        if self.isolate && multi {
+            tokio::task::block_in_place(work)
+        } else {
+            work()
+        }
+    }
+
+    async fn enqueue(&self, publications: Vec<Publication>) {
+        for p in publications {
+            if matches!(p.frame.header.body, Body::State {}) {
+                self.shared.states.fetch_add(1, Ordering::Relaxed);
+            }
+            if p.droppable {
+                let _ = self.publish.try_send(p);
+            } else if self.publish.send(p).await.is_err() {
+                warn!("publisher stopped");
+            }
+        }
+    }
+}
+
+impl Namespace {
+    async fn run(mut self, mut ctx: LoopContext) -> Namespace {
+        loop {
+            // Due deadlines and ticks once per turn, then one request or action: neither a
+            // stream of requests nor a crowd of realtime worlds can starve the other.
+            let now = Instant::now();
+            if self.registry.next_due().is_some_and(|t| t <= now) {
+                self.refresh_state_interest().await;
+                let publications = ctx.compute(|| self.registry.on_timer(now));
+                ctx.enqueue(publications).await;
+            }
+            let due = self.registry.next_due();
+            let sleep = async {
+                match due {
+                    Some(t) => tokio::time::sleep_until(tokio::time::Instant::from_std(t)).await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                biased;
+                _ = ctx.stop.changed() => break,
+                incoming = self.rx.recv() => match incoming {
+                    Some(incoming) => self.handle(incoming, &ctx).await,
+                    None => break,
+                },
+                _ = sleep => {}
+            }
+        }
+        self
+    }
+
+    async fn handle(&mut self, incoming: Incoming, ctx: &LoopContext) {
+        ctx.shared.release(incoming.bytes());
+        match incoming {
+            Incoming::Query { scope, query, .. } => {
+                ctx.shared.requests.fetch_add(1, Ordering::Relaxed);
+                self.refresh_state_interest().await;
+                let registry = &mut self.registry;
+                let (reply, publications, bytes) = ctx.compute(|| {
+                    let (reply, publications) = handle_query(registry, &scope, &query);
+                    let bytes = encode(&reply);
+                    (reply, publications, bytes)
+                });
+                let bytes = if !envopt_protocol::codec::within_limits(&bytes) {
+                    ctx.shared.errors.fetch_add(1, Ordering::Relaxed);
+                    let message = format!(
+                        "the reply would take {} bytes, beyond the frame limits: use smaller batches",
+                        bytes.len()
+                    );
+                    let h = &reply.header;
+                    encode(&RequestError::new(ErrorCode::TooLarge, message).frame(&h.world, h.episode, h.step))
+                } else {
+                    if matches!(reply.header.body, Body::Error { .. }) {
+                        ctx.shared.errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                    bytes
+                };
+                // A reply travels with the query's congestion control: clients send their
+                // requests with Block (see the client examples).
+                if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                    warn!(error = %e, "reply failed");
+                }
+                drop(query);
+                ctx.enqueue(publications).await;
+            }
+            Incoming::Action { world, obstacle, payload } => {
+                ctx.shared.actions.fetch_add(1, Ordering::Relaxed);
+                self.refresh_state_interest().await;
+                let registry = &mut self.registry;
+                let publications = ctx.compute(|| registry.on_action(&world, &obstacle, &payload, Instant::now()));
+                ctx.enqueue(publications).await;
+            }
+        }
+    }
+
+    /// Whether anybody subscribes to the namespace's states, asked just before a request, an
+    /// action or a timer is handled. A subscriber declared before a request on the same session
+    /// is routed before it, so its states are never missed; the question is a routing-table
+    /// lookup.
+    async fn refresh_state_interest(&mut self) {
+        if let Some(p) = &self.state_interest {
+            self.registry.state_wanted = p.matching_status().await.map(|m| m.matching()).unwrap_or(true);
+        }
+    }
+}
+
+/// Hands a query to its namespace's loop. Too large a request is refused, and a full queue
+/// answered `overloaded`, at once (from the zenoh callback thread, synchronously).
 fn queue_query(
-    tx: &tokio::sync::mpsc::Sender<Incoming>,
-    overloaded: &std::sync::atomic::AtomicU64,
-    ns: usize,
+    tx: &mpsc::Sender<Incoming>,
+    shared: &Shared,
+    limits: &Limits,
     scope: Scope,
     query: zenoh::query::Query,
 ) {
     use zenoh::Wait;
-    if let Err(tokio::sync::mpsc::error::TrySendError::Full(Incoming::Query { scope, query, .. })) =
-        tx.try_send(Incoming::Query { ns, scope, query })
+    let bytes = query.payload().map_or(0, |p| p.len());
+    let refuse = |query: &zenoh::query::Query, scope: &Scope, e: RequestError| {
+        let _ = query.reply(query.key_expr().clone(), encode(&e.frame(scope.world(), 0, 0))).wait();
+    };
+    if let Err(e) = Limits::check("--max-request-bytes", limits.request_bytes as u64, bytes as u64, || {
+        "request size in bytes".to_string()
+    }) {
+        shared.oversized.fetch_add(1, Ordering::Relaxed);
+        return refuse(&query, &scope, e);
+    }
+    let busy = RequestError::new(ErrorCode::Overloaded, "the daemon's request queue is full; retry later");
+    if !shared.reserve(bytes, limits.queued_bytes) {
+        shared.overloaded.fetch_add(1, Ordering::Relaxed);
+        return refuse(&query, &scope, busy);
+    }
+    if let Err(mpsc::error::TrySendError::Full(Incoming::Query { scope, query, .. })) =
+        tx.try_send(Incoming::Query { scope, query, bytes })
     {
-        overloaded.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let world = match &scope {
-            Scope::World(w) => w.as_str(),
-            Scope::Namespace => "",
-        };
-        let message = "the daemon's request queue is full; retry later".to_string();
-        let f = Frame::new(world, 0, 0, Body::Error { code: ErrorCode::Overloaded, message });
-        let _ = query.reply(query.key_expr().clone(), encode(&f)).wait();
+        shared.release(bytes);
+        shared.overloaded.fetch_add(1, Ordering::Relaxed);
+        refuse(&query, &scope, busy);
+    }
+}
+
+/// Hands an action sample to its namespace's loop, or drops it (and counts it) when it is too
+/// large or the queue is full: nobody waits for a reply to an action.
+fn queue_action(tx: &mpsc::Sender<Incoming>, shared: &Shared, limits: &Limits, sample: zenoh::sample::Sample) {
+    let Some((_, world, rest)) = keys::parse(sample.key_expr().as_str()) else { return };
+    if sample.payload().len() > limits.action_bytes {
+        shared.oversized.fetch_add(1, Ordering::Relaxed);
+        return;
+    }
+    let payload = sample.payload().to_bytes().into_owned();
+    if !shared.reserve(payload.len(), limits.queued_bytes) {
+        shared.dropped_actions.fetch_add(1, Ordering::Relaxed);
+        return;
+    }
+    let obstacle = rest.get(1).map(|s| s.to_string()).unwrap_or_default();
+    let bytes = payload.len();
+    if tx.try_send(Incoming::Action { world: world.to_string(), obstacle, payload }).is_err() {
+        shared.release(bytes);
+        shared.dropped_actions.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -170,235 +591,10 @@ fn literal(key: &str) -> bool {
     !key.contains('*') && !key.contains('$')
 }
 
-/// Runs the daemon until `shutdown` resolves; then stops taking requests, answers the ones
-/// still queued with `shutting_down`, undeclares everything and closes the session.
-pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> Result<ServeReport, ServeError> {
-    for ns in &config.namespaces {
-        keys::namespace(ns).map_err(|e| ServeError::Config(e.to_string()))?;
-    }
-    if config.namespaces.is_empty() {
-        return Err(ServeError::Config("no namespace to serve".into()));
-    }
-    let session = zenoh::open(zenoh_config(&config)?).await.map_err(zerr)?;
-    let (tx, mut rx) = tokio::sync::mpsc::channel::<Incoming>(QUEUE_CAPACITY);
-    let dropped_actions = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let overloaded = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let mut registries = Vec::new();
-    let mut tokens = Vec::new();
-    let mut queryables = Vec::new();
-    let mut subscribers = Vec::new();
-    let mut state_interest = Vec::new();
-    for (i, ns) in config.namespaces.iter().enumerate() {
-        let mut r = Registry::new(ns, config.defaults.clone());
-        r.publish_state = config.publish_state;
-        r.default_mode = config.default_mode;
-        r.default_deadline = config.deadline;
-        r.default_period = config.period;
-        registries.push(r);
-        let (t, busy) = (tx.clone(), overloaded.clone());
-        let ns_key = keys::namespace_ctl(ns);
-        queryables.push(
-            session
-                .declare_queryable(ns_key.clone())
-                .callback(move |query| {
-                    // Wildcard queries could reach several namespaces: not served.
-                    if query.key_expr().as_str() != ns_key {
-                        return;
-                    }
-                    queue_query(&t, &busy, i, Scope::Namespace, query);
-                })
-                .await
-                .map_err(zerr)?,
-        );
-        let (t, busy) = (tx.clone(), overloaded.clone());
-        queryables.push(
-            session
-                .declare_queryable(keys::all_world_ctl(ns))
-                .callback(move |query| {
-                    let key = query.key_expr().as_str().to_string();
-                    let Some(world) = keys::parse(&key).map(|(_, w, _)| w.to_string()) else { return };
-                    if !literal(&key) || keys::world(&world).is_err() {
-                        return;
-                    }
-                    queue_query(&t, &busy, i, Scope::World(world), query);
-                })
-                .await
-                .map_err(zerr)?,
-        );
-        let (t, dropped) = (tx.clone(), dropped_actions.clone());
-        subscribers.push(
-            session
-                .declare_subscriber(keys::all_actions(ns))
-                .callback(move |sample| {
-                    if let Some((_, world, rest)) = keys::parse(sample.key_expr().as_str()) {
-                        let obstacle = rest.get(1).map(|s| s.to_string()).unwrap_or_default();
-                        let payload = sample.payload().to_bytes().into_owned();
-                        if t.try_send(Incoming::Action { ns: i, world: world.to_string(), obstacle, payload }).is_err()
-                        {
-                            dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        }
-                    }
-                })
-                .await
-                .map_err(zerr)?,
-        );
-        // Declared for its matching status only (puts go to each world's own key): states are
-        // built and sent only while somebody subscribes.
-        state_interest.push(if config.publish_state {
-            Some(session.declare_publisher(keys::all_states(ns)).await.map_err(zerr)?)
-        } else {
-            None
-        });
-        tokens.push(session.liveliness().declare_token(keys::daemon_token(ns)).await.map_err(zerr)?);
-        info!(namespace = %ns, listen = ?config.listen, connect = ?config.connect, "serving");
-    }
-    drop(tx);
-    // Publications go out from their own task, so that a slow subscriber cannot stall the
-    // loop (and with it every world).
-    let (pub_tx, mut pub_rx) = tokio::sync::mpsc::channel::<Publication>(PUBLISH_CAPACITY);
-    let publisher = {
-        let session = session.clone();
-        tokio::spawn(async move {
-            while let Some(p) = pub_rx.recv().await {
-                publish(&session, p).await;
-            }
-        })
-    };
-    let states = std::sync::atomic::AtomicU64::new(0);
-    let enqueue = |publications: Vec<Publication>| {
-        let pub_tx = pub_tx.clone();
-        let states = &states;
-        async move {
-            for p in publications {
-                if matches!(p.frame.header.body, Body::State) {
-                    states.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                }
-                if p.droppable {
-                    let _ = pub_tx.try_send(p);
-                } else if pub_tx.send(p).await.is_err() {
-                    warn!("publisher stopped");
-                }
-            }
-        }
-    };
-    let mut report = ServeReport::default();
-    tokio::pin!(shutdown);
-    loop {
-        // Due deadlines and ticks first: a stream of actions must not starve them.
-        let now = Instant::now();
-        if registries.iter().filter_map(Registry::next_due).any(|t| t <= now) {
-            refresh_state_interest(&mut registries, &state_interest).await;
-            for r in registries.iter_mut() {
-                enqueue(r.on_timer(now)).await;
-            }
-        }
-        let due = registries.iter().filter_map(Registry::next_due).min();
-        let sleep = async {
-            match due {
-                Some(t) => tokio::time::sleep_until(tokio::time::Instant::from_std(t)).await,
-                None => std::future::pending().await,
-            }
-        };
-        tokio::select! {
-            biased;
-            _ = &mut shutdown => break,
-            _ = sleep => {}
-            incoming = rx.recv() => match incoming {
-                Some(Incoming::Query { ns, scope, query }) => {
-                    report.requests += 1;
-                    refresh_state_interest(&mut registries, &state_interest).await;
-                    let (reply, publications) = handle_query(&mut registries[ns], &scope, &query);
-                    let mut bytes = encode(&reply);
-                    if !envopt_protocol::codec::within_limits(&bytes) {
-                        let message = format!("the reply would take {} bytes, beyond the frame limits: use smaller batches", bytes.len());
-                        bytes = encode(&Frame::new(&reply.header.world, reply.header.episode, reply.header.step, Body::Error { code: ErrorCode::TooLarge, message }));
-                        report.errors += 1;
-                    } else if matches!(reply.header.body, Body::Error { .. }) {
-                        report.errors += 1;
-                    }
-                    // A reply travels with the query's congestion control: clients send their
-                    // requests with Block (see the client examples).
-                    if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
-                        warn!(error = %e, "reply failed");
-                    }
-                    drop(query);
-                    enqueue(publications).await;
-                }
-                Some(Incoming::Action { ns, world, obstacle, payload }) => {
-                    report.actions += 1;
-                    refresh_state_interest(&mut registries, &state_interest).await;
-                    let publications = registries[ns].on_action(&world, &obstacle, &payload, Instant::now());
-                    enqueue(publications).await;
-                }
-                None => break,
-            },
-        }
-    }
-    // Stop taking requests, then answer what is still queued.
-    for q in queryables {
-        q.undeclare().await.map_err(zerr)?;
-    }
-    for s in subscribers {
-        s.undeclare().await.map_err(zerr)?;
-    }
-    for p in state_interest.into_iter().flatten() {
-        p.undeclare().await.map_err(zerr)?;
-    }
-    while let Ok(incoming) = rx.try_recv() {
-        if let Incoming::Query { scope, query, .. } = incoming {
-            let world = match &scope {
-                Scope::World(w) => w.as_str(),
-                Scope::Namespace => "",
-            };
-            let f = Frame::new(
-                world,
-                0,
-                0,
-                Body::Error { code: ErrorCode::ShuttingDown, message: "the daemon is shutting down".into() },
-            );
-            let _ = query.reply(query.key_expr().clone(), encode(&f)).await;
-        }
-    }
-    report.dropped_actions = dropped_actions.load(std::sync::atomic::Ordering::Relaxed);
-    report.overloaded = overloaded.load(std::sync::atomic::Ordering::Relaxed);
-    report.states = states.load(std::sync::atomic::Ordering::Relaxed);
-    info!(
-        requests = report.requests,
-        errors = report.errors,
-        actions = report.actions,
-        dropped_actions = report.dropped_actions,
-        overloaded = report.overloaded,
-        states = report.states,
-        "shutting down"
-    );
-    drop(pub_tx);
-    // Let queued publications (episode summaries) go out, briefly.
-    let _ = tokio::time::timeout(Duration::from_millis(500), publisher).await;
-    for t in tokens {
-        t.undeclare().await.map_err(zerr)?;
-    }
-    session.close().await.map_err(zerr)?;
-    Ok(report)
-}
-
-/// Whether anybody subscribes to each namespace's states, asked just before a request, an
-/// action or a timer is handled. A subscriber declared before a request on the same session is
-/// routed before it, so its states are never missed; the question is a routing-table lookup.
-async fn refresh_state_interest(registries: &mut [Registry], interest: &[Option<zenoh::pubsub::Publisher<'static>>]) {
-    for (r, p) in registries.iter_mut().zip(interest) {
-        if let Some(p) = p {
-            r.state_wanted = p.matching_status().await.map(|m| m.matching()).unwrap_or(true);
-        }
-    }
-}
-
 /// Decodes and handles one query: exactly one reply frame.
 fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Query) -> (Frame, Vec<Publication>) {
-    let world = match scope {
-        Scope::World(w) => w.clone(),
-        Scope::Namespace => String::new(),
-    };
-    let error = |code, message: String| (Frame::new(&world, 0, 0, Body::Error { code, message }), Vec::new());
+    let world = scope.world();
+    let error = |code, message: String| (RequestError::new(code, message).frame(world, 0, 0), Vec::new());
     let Some(payload) = query.payload() else {
         return error(ErrorCode::Malformed, "the request has no payload".into());
     };
@@ -423,22 +619,25 @@ fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Qu
     (reply, publications)
 }
 
-async fn publish(session: &zenoh::Session, p: Publication) {
-    {
-        let bytes = encode(&p.frame);
-        let put = session.put(&p.key, bytes);
-        let put = if p.droppable {
-            put.congestion_control(CongestionControl::Drop).priority(Priority::DataLow)
-        } else {
-            put.congestion_control(CongestionControl::Block)
-        };
-        if let Err(e) = put.await {
-            warn!(key = %p.key, error = %e, "publish failed");
-        }
+async fn publish_one(session: &zenoh::Session, p: Publication) {
+    let bytes = encode(&p.frame);
+    let put = session.put(&p.key, bytes);
+    let put = if p.droppable {
+        put.congestion_control(CongestionControl::Drop).priority(Priority::DataLow)
+    } else {
+        put.congestion_control(CongestionControl::Block)
+    };
+    if let Err(e) = put.await {
+        warn!(key = %p.key, error = %e, "publish failed");
     }
 }
 
-/// Runs the daemon on a fresh tokio runtime until SIGINT or SIGTERM.
+/// How long the daemon may take to stop after SIGINT or SIGTERM before it exits regardless.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_millis(1800);
+
+/// Runs the daemon on a fresh tokio runtime until SIGINT or SIGTERM. Whatever it is doing, the
+/// process ends within [`SHUTDOWN_GRACE`] of the signal: a request in flight is bounded by
+/// [`Limits::work_per_request`], and a watchdog exits (status 1) should a drain take longer.
 pub fn run_blocking(config: ServeConfig) -> Result<ServeReport, ServeError> {
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -452,6 +651,11 @@ pub fn run_blocking(config: ServeConfig) -> Result<ServeReport, ServeError> {
                 _ = tokio::signal::ctrl_c() => {}
                 _ = term.recv() => {}
             }
+            std::thread::spawn(|| {
+                std::thread::sleep(SHUTDOWN_GRACE);
+                error!("the daemon did not stop within {SHUTDOWN_GRACE:?} of the signal; exiting");
+                std::process::exit(1);
+            });
         };
         serve(config, shutdown).await
     });

@@ -1,17 +1,21 @@
-//! The worlds of one namespace and the handling of control requests: a pure function from a
-//! decoded request to one reply frame plus the messages to publish, so that it can be tested
-//! without a network.
+//! The worlds of one namespace, and the only place that turns requests, actions and timer ticks
+//! into replies and publications. No network: the daemon hands it decoded requests and the
+//! clock, so it is tested without zenoh.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
-use envopt_protocol::{keys, Array, Body, ErrorCode, Frame, Mode, WorldOutcome, WorldRef, PROTOCOL_VERSION};
+use envopt_protocol::{keys, Array, Body, ErrorCode, Event, Frame, Mode, WorldRef, PROTOCOL_VERSION};
 use rayon::prelude::*;
 
-use super::world_entry::{RequestError, WorldEntry, WorldStep};
-use crate::scenarios::{ScenarioConfig, ScenarioKind};
+use super::decentralized::{Accepted, Decentral};
+use super::limits::Limits;
+use super::request::{Publication, RequestError, Scope};
+use super::world_entry::{LastStep, StepPart, WorldEntry, WorldStep};
+use crate::scenarios::{Action, ScenarioConfig, ScenarioKind};
 
-/// At most this many worlds per namespace.
-pub const MAX_WORLDS: usize = 4096;
 /// Batches of at least this many worlds step in parallel. Between requests rayon's workers go
 /// to sleep, and waking them costs more than it saves for small batches: on 2 cores, 64 worlds
 /// (0.3 ms of stepping) took p50 0.32–0.41 ms sequentially and 0.45–0.50 ms in parallel when
@@ -21,98 +25,135 @@ const PARALLEL_BATCH: usize = 128;
 /// Capabilities announced in the hello reply.
 pub const CAPABILITIES: [&str; 4] = ["batch_step", "lockstep", "realtime", "state"];
 
-/// Where a request arrived.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum Scope {
-    Namespace,
-    World(String),
+/// How worlds are created, unless a create request says otherwise.
+#[derive(Clone, Debug)]
+pub struct WorldDefaults {
+    /// Scenario parameters of worlds created without a config of their own.
+    pub scenario: ScenarioConfig,
+    pub mode: Mode,
+    pub deadline: Duration,
+    pub period: Duration,
 }
 
-/// A message to publish after replying.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Publication {
-    pub key: String,
-    pub frame: Frame,
-    /// Monitoring data (state) may be dropped under congestion; the rest may not.
-    pub droppable: bool,
+impl Default for WorldDefaults {
+    fn default() -> Self {
+        Self {
+            scenario: ScenarioConfig::default(),
+            mode: Mode::Centralized,
+            deadline: super::decentralized::DEFAULT_DEADLINE,
+            period: super::decentralized::DEFAULT_PERIOD,
+        }
+    }
+}
+
+/// Episode ids of closed world names: a re-created name continues above them, so that messages
+/// meant for the closed world are stale for its successor. At most `capacity` names are kept;
+/// a forgotten name's episodes are folded into `floor`, which every new name starts above, so
+/// ids stay monotonic per name with bounded memory.
+#[derive(Debug, Default)]
+struct Retired {
+    last_episode: BTreeMap<String, u64>,
+    /// Names in the order they were closed (oldest first), for pruning.
+    order: VecDeque<String>,
+    floor: u64,
+}
+
+impl Retired {
+    fn insert(&mut self, world: &str, episode: u64, capacity: usize) {
+        if self.last_episode.insert(world.to_string(), episode).is_none() {
+            self.order.push_back(world.to_string());
+        }
+        while self.order.len() > capacity {
+            if let Some(old) = self.order.pop_front() {
+                if let Some(e) = self.last_episode.remove(&old) {
+                    self.floor = self.floor.max(e);
+                }
+            }
+        }
+    }
+
+    /// The episode id a (re-)created world starts from; forgets the name.
+    fn take(&mut self, world: &str) -> u64 {
+        match self.last_episode.remove(world) {
+            Some(e) => {
+                self.order.retain(|w| w != world);
+                e.max(self.floor)
+            }
+            None => self.floor,
+        }
+    }
 }
 
 pub struct Registry {
     pub namespace: String,
     pub worlds: BTreeMap<String, WorldEntry>,
-    /// Scenario defaults for worlds created without a config of their own.
-    pub defaults: ScenarioConfig,
-    /// Publish the full state after every step.
+    pub defaults: WorldDefaults,
+    pub limits: Limits,
+    /// Publish the full state after every step (`serve --no-state` turns it off).
     pub publish_state: bool,
-    /// Whether anybody subscribes to a state key of the namespace now (kept by the serve loop;
+    /// Whether anybody subscribes to a state key of the namespace now (kept by the daemon;
     /// without subscribers the state frames are not even built).
     pub state_wanted: bool,
-    /// Mode of worlds created without one.
-    pub default_mode: Mode,
-    pub default_deadline: std::time::Duration,
-    pub default_period: std::time::Duration,
-    /// Last episode id of every closed world name.
-    retired: BTreeMap<String, u64>,
-}
-
-fn error_frame(world: &str, e: RequestError) -> Frame {
-    Frame::new(world, 0, 0, Body::Error { code: e.code, message: e.message })
+    /// Agents plus obstacles over all worlds, against `limits.bodies_per_namespace`.
+    bodies: usize,
+    retired: Retired,
+    /// Set by the daemon when it stops: a long offline navigation in flight gives up.
+    pub cancel: Arc<AtomicBool>,
 }
 
 impl Registry {
-    pub fn new(namespace: &str, defaults: ScenarioConfig) -> Self {
+    pub fn new(namespace: &str, defaults: WorldDefaults, limits: Limits) -> Self {
         Self {
             namespace: namespace.into(),
             worlds: BTreeMap::new(),
             defaults,
+            limits,
             publish_state: true,
             state_wanted: true,
-            default_mode: Mode::Centralized,
-            default_deadline: super::decentralized::DEFAULT_DEADLINE,
-            default_period: super::decentralized::DEFAULT_PERIOD,
-            retired: BTreeMap::new(),
+            bodies: 0,
+            retired: Retired::default(),
+            cancel: Arc::default(),
         }
+    }
+
+    /// Closed world names remembered (at most `limits.worlds_per_namespace`).
+    pub fn retired_names(&self) -> usize {
+        self.retired.last_episode.len()
     }
 
     /// Handles one request; always one reply.
     pub fn handle(&mut self, scope: &Scope, request: Frame) -> (Frame, Vec<Publication>) {
-        let world = match scope {
-            Scope::Namespace => String::new(),
-            Scope::World(w) => w.clone(),
-        };
+        let world = scope.world().to_string();
         match self.dispatch(scope, request) {
             Ok(r) => r,
             Err(e) => {
-                let mut f = error_frame(&world, e);
                 // Let the client resynchronise: the world's current episode and step.
-                if let Some(w) = self.worlds.get(&world) {
-                    f.header.episode = w.episode;
-                    f.header.step = w.step_index();
-                }
-                (f, Vec::new())
+                let (episode, step) = self.worlds.get(&world).map(|w| (w.episode, w.step_index())).unwrap_or((0, 0));
+                (e.frame(&world, episode, step), Vec::new())
             }
         }
+    }
+
+    fn not_found(&self, world: &str) -> RequestError {
+        RequestError::new(ErrorCode::WorldNotFound, format!("no world {world:?} in namespace {:?}", self.namespace))
     }
 
     fn entry(&mut self, world: &str) -> Result<&mut WorldEntry, RequestError> {
-        let ns = self.namespace.clone();
-        self.worlds.get_mut(world).ok_or_else(|| {
-            RequestError::new(ErrorCode::WorldNotFound, format!("no world {world:?} in namespace {ns:?}"))
-        })
+        let e = self.not_found(world);
+        self.worlds.get_mut(world).ok_or(e)
     }
 
     fn dispatch(&mut self, scope: &Scope, request: Frame) -> Result<(Frame, Vec<Publication>), RequestError> {
-        let Frame { header, arrays } = request;
         if let Scope::World(w) = scope {
-            if !header.world.is_empty() && &header.world != w {
+            if !request.header.world.is_empty() && &request.header.world != w {
                 return Err(RequestError::new(
                     ErrorCode::InvalidRequest,
-                    format!("header names world {:?} but the request was sent to {w:?}", header.world),
+                    format!("header names world {:?} but the request was sent to {w:?}", request.header.world),
                 ));
             }
         }
-        let request_frame = Frame { header: header.clone(), arrays };
-        match (scope, header.body) {
+        let none = Vec::new;
+        match (scope, &request.header.body) {
             (Scope::Namespace, Body::Hello { .. }) => Ok((
                 Frame::new(
                     "",
@@ -125,43 +166,42 @@ impl Registry {
                         worlds: self.worlds.keys().cloned().collect(),
                     },
                 ),
-                Vec::new(),
+                none(),
             )),
-            (Scope::Namespace, Body::List) => Ok((
-                Frame::new("", 0, 0, Body::ListReply { worlds: self.worlds.keys().cloned().collect() }),
-                Vec::new(),
-            )),
+            (Scope::Namespace, Body::List {}) => {
+                Ok((Frame::new("", 0, 0, Body::ListReply { worlds: self.worlds.keys().cloned().collect() }), none()))
+            }
             (Scope::Namespace, Body::Create { world, scenario, config, mode, deadline_ms, period_ms }) => {
-                let mode = mode.unwrap_or(self.default_mode);
-                let deadline = deadline_ms.map(std::time::Duration::from_millis).unwrap_or(self.default_deadline);
-                let period = period_ms.map(std::time::Duration::from_millis).unwrap_or(self.default_period);
+                let d = &self.defaults;
+                let mode = mode.unwrap_or(d.mode);
+                let deadline = deadline_ms.map(Duration::from_millis).unwrap_or(d.deadline);
+                let period = period_ms.map(Duration::from_millis).unwrap_or(d.period);
+                let (world, scenario, config) = (world.clone(), scenario.clone(), config.clone());
                 self.create(&world, &scenario, config.as_deref(), mode, deadline, period)
             }
-            (Scope::World(w), Body::Reset { seed }) => self.reset(w, seed),
-            (Scope::World(w), Body::Spec) => {
+            (Scope::World(w), Body::Reset { seed }) => self.reset(w, *seed),
+            (Scope::World(w), Body::Spec {}) => {
                 let e = self.entry(w)?;
-                Ok((Frame::new(w, e.episode, e.step_index(), Body::SpecReply { spec: e.spec.clone() }), Vec::new()))
+                Ok((Frame::new(w, e.episode, e.step_index(), Body::SpecReply { spec: e.spec.clone() }), none()))
             }
-            (Scope::World(w), Body::State) => {
+            (Scope::World(w), Body::State {}) => {
                 // A snapshot on request (renderers); the same message as on `…/state`.
                 let e = self.entry(w)?;
-                let [agents, obstacles] = e.state_arrays();
-                Ok((Frame::new(w, e.episode, e.step_index(), Body::State).with(agents).with(obstacles), Vec::new()))
+                Ok((state_frame(e), none()))
             }
-            (Scope::World(w), Body::Close) => {
-                self.entry(w)?;
-                if let Some(e) = self.worlds.remove(w) {
-                    self.retired.insert(w.clone(), e.episode);
-                }
-                Ok((Frame::new(w, 0, 0, Body::Closed), Vec::new()))
+            (Scope::World(w), Body::Close {}) => {
+                let e = self.worlds.remove(w).ok_or_else(|| self.not_found(w))?;
+                self.bodies -= e.bodies();
+                self.retired.insert(w, e.episode, self.limits.worlds_per_namespace);
+                Ok((Frame::new(w, 0, 0, Body::Closed {}), none()))
             }
             (Scope::World(w), Body::Step { worlds }) => {
                 if worlds.len() != 1 || &worlds[0].world != w {
                     return Err(RequestError::new(ErrorCode::InvalidRequest, format!("a step sent to world {w:?} must name exactly that world; batch steps go to the namespace key")));
                 }
-                self.step(&worlds, &request_frame)
+                self.step(&request)
             }
-            (Scope::Namespace, Body::Step { worlds }) => self.step(&worlds, &request_frame),
+            (Scope::Namespace, Body::Step { .. }) => self.step(&request),
             (scope, body) => Err(RequestError::new(
                 ErrorCode::UnexpectedMessage,
                 format!(
@@ -182,8 +222,8 @@ impl Registry {
         scenario: &str,
         config: Option<&str>,
         mode: Mode,
-        deadline: std::time::Duration,
-        period: std::time::Duration,
+        deadline: Duration,
+        period: Duration,
     ) -> Result<(Frame, Vec<Publication>), RequestError> {
         if deadline.is_zero() || period.is_zero() || deadline.as_secs() > 3600 || period.as_secs() > 3600 {
             return Err(RequestError::new(
@@ -198,12 +238,10 @@ impl Registry {
                 format!("world {world:?} exists already in namespace {:?}", self.namespace),
             ));
         }
-        if self.worlds.len() >= MAX_WORLDS {
-            return Err(RequestError::new(
-                ErrorCode::InvalidRequest,
-                format!("namespace {:?} holds the maximum of {MAX_WORLDS} worlds", self.namespace),
-            ));
-        }
+        let ns = &self.namespace;
+        Limits::check("--max-worlds", self.limits.worlds_per_namespace as u64, self.worlds.len() as u64 + 1, || {
+            format!("namespace {ns:?}: worlds")
+        })?;
         let kind: ScenarioKind = scenario.parse()?;
         if kind == ScenarioKind::OfflineGrid && mode != Mode::Centralized {
             return Err(RequestError::new(
@@ -213,19 +251,49 @@ impl Registry {
         }
         let config = match config {
             Some(text) => ScenarioConfig::from_toml(text)?,
-            None => self.defaults.clone(),
+            None => self.defaults.scenario.clone(),
         };
+        self.check_size(world, kind, &config)?;
         let mut entry = WorldEntry::new(world, kind, &config, mode)?;
-        // Episode ids keep increasing across close and re-create of a name, so that messages
-        // meant for the closed world are stale for the new one.
-        entry.episode = self.retired.get(world).copied().unwrap_or(0);
+        entry.episode = self.retired.take(world);
         if mode != Mode::Centralized {
-            entry.decentral =
-                Some(super::decentralized::Decentral::new(mode, entry.spec.obstacles as usize, deadline, period));
+            entry.decentral = Some(Decentral::new(mode, entry.spec.obstacles as usize, deadline, period));
         }
         let spec = entry.spec.clone();
+        self.bodies += entry.bodies();
         self.worlds.insert(world.to_string(), entry);
         Ok((Frame::new(world, 0, 0, Body::Created { spec }), Vec::new()))
+    }
+
+    /// Refuses, before anything is allocated, a world beyond the daemon's limits.
+    fn check_size(&self, world: &str, kind: ScenarioKind, c: &ScenarioConfig) -> Result<(), RequestError> {
+        let l = &self.limits;
+        let (bodies, steps_in_one_request) = match kind {
+            ScenarioKind::OnlineContinuous => {
+                for (field, v) in [
+                    ("online.max_observed_agents", c.online.max_observed_agents),
+                    ("online.max_observed_obstacles", c.online.max_observed_obstacles),
+                ] {
+                    Limits::check("--max-observed", l.observed_neighbors as u64, v as u64, || {
+                        format!("world {world:?}: {field}")
+                    })?;
+                }
+                (c.online.agents.saturating_add(c.online.obstacles), 1u64)
+            }
+            // The last design turn runs the whole navigation within its request.
+            ScenarioKind::OfflineGrid => {
+                (c.offline.agents.saturating_add(c.offline.obstacles), u64::from(c.offline.max_steps.max(1)))
+            }
+        };
+        Limits::check("--max-bodies", l.bodies_per_world as u64, bodies as u64, || {
+            format!("world {world:?}: agents + obstacles")
+        })?;
+        Limits::check("--max-namespace-bodies", l.bodies_per_namespace as u64, (self.bodies + bodies) as u64, || {
+            format!("namespace {:?}: agents + obstacles over all worlds", self.namespace)
+        })?;
+        Limits::check("--max-work", l.work_per_request, (bodies as u64).saturating_mul(steps_in_one_request), || {
+            format!("world {world:?}: (agents + obstacles) × max_steps of the navigation run inside one step")
+        })
     }
 
     fn reset(&mut self, world: &str, seed: u64) -> Result<(Frame, Vec<Publication>), RequestError> {
@@ -240,44 +308,116 @@ impl Registry {
         ));
         let mut publications = Vec::new();
         if let Some(dc) = e.decentral.as_mut() {
-            dc.arm(std::time::Instant::now(), false);
-            dc.latest.iter_mut().for_each(|l| *l = (crate::sim::Vec2::zeros(), None));
-            publications.extend(super::decentralized::observation_publications(&ns, e));
+            dc.restart(Instant::now());
+            publications.extend(observation_publications(&ns, e));
         }
         publications.extend(self.after_step(world, None));
         Ok((reply, publications))
     }
 
     /// Validates every world and action first, then steps them all (in parallel for large
-    /// batches): either every world steps or none does.
-    fn step(&mut self, refs: &[WorldRef], request: &Frame) -> Result<(Frame, Vec<Publication>), RequestError> {
+    /// batches): either every world steps or none does. A repeat of a world's last step request
+    /// (same episode, step and actions: a client retrying after a lost reply) gets the same
+    /// reply again; a batch is either all repeats or all new steps.
+    fn step(&mut self, request: &Frame) -> Result<(Frame, Vec<Publication>), RequestError> {
+        let Body::Step { worlds: refs } = &request.header.body else { unreachable!("dispatched on the kind") };
         if refs.is_empty() {
             return Err(RequestError::new(ErrorCode::InvalidRequest, "a step names no world"));
         }
-        let mut seen = std::collections::BTreeSet::new();
-        for r in refs {
-            if !seen.insert(r.world.as_str()) {
-                return Err(RequestError::new(
-                    ErrorCode::InvalidRequest,
-                    format!("world {:?} is listed twice in one step", r.world),
-                ));
-            }
+        let mut seen = BTreeSet::new();
+        if let Some(r) = refs.iter().find(|r| !seen.insert(r.world.as_str())) {
+            return Err(RequestError::new(
+                ErrorCode::InvalidRequest,
+                format!("world {:?} is listed twice in one step", r.world),
+            ));
         }
         let actions = request
             .array("actions")
-            .map_err(|e| RequestError::new(ErrorCode::InvalidAction, e.to_string()))?
-            .to_f32()
+            .and_then(|a| a.to_f32())
             .map_err(|e| RequestError::new(ErrorCode::InvalidAction, e.to_string()))?;
-        // Validate: ids, readiness, staleness, shapes and values.
+        let blocks = self.split_actions(refs, &actions)?;
+        let repeats = refs
+            .iter()
+            .zip(&blocks)
+            .filter(|(r, b)| self.worlds[&r.world].last_step.as_ref().is_some_and(|l| l.repeats(r, b)))
+            .count();
+        if repeats == refs.len() {
+            return Ok((self.step_reply(refs, |e| e.last_step.as_ref().map(LastStep::part)), Vec::new()));
+        }
+        // Validate: readiness, staleness, shapes and values, and the work of the whole batch.
         let mut parsed = Vec::with_capacity(refs.len());
-        let mut offset = 0usize;
-        for r in refs {
-            let e = self.worlds.get(&r.world).ok_or_else(|| {
-                RequestError::new(
-                    ErrorCode::WorldNotFound,
-                    format!("no world {:?} in namespace {:?}", r.world, self.namespace),
-                )
+        let mut work = 0u64;
+        for (r, block) in refs.iter().zip(&blocks) {
+            let e = &self.worlds[&r.world];
+            e.check_running()?;
+            if r.episode != e.episode || r.step != e.step_index() {
+                let retry = e.last_step.as_ref().is_some_and(|l| l.answered == (r.episode, r.step));
+                return Err(RequestError::new(
+                    ErrorCode::StaleMessage,
+                    format!(
+                        "world {:?}: the actions answer episode {} step {}, the world is at episode {} step {}{}",
+                        r.world,
+                        r.episode,
+                        r.step,
+                        e.episode,
+                        e.step_index(),
+                        if retry {
+                            " (a repeat of the last step is answered again only with the same actions, and only when every world of the batch repeats)"
+                        } else {
+                            ""
+                        }
+                    ),
+                ));
+            }
+            parsed.push(e.parse_actions(block)?);
+            work += e.work_of_next_step();
+        }
+        Limits::check("--max-work", self.limits.work_per_request, work, || {
+            format!("a step of {} worlds: body-steps", refs.len())
+        })?;
+        // Apply.
+        let order: BTreeMap<&str, usize> = refs.iter().enumerate().map(|(i, r)| (r.world.as_str(), i)).collect();
+        let mut selected: Vec<(usize, &mut WorldEntry)> =
+            self.worlds.iter_mut().filter_map(|(k, e)| order.get(k.as_str()).map(|&i| (i, e))).collect();
+        selected.sort_by_key(|(i, _)| *i);
+        let cancel = &*self.cancel;
+        let run = |(i, e): &mut (usize, &mut WorldEntry)| {
+            let s = e.apply_unless(&parsed[*i], cancel)?;
+            let summary = s.info.episode.clone();
+            e.remember(&refs[*i], blocks[*i], s);
+            Ok::<_, RequestError>(summary)
+        };
+        let results: Vec<_> = if selected.len() >= PARALLEL_BATCH {
+            selected.par_iter_mut().map(run).collect()
+        } else {
+            selected.iter_mut().map(run).collect()
+        };
+        let mut finished = Vec::new();
+        for (r, result) in refs.iter().zip(results) {
+            // Validation above makes failures here internal errors (worlds already stepped
+            // cannot be rolled back, so say so).
+            let summary = result.map_err(|e| match e.code {
+                ErrorCode::ShuttingDown => e,
+                _ => RequestError::new(
+                    ErrorCode::Internal,
+                    format!("world {:?} failed after validation: {}", r.world, e.message),
+                ),
             })?;
+            finished.push((r.world.as_str(), summary));
+        }
+        let reply = self.step_reply(refs, |e| e.last_step.as_ref().map(LastStep::part));
+        let publications = finished.into_iter().flat_map(|(w, summary)| self.after_step(w, summary)).collect();
+        Ok((reply, publications))
+    }
+
+    /// Each listed world's block of the batch's actions (the worlds exist, are centralized and
+    /// share the observation width of the first).
+    fn split_actions<'a>(&self, refs: &[WorldRef], actions: &'a [f32]) -> Result<Vec<&'a [f32]>, RequestError> {
+        let mut blocks = Vec::with_capacity(refs.len());
+        let mut offset = 0usize;
+        let mut width = None;
+        for r in refs {
+            let e = self.worlds.get(&r.world).ok_or_else(|| self.not_found(&r.world))?;
             if e.mode != Mode::Centralized {
                 return Err(RequestError::new(
                     ErrorCode::UnexpectedMessage,
@@ -289,25 +429,14 @@ impl Registry {
                     ),
                 ));
             }
-            if !e.ready {
-                return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?} has not been reset", r.world)));
-            }
-            if e.scenario.as_dyn().done() {
+            // One observations array for the whole batch: equal widths.
+            let w = *width.get_or_insert(e.spec.observation.width);
+            if e.spec.observation.width != w {
                 return Err(RequestError::new(
-                    ErrorCode::NotReady,
-                    format!("world {:?}: episode {} is over; reset first", r.world, e.episode),
-                ));
-            }
-            if r.episode != e.episode || r.step != e.step_index() {
-                return Err(RequestError::new(
-                    ErrorCode::StaleMessage,
+                    ErrorCode::InvalidRequest,
                     format!(
-                        "world {:?}: the actions answer episode {} step {}, the world is at episode {} step {}",
-                        r.world,
-                        r.episode,
-                        r.step,
-                        e.episode,
-                        e.step_index()
+                        "a batch step needs equal observation widths; world {:?} differs from {:?}",
+                        r.world, refs[0].world
                     ),
                 ));
             }
@@ -318,21 +447,8 @@ impl Registry {
                     format!("the actions array holds {} values, fewer than the worlds listed need", actions.len()),
                 )
             })?;
-            parsed.push(e.parse_actions(block)?);
+            blocks.push(block);
             offset += n;
-            // One observations array for the whole batch: equal widths (checked before any
-            // world steps, so that a refused batch changes nothing).
-            if let Some(first) = self.worlds.get(&refs[0].world) {
-                if e.spec.observation.width != first.spec.observation.width {
-                    return Err(RequestError::new(
-                        ErrorCode::InvalidRequest,
-                        format!(
-                            "a batch step needs equal observation widths; world {:?} differs from {:?}",
-                            r.world, refs[0].world
-                        ),
-                    ));
-                }
-            }
         }
         if offset != actions.len() {
             return Err(RequestError::new(
@@ -340,59 +456,33 @@ impl Registry {
                 format!("the actions array holds {} values, the worlds listed need {offset}", actions.len()),
             ));
         }
-        // Apply.
-        let order: BTreeMap<&str, usize> = refs.iter().enumerate().map(|(i, r)| (r.world.as_str(), i)).collect();
-        let mut selected: Vec<(usize, &mut WorldEntry)> =
-            self.worlds.iter_mut().filter_map(|(k, e)| order.get(k.as_str()).map(|&i| (i, e))).collect();
-        selected.sort_by_key(|(i, _)| *i);
-        let run = |(i, e): &mut (usize, &mut WorldEntry)| e.apply(&parsed[*i]);
-        let results: Vec<Result<WorldStep, RequestError>> = if selected.len() >= PARALLEL_BATCH {
-            selected.par_iter_mut().map(run).collect()
-        } else {
-            selected.iter_mut().map(run).collect()
-        };
-        let mut outcomes = Vec::with_capacity(refs.len());
-        let mut observations = Vec::new();
-        let mut rewards = Vec::new();
-        let mut rows = 0u32;
-        let mut width = 0u32;
-        for (r, result) in refs.iter().zip(results) {
-            // Validation above makes failures here internal errors (worlds already stepped
-            // cannot be rolled back, so say so).
-            let s = result.map_err(|e| {
-                RequestError::new(
-                    ErrorCode::Internal,
-                    format!("world {:?} failed after validation: {}", r.world, e.message),
-                )
-            })?;
-            let e = &self.worlds[&r.world];
-            rows += e.spec.observation.rows;
-            width = e.spec.observation.width;
-            observations.extend_from_slice(&s.observations);
-            rewards.extend_from_slice(&s.rewards);
-            outcomes.push(WorldOutcome {
-                world: r.world.clone(),
-                episode: e.episode,
-                step: e.step_index(),
-                terminated: s.terminated,
-                truncated: s.truncated,
-                info: s.info,
-            });
+        Ok(blocks)
+    }
+
+    /// The reply of a (batched) step, assembled from every listed world's last step.
+    fn step_reply<'a>(&'a self, refs: &[WorldRef], part: impl Fn(&'a WorldEntry) -> Option<StepPart<'a>>) -> Frame {
+        let parts: Vec<StepPart> = refs.iter().filter_map(|r| part(&self.worlds[&r.world])).collect();
+        let width = self.worlds[&refs[0].world].spec.observation.width;
+        let rows: u32 = parts.iter().map(|p| p.rows).sum();
+        let mut observations = Vec::with_capacity(parts.iter().map(|p| p.observations.len()).sum());
+        let mut rewards = Vec::with_capacity(parts.iter().map(|p| p.rewards.len()).sum());
+        for p in &parts {
+            observations.extend_from_slice(p.observations);
+            rewards.extend_from_slice(p.rewards);
         }
-        let mut publications = Vec::new();
-        for o in &outcomes {
-            publications.extend(self.after_step(&o.world, o.info.episode.clone()));
-        }
-        let (world, episode, step) = if refs.len() == 1 {
-            (outcomes[0].world.clone(), outcomes[0].episode, outcomes[0].step)
-        } else {
-            (String::new(), 0, 0)
+        let (world, episode, step) = match parts.as_slice() {
+            [one] => (one.outcome.world.clone(), one.outcome.episode, one.outcome.step),
+            _ => (String::new(), 0, 0),
         };
         let reward_count = rewards.len() as u32;
-        let reply = Frame::new(&world, episode, step, Body::StepReply { worlds: outcomes })
-            .with(Array::f32("observations", &[rows, width], &observations))
-            .with(Array::f32("rewards", &[reward_count], &rewards));
-        Ok((reply, publications))
+        Frame::new(
+            &world,
+            episode,
+            step,
+            Body::StepReply { worlds: parts.into_iter().map(|p| p.outcome.clone()).collect() },
+        )
+        .with(Array::f32("observations", &[rows, width], &observations))
+        .with(Array::f32("rewards", &[reward_count], &rewards))
     }
 
     /// State (and, when an episode ended, its summary) of a world after a reset or step.
@@ -400,12 +490,7 @@ impl Registry {
         let Some(e) = self.worlds.get(world) else { return Vec::new() };
         let mut out = Vec::new();
         if self.publish_state && self.state_wanted {
-            let [agents, obstacles] = e.state_arrays();
-            out.push(Publication {
-                key: keys::state(&self.namespace, world),
-                frame: Frame::new(world, e.episode, e.step_index(), Body::State).with(agents).with(obstacles),
-                droppable: true,
-            });
+            out.push(Publication { key: keys::state(&self.namespace, world), frame: state_frame(e), droppable: true });
         }
         if let Some(summary) = finished {
             out.push(Publication {
@@ -415,5 +500,164 @@ impl Registry {
             });
         }
         out
+    }
+
+    // -- decentralized modes --------------------------------------------------------------------
+
+    /// Handles one action sample on `…/<world>/act/<obstacle>`; returns what to publish (a
+    /// rejection, or the results of a lockstep step that this action completed).
+    pub fn on_action(&mut self, world: &str, key_obstacle: &str, payload: &[u8], now: Instant) -> Vec<Publication> {
+        let Some(e) = self.worlds.get_mut(world) else {
+            return Vec::new(); // Not ours (or closed): nobody to tell but the log.
+        };
+        let (episode, step) = (e.episode, e.step_index());
+        let mut obstacle = u32::MAX;
+        match accept_action(e, key_obstacle, payload, &mut obstacle) {
+            Ok(Accepted::Ready) => self.decentral_step(world, now),
+            Ok(Accepted::Waiting) => Vec::new(),
+            Err(err) => vec![rejected(&self.namespace, world, episode, step, obstacle, err)],
+        }
+    }
+
+    /// The earliest pending deadline or tick of any world.
+    pub fn next_due(&self) -> Option<Instant> {
+        self.worlds.values().filter_map(|e| e.decentral.as_ref().and_then(|d| d.due)).min()
+    }
+
+    /// Steps every world whose deadline or tick has come.
+    pub fn on_timer(&mut self, now: Instant) -> Vec<Publication> {
+        let due: Vec<String> = self
+            .worlds
+            .iter()
+            .filter(|(_, e)| e.decentral.as_ref().is_some_and(|d| d.is_due(now)))
+            .map(|(k, _)| k.clone())
+            .collect();
+        due.iter().flat_map(|w| self.decentral_step(w, now)).collect()
+    }
+
+    /// Steps a decentralized world with the actions it has (defaults for the rest).
+    fn decentral_step(&mut self, world: &str, now: Instant) -> Vec<Publication> {
+        let ns = self.namespace.clone();
+        let Some(e) = self.worlds.get_mut(world) else { return Vec::new() };
+        let Some((velocities, timed_out)) = e.decentral.as_ref().map(Decentral::take) else { return Vec::new() };
+        let (episode, step) = (e.episode, e.step_index());
+        let mut out = Vec::new();
+        match e.apply(&Action::Velocities(velocities)) {
+            Ok(s) => {
+                let over = s.terminated || s.truncated;
+                if let Some(dc) = e.decentral.as_mut() {
+                    dc.arm(now, over);
+                }
+                if !timed_out.is_empty() {
+                    out.push(Publication {
+                        key: keys::events(&ns, world),
+                        frame: Frame::new(
+                            world,
+                            episode,
+                            step,
+                            Body::Event(Event::TimedOut {
+                                obstacles: timed_out,
+                                default_action: "zero desired velocity".into(),
+                            }),
+                        ),
+                        droppable: false,
+                    });
+                }
+                if !over {
+                    out.extend(observation_publications(&ns, e));
+                }
+                let WorldStep { info, .. } = s;
+                out.extend(self.after_step(world, info.episode));
+            }
+            Err(err) => {
+                if let Some(dc) = e.decentral.as_mut() {
+                    dc.halt();
+                }
+                out.push(rejected(&ns, world, episode, step, u32::MAX, err));
+            }
+        }
+        out
+    }
+}
+
+/// Checks an action sample against its world and hands it to the world's bookkeeping;
+/// `obstacle` is set as soon as it is known (for the rejection event).
+fn accept_action(
+    e: &mut WorldEntry,
+    key_obstacle: &str,
+    payload: &[u8],
+    obstacle: &mut u32,
+) -> Result<Accepted, RequestError> {
+    let key_obstacle: u32 = key_obstacle.parse().map_err(|_| {
+        RequestError::new(ErrorCode::InvalidRequest, format!("obstacle {key_obstacle:?} in the key is not a number"))
+    })?;
+    *obstacle = key_obstacle;
+    if e.decentral.is_none() {
+        return Err(RequestError::new(
+            ErrorCode::UnexpectedMessage,
+            format!("world {:?} runs in centralized mode: send actions in step requests", e.id),
+        ));
+    }
+    let frame =
+        envopt_protocol::decode(payload).map_err(|err| RequestError::new(ErrorCode::Malformed, err.to_string()))?;
+    let Body::Action { obstacle: body_obstacle } = frame.header.body else {
+        return Err(RequestError::new(
+            ErrorCode::UnexpectedMessage,
+            format!("expected an action, got {:?}", frame.header.body.kind()),
+        ));
+    };
+    if body_obstacle != key_obstacle || body_obstacle >= e.spec.obstacles {
+        return Err(RequestError::new(
+            ErrorCode::InvalidAction,
+            format!("unknown obstacle {body_obstacle} (key says {key_obstacle}, world has {})", e.spec.obstacles),
+        ));
+    }
+    if e.check_running().is_err() {
+        return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?} is not running an episode", e.id)));
+    }
+    let answers = (frame.header.episode, frame.header.step);
+    let world_at = (e.episode, e.step_index());
+    let dc = e.decentral.as_ref().expect("checked above");
+    dc.check_fresh(answers, world_at)?;
+    let values = frame
+        .array("action")
+        .and_then(|a| a.to_f32())
+        .map_err(|err| RequestError::new(ErrorCode::InvalidAction, err.to_string()))?;
+    let velocity = e.parse_obstacle_action(body_obstacle, &values)?;
+    e.decentral.as_mut().expect("checked above").accept(body_obstacle as usize, answers.1, velocity)
+}
+
+/// The world's state message (published on `…/state`, and the reply to a state request).
+fn state_frame(e: &WorldEntry) -> Frame {
+    let [agents, obstacles] = e.state_arrays();
+    Frame::new(&e.id, e.episode, e.step_index(), Body::State {}).with(agents).with(obstacles)
+}
+
+/// Every obstacle's observation message after a reset or step (decentralized modes).
+fn observation_publications(ns: &str, e: &WorldEntry) -> Vec<Publication> {
+    let droppable = e.mode == Mode::Realtime;
+    (0..e.spec.obstacles)
+        .map(|j| {
+            let row = e.observation_row(j as usize);
+            Publication {
+                key: keys::observation(ns, &e.id, j),
+                frame: Frame::new(&e.id, e.episode, e.step_index(), Body::Observation { obstacle: j })
+                    .with(Array::f32("observation", &[row.len() as u32], &row)),
+                droppable,
+            }
+        })
+        .collect()
+}
+
+fn rejected(ns: &str, world: &str, episode: u64, step: u64, obstacle: u32, e: RequestError) -> Publication {
+    Publication {
+        key: keys::events(ns, world),
+        frame: Frame::new(
+            world,
+            episode,
+            step,
+            Body::Event(Event::Rejected { obstacle, code: e.code, message: e.message }),
+        ),
+        droppable: false,
     }
 }

@@ -1,36 +1,19 @@
 //! One world of the daemon: a scenario plus its episode bookkeeping, and the conversions between
 //! the scenario and the wire (specs, flat observation rows, action rows, state arrays).
 
-use envopt_protocol::{Array, DType, EpisodeSummary, ErrorCode, Mode, SpaceSpec, Spec, StepInfo};
+use envopt_protocol::{
+    Array, DType, EpisodeSummary, ErrorCode, Mode, SpaceSpec, Spec, StepInfo, WorldOutcome, WorldRef,
+};
 
 use crate::metrics::EpisodeMetrics;
 use crate::scenarios::offline_grid::Phase;
 use crate::scenarios::{Action, AnyScenario, GridMove, Scenario, ScenarioConfig, ScenarioKind};
-use crate::sim::{SimError, Vec2};
+use std::sync::atomic::{AtomicBool, Ordering};
 
-/// A typed failure of a request, sent back as an error reply.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RequestError {
-    pub code: ErrorCode,
-    pub message: String,
-}
+use super::decentralized::Decentral;
+use crate::sim::Vec2;
 
-impl RequestError {
-    pub fn new(code: ErrorCode, message: impl Into<String>) -> Self {
-        Self { code, message: message.into() }
-    }
-}
-
-impl From<SimError> for RequestError {
-    fn from(e: SimError) -> Self {
-        let code = match &e {
-            SimError::ActionCount { .. } | SimError::InvalidAction { .. } => ErrorCode::InvalidAction,
-            SimError::Config { .. } => ErrorCode::InvalidRequest,
-            SimError::EpisodeOver => ErrorCode::NotReady,
-        };
-        RequestError::new(code, e.to_string())
-    }
-}
+pub use super::request::RequestError;
 
 /// Slack on the per-component action bound, for f32 round trips of exactly ±max.
 const BOUND_SLACK: f32 = 1e-6;
@@ -45,7 +28,41 @@ pub struct WorldEntry {
     pub ready: bool,
     pub mode: Mode,
     /// Decentralized modes only.
-    pub decentral: Option<super::decentralized::Decentral>,
+    pub decentral: Option<Decentral>,
+    /// The last centralized step, kept so that a client retrying after a lost reply gets the
+    /// same reply again (cleared by a reset).
+    pub last_step: Option<LastStep>,
+}
+
+/// A world's last centralized step: what it answered and what it replied.
+pub struct LastStep {
+    /// (episode, step) the actions answered.
+    pub answered: (u64, u64),
+    pub actions: Vec<f32>,
+    pub outcome: WorldOutcome,
+    pub observations: Vec<f32>,
+    pub rewards: Vec<f32>,
+    /// Observation rows.
+    pub rows: u32,
+}
+
+/// One world's part of a step reply.
+pub struct StepPart<'a> {
+    pub outcome: &'a WorldOutcome,
+    pub observations: &'a [f32],
+    pub rewards: &'a [f32],
+    pub rows: u32,
+}
+
+impl LastStep {
+    /// Whether a step request for this world repeats this step exactly.
+    pub fn repeats(&self, r: &WorldRef, actions: &[f32]) -> bool {
+        self.answered == (r.episode, r.step) && self.actions == actions
+    }
+
+    pub fn part(&self) -> StepPart<'_> {
+        StepPart { outcome: &self.outcome, observations: &self.observations, rewards: &self.rewards, rows: self.rows }
+    }
 }
 
 /// Step outcome of one world.
@@ -75,7 +92,17 @@ impl WorldEntry {
     pub fn new(id: &str, kind: ScenarioKind, config: &ScenarioConfig, mode: Mode) -> Result<Self, RequestError> {
         let scenario = AnyScenario::new(kind, config)?;
         let spec = spec_of(&scenario, mode);
-        Ok(Self { id: id.into(), scenario, spec, episode: 0, seed: 0, ready: false, mode, decentral: None })
+        Ok(Self {
+            id: id.into(),
+            scenario,
+            spec,
+            episode: 0,
+            seed: 0,
+            ready: false,
+            mode,
+            decentral: None,
+            last_step: None,
+        })
     }
 
     pub fn step_index(&self) -> u64 {
@@ -94,6 +121,7 @@ impl WorldEntry {
         self.episode += 1;
         self.seed = seed;
         self.ready = true;
+        self.last_step = None;
         Ok(self.observations())
     }
 
@@ -124,6 +152,103 @@ impl WorldEntry {
         }
     }
 
+    /// Agents plus obstacles (what the daemon's limits count).
+    pub fn bodies(&self) -> usize {
+        let w = self.scenario.as_dyn().world();
+        match &self.scenario {
+            // Before the first reset the world is empty: count what the config asks for.
+            AnyScenario::Online(s) => (s.config.agents + s.config.obstacles).max(w.agents.len() + w.obstacles.len()),
+            AnyScenario::Offline(s) => (s.config.agents + s.config.obstacles).max(w.agents.len() + w.obstacles.len()),
+        }
+    }
+
+    /// Body-steps the next step may simulate: one step online; offline, the last design turn
+    /// runs the whole navigation.
+    pub fn work_of_next_step(&self) -> u64 {
+        let bodies = self.bodies() as u64;
+        match &self.scenario {
+            AnyScenario::Online(_) => bodies,
+            AnyScenario::Offline(s) => match s.phase() {
+                Phase::Design { turn } if turn + 1 < s.config.rounds * s.obstacle_cells().len() => 1,
+                _ => bodies * u64::from(s.config.max_steps.max(1)),
+            },
+        }
+    }
+
+    /// Keeps a step's reply for a retry of the same request.
+    pub fn remember(&mut self, r: &WorldRef, actions: &[f32], s: WorldStep) {
+        self.last_step = Some(LastStep {
+            answered: (r.episode, r.step),
+            actions: actions.to_vec(),
+            outcome: WorldOutcome {
+                world: self.id.clone(),
+                episode: self.episode,
+                step: self.step_index(),
+                terminated: s.terminated,
+                truncated: s.truncated,
+                info: s.info,
+            },
+            observations: s.observations,
+            rewards: s.rewards,
+            rows: self.spec.observation.rows,
+        });
+    }
+
+    /// Fails unless an episode is running: the world was reset and its episode is not over.
+    pub fn check_running(&self) -> Result<(), RequestError> {
+        if !self.ready {
+            return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?} has not been reset", self.id)));
+        }
+        if self.scenario.as_dyn().done() {
+            return Err(RequestError::new(
+                ErrorCode::NotReady,
+                format!("world {:?}: episode {} is over; reset first", self.id, self.episode),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Checks one obstacle's action row (decentralized modes) with the same rules as a whole
+    /// block, and returns its desired velocity.
+    pub fn parse_obstacle_action(&self, obstacle: u32, values: &[f32]) -> Result<Vec2, RequestError> {
+        let width = self.spec.action.width as usize;
+        if values.len() != width {
+            return Err(RequestError::new(
+                ErrorCode::InvalidAction,
+                format!("expected {width} values, got {}", values.len()),
+            ));
+        }
+        self.check_values(values, obstacle as usize)?;
+        Ok(Vec2::new(values[0] as f64, values[1] as f64))
+    }
+
+    /// Finite, and (online) within the action bounds; `first` is the obstacle of `values[0]`.
+    fn check_values(&self, values: &[f32], first: usize) -> Result<(), RequestError> {
+        let a = &self.spec.action;
+        let obstacle = |k: usize| first + k / a.width as usize;
+        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
+            return Err(RequestError::new(
+                ErrorCode::InvalidAction,
+                format!("world {:?}: action of obstacle {} is not finite ({})", self.id, obstacle(k), values[k]),
+            ));
+        }
+        if let AnyScenario::Online(_) = &self.scenario {
+            let (low, high) = (a.low.unwrap_or(f32::NEG_INFINITY), a.high.unwrap_or(f32::INFINITY));
+            if let Some(k) = values.iter().position(|v| *v < low - BOUND_SLACK || *v > high + BOUND_SLACK) {
+                return Err(RequestError::new(
+                    ErrorCode::InvalidAction,
+                    format!(
+                        "world {:?}: action of obstacle {} is {}, outside [{low}, {high}]",
+                        self.id,
+                        obstacle(k),
+                        values[k]
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Checks an action block without touching the world.
     pub fn parse_actions(&self, values: &[f32]) -> Result<Action, RequestError> {
         let a = &self.spec.action;
@@ -141,31 +266,9 @@ impl WorldEntry {
                 ),
             ));
         }
-        if let Some(k) = values.iter().position(|v| !v.is_finite()) {
-            return Err(RequestError::new(
-                ErrorCode::InvalidAction,
-                format!(
-                    "world {:?}: action of obstacle {} is not finite ({})",
-                    self.id,
-                    k / a.width as usize,
-                    values[k]
-                ),
-            ));
-        }
+        self.check_values(values, 0)?;
         match &self.scenario {
             AnyScenario::Online(_) => {
-                let (low, high) = (a.low.unwrap_or(f32::NEG_INFINITY), a.high.unwrap_or(f32::INFINITY));
-                if let Some(k) = values.iter().position(|v| *v < low - BOUND_SLACK || *v > high + BOUND_SLACK) {
-                    return Err(RequestError::new(
-                        ErrorCode::InvalidAction,
-                        format!(
-                            "world {:?}: action of obstacle {} is {}, outside [{low}, {high}]",
-                            self.id,
-                            k / a.width as usize,
-                            values[k]
-                        ),
-                    ));
-                }
                 Ok(Action::Velocities(values.chunks_exact(2).map(|c| Vec2::new(c[0] as f64, c[1] as f64)).collect()))
             }
             AnyScenario::Offline(s) => {
@@ -187,20 +290,22 @@ impl WorldEntry {
     /// Applies a parsed action. Offline: when the design phase ends, the navigation runs to its
     /// end within this step.
     pub fn apply(&mut self, action: &Action) -> Result<WorldStep, RequestError> {
-        if !self.ready {
-            return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?} has not been reset", self.id)));
-        }
-        if self.scenario.as_dyn().done() {
-            return Err(RequestError::new(
-                ErrorCode::NotReady,
-                format!("world {:?}: episode {} is over; reset first", self.id, self.episode),
-            ));
-        }
+        self.apply_unless(action, &AtomicBool::new(false))
+    }
+
+    /// [`apply`](Self::apply), giving up (with `shutting_down`) when `cancel` is set during an
+    /// offline navigation: the daemon sets it when it stops, so that a long request does not
+    /// hold up its exit. The world is then left mid-episode.
+    pub fn apply_unless(&mut self, action: &Action, cancel: &AtomicBool) -> Result<WorldStep, RequestError> {
+        self.check_running()?;
         let mut t = self.scenario.as_dyn_mut().step(action)?;
         let mut info = StepInfo::default();
         if let AnyScenario::Offline(s) = &mut self.scenario {
-            if s.phase() == Phase::Navigate && !s.done() {
-                t = s.navigate_to_end()?;
+            while s.phase() == Phase::Navigate && !(t.terminated || t.truncated) {
+                if cancel.load(Ordering::Relaxed) {
+                    return Err(RequestError::new(ErrorCode::ShuttingDown, "the daemon is shutting down"));
+                }
+                t = s.step(&Action::Wait)?;
             }
         }
         if let AnyScenario::Online(s) = &self.scenario {

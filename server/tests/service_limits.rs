@@ -1,0 +1,181 @@
+//! What one client cannot do to the daemon: the limits, bounded work, safe retries, pruned
+//! names and strict bodies, checked on the registry itself (no network; the process-level cases
+//! are in `daemon_process.rs`).
+
+use envopt::service::registry::{Registry, WorldDefaults};
+use envopt::service::request::Scope;
+use envopt::service::Limits;
+use envopt_protocol::{requests, Body, ErrorCode, Frame, WorldRef};
+
+fn registry(limits: Limits) -> Registry {
+    Registry::new("default", WorldDefaults::default(), limits)
+}
+
+fn ns(r: &mut Registry, f: Frame) -> Frame {
+    r.handle(&Scope::Namespace, f).0
+}
+
+fn at(r: &mut Registry, world: &str, f: Frame) -> Frame {
+    r.handle(&Scope::World(world.into()), f).0
+}
+
+fn error_of(f: &Frame) -> (ErrorCode, String) {
+    match &f.header.body {
+        Body::Error { code, message } => (*code, message.clone()),
+        other => panic!("expected an error, got {other:?}"),
+    }
+}
+
+fn created(f: &Frame) {
+    assert!(matches!(f.header.body, Body::Created { .. }), "{f:?}");
+}
+
+#[test]
+fn a_world_beyond_the_body_and_neighbour_limits_is_refused_before_it_is_built() {
+    let mut r = registry(Limits::default());
+    // The probe that asked for one 6.56 GB allocation.
+    let huge = "[online]\nobstacles = 100000\nmax_observed_agents = 1024\nmax_observed_obstacles = 1024\n";
+    let (code, message) = error_of(&ns(&mut r, requests::create("w", "online_continuous").with_config(huge).frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-observed = 64") && message.contains("1024"), "{message}");
+    let many = "[online]\nagents = 100000\nobstacles = 100000\n";
+    let (code, message) = error_of(&ns(&mut r, requests::create("w", "online_continuous").with_config(many).frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-bodies = 10000") && message.contains("200000"), "{message}");
+    assert!(r.worlds.is_empty(), "nothing was created");
+    // At the limits it works: 64 neighbours, and (with a limit of 14 bodies) the default world.
+    let wide = "[online]\nmax_observed_agents = 64\nmax_observed_obstacles = 64\n";
+    created(&ns(&mut r, requests::create("w", "online_continuous").with_config(wide).frame()));
+    let mut tight = registry(Limits { bodies_per_world: 14, ..Limits::default() });
+    created(&ns(&mut tight, requests::create("w", "online_continuous").frame()));
+    let more = "[online]\nobstacles = 11\n";
+    let (code, message) =
+        error_of(&ns(&mut tight, requests::create("x", "online_continuous").with_config(more).frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-bodies = 14") && message.contains(": 15 "), "{message}");
+}
+
+#[test]
+fn the_namespace_total_and_the_world_count_are_bounded() {
+    let mut r = registry(Limits { bodies_per_namespace: 30, worlds_per_namespace: 3, ..Limits::default() });
+    created(&ns(&mut r, requests::create("a", "online_continuous").frame())); // 14 bodies
+    created(&ns(&mut r, requests::create("b", "online_continuous").frame())); // 28
+    let (code, message) = error_of(&ns(&mut r, requests::create("c", "online_continuous").frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-namespace-bodies"), "{message}");
+    // Closing gives the bodies back.
+    at(&mut r, "a", requests::close("a"));
+    created(&ns(&mut r, requests::create("c", "online_continuous").frame()));
+    let small = "[online]\nagents = 1\nobstacles = 0\n";
+    created(&ns(&mut r, requests::create("d", "online_continuous").with_config(small).frame()));
+    let (code, message) = error_of(&ns(&mut r, requests::create("e", "online_continuous").with_config(small).frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-worlds = 3"), "{message}");
+}
+
+#[test]
+fn an_offline_navigation_that_could_run_for_hours_is_refused_at_creation() {
+    let mut r = registry(Limits::default());
+    // The probe: no design rounds, a crawl, and 2^32 - 1 steps inside one step request.
+    let crawl = "[offline]\nrounds = 0\nagent_max_speed = 0.0001\nagent_pref_speed = 0.0001\nmax_steps = 4294967295\n";
+    let (code, message) = error_of(&ns(&mut r, requests::create("w", "offline_grid").with_config(crawl).frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-work"), "{message}");
+    // The paper's setting is far inside the bound.
+    created(&ns(&mut r, requests::create("w", "offline_grid").frame()));
+}
+
+#[test]
+fn a_batch_beyond_the_work_limit_is_refused_before_any_world_steps() {
+    // Two default online worlds: 14 bodies each, so one steps (14) and both together (28) not.
+    let mut r = registry(Limits { work_per_request: 20, ..Limits::default() });
+    let mut refs = Vec::new();
+    for w in ["a", "b"] {
+        created(&ns(&mut r, requests::create(w, "online_continuous").frame()));
+        let reply = at(&mut r, w, requests::reset(w, 7));
+        refs.push(WorldRef { world: w.into(), episode: reply.header.episode, step: 0 });
+    }
+    let (code, message) = error_of(&ns(&mut r, requests::step_batch(&refs, &[0.0; 40], 2)));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-work = 20") && message.contains("28"), "{message}");
+    for w in ["a", "b"] {
+        assert_eq!(r.worlds[w].step_index(), 0, "{w} did not step");
+    }
+    let one = at(&mut r, "a", requests::step("a", refs[0].episode, 0, &[0.0; 20], 2));
+    assert!(matches!(one.header.body, Body::StepReply { .. }), "{one:?}");
+}
+
+#[test]
+fn repeating_the_last_step_returns_the_same_reply() {
+    let mut r = registry(Limits::default());
+    created(&ns(&mut r, requests::create("w", "online_continuous").frame()));
+    let episode = at(&mut r, "w", requests::reset("w", 3)).header.episode;
+    let actions: Vec<f32> = (0..20).map(|k| 0.01 * k as f32 - 0.1).collect();
+    let first = at(&mut r, "w", requests::step("w", episode, 0, &actions, 2));
+    assert!(matches!(first.header.body, Body::StepReply { .. }), "{first:?}");
+    let hash = r.worlds["w"].scenario.as_dyn().world().state_hash();
+    // The reply was lost; the client sends the same request again.
+    let again = at(&mut r, "w", requests::step("w", episode, 0, &actions, 2));
+    assert_eq!(envopt_protocol::encode(&again), envopt_protocol::encode(&first), "the same bytes again");
+    assert_eq!(r.worlds["w"].scenario.as_dyn().world().state_hash(), hash, "the world did not step twice");
+    assert_eq!(r.worlds["w"].step_index(), 1);
+    // The same step with other actions is not a retry.
+    let other = at(&mut r, "w", requests::step("w", episode, 0, &[0.0; 20], 2));
+    let (code, message) = error_of(&other);
+    assert_eq!(code, ErrorCode::StaleMessage);
+    assert!(message.contains("same actions"), "{message}");
+    // The next step goes on as usual, and then step 0 is no longer the last one.
+    let next = at(&mut r, "w", requests::step("w", episode, 1, &actions, 2));
+    assert!(matches!(next.header.body, Body::StepReply { .. }), "{next:?}");
+    assert_eq!(error_of(&at(&mut r, "w", requests::step("w", episode, 0, &actions, 2))).0, ErrorCode::StaleMessage);
+    // A reset forgets the last step.
+    let episode2 = at(&mut r, "w", requests::reset("w", 3)).header.episode;
+    assert_eq!(error_of(&at(&mut r, "w", requests::step("w", episode, 1, &actions, 2))).0, ErrorCode::StaleMessage);
+    assert!(episode2 > episode);
+}
+
+#[test]
+fn closed_names_are_pruned_and_episode_ids_stay_monotonic() {
+    let cap = 4;
+    let mut r = registry(Limits { worlds_per_namespace: cap, ..Limits::default() });
+    let mut last = std::collections::BTreeMap::new();
+    for round in 0..3 {
+        for k in 0..10 {
+            let w = format!("w{k}");
+            created(&ns(&mut r, requests::create(&w, "online_continuous").frame()));
+            let mut episode = 0;
+            for seed in 0..=round {
+                episode = at(&mut r, &w, requests::reset(&w, seed)).header.episode;
+            }
+            if let Some(&before) = last.get(&w) {
+                assert!(episode > before, "{w}: episode {episode} after {before}");
+            }
+            last.insert(w.clone(), episode);
+            at(&mut r, &w, requests::close(&w));
+            assert!(r.retired_names() <= cap, "{} names kept", r.retired_names());
+        }
+    }
+    assert_eq!(r.retired_names(), cap);
+}
+
+#[test]
+fn unknown_fields_are_refused_in_every_body() {
+    let mut r = registry(Limits::default());
+    created(&ns(&mut r, requests::create("w", "online_continuous").frame()));
+    for body in [
+        r#"{"kind":"close","world":1}"#,
+        r#"{"kind":"spec","extra":true}"#,
+        r#"{"kind":"state","x":0}"#,
+        r#"{"kind":"list","all":true}"#,
+        r#"{"kind":"reset","seed":1,"hard":true}"#,
+    ] {
+        let header = format!(r#"{{"v":1,"world":"w","episode":0,"step":0,"body":{body},"arrays":[]}}"#);
+        let mut bytes = b"EO".to_vec();
+        bytes.extend_from_slice(&1u16.to_le_bytes());
+        bytes.extend_from_slice(&(header.len() as u32).to_le_bytes());
+        bytes.extend_from_slice(header.as_bytes());
+        let err = envopt_protocol::decode(&bytes).expect_err(body);
+        assert!(err.to_string().contains("unknown field"), "{body}: {err}");
+    }
+    assert!(r.worlds.contains_key("w"), "nothing was closed");
+}
