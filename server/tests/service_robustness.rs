@@ -54,26 +54,30 @@ async fn a_crowd_of_fast_realtime_worlds_does_not_starve_queries() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_long_request_in_one_namespace_does_not_hold_up_another() {
+async fn long_requests_in_other_namespaces_do_not_hold_up_this_one() {
+    // Two namespaces busy with long requests, as many as the runtime has workers: the third
+    // is still served at once.
+    let busy = ["busy1", "busy2"];
     let config = ServeConfig {
-        namespaces: vec!["busy".into(), "calm".into()],
+        namespaces: vec!["busy1".into(), "busy2".into(), "calm".into()],
         limits: Limits { work_per_request: u64::MAX, ..Limits::default() },
         ..ServeConfig::default()
     };
     let daemon = Daemon::start(config).await;
     let s = client(&daemon.endpoint).await;
-    wait_for_daemon(&s, "busy").await;
-    wait_for_daemon(&s, "calm").await;
+    for ns in ["busy1", "busy2", "calm"] {
+        wait_for_daemon(&s, ns).await;
+    }
     // A navigation of several seconds inside one step request.
-    let crawl =
-        "[offline]\nrounds = 0\nagent_max_speed = 0.0000001\nagent_pref_speed = 0.0000001\nmax_steps = 150000\n";
-    let c = requests::create("slow", "offline_grid").with_config(crawl);
-    assert!(matches!(request(&s, &keys::namespace_ctl("busy"), &c.frame()).await.header.body, Body::Created { .. }));
-    let ctl = keys::world_ctl("busy", "slow");
-    let episode = request(&s, &ctl, &requests::reset("slow", 0)).await.header.episode;
-    let long = {
+    let crawl = "[offline]\nrounds = 0\nagent_max_speed = 0.0000001\nagent_pref_speed = 0.0000001\nmax_steps = 400000\n";
+    let mut long = Vec::new();
+    for ns in busy {
+        let c = requests::create("slow", "offline_grid").with_config(crawl);
+        assert!(matches!(request(&s, &keys::namespace_ctl(ns), &c.frame()).await.header.body, Body::Created { .. }));
+        let ctl = keys::world_ctl(ns, "slow");
+        let episode = request(&s, &ctl, &requests::reset("slow", 0)).await.header.episode;
         let s = s.clone();
-        tokio::spawn(async move {
+        long.push(tokio::spawn(async move {
             let t = Instant::now();
             let replies = s
                 .get(&ctl)
@@ -84,18 +88,21 @@ async fn a_long_request_in_one_namespace_does_not_hold_up_another() {
             let reply = tokio::time::timeout(Duration::from_secs(60), replies.recv_async()).await;
             assert!(matches!(reply, Ok(Ok(_))), "the long step got no reply");
             t.elapsed()
-        })
-    };
+        }));
+    }
     tokio::time::sleep(Duration::from_millis(300)).await;
-    assert!(!long.is_finished(), "the long step should still be running");
+    assert!(long.iter().all(|l| !l.is_finished()), "the long steps should still be running");
     let mut worst = Duration::ZERO;
     for _ in 0..5 {
         worst = worst.max(hello_latency(&s, "calm").await);
     }
-    assert!(!long.is_finished(), "the long step ended too soon to tell");
-    let took = tokio::time::timeout(Duration::from_secs(90), long).await.expect("long step ends").unwrap();
-    eprintln!("hello in another namespace during a {took:?} step: worst {worst:?}");
-    assert!(worst < Duration::from_millis(500), "a hello waited {worst:?} for another namespace");
+    assert!(long.iter().all(|l| !l.is_finished()), "the long steps ended too soon to tell");
+    let mut took = Duration::ZERO;
+    for l in long {
+        took = took.max(tokio::time::timeout(Duration::from_secs(90), l).await.expect("long step ends").unwrap());
+    }
+    eprintln!("hello in a third namespace during two {took:?} steps: worst {worst:?}");
+    assert!(worst < Duration::from_millis(500), "a hello waited {worst:?} for other namespaces");
     daemon.stop().await;
 }
 
