@@ -71,7 +71,12 @@ def test_refusals():
     assert "9" in str(e.value) and str(P.PROTOCOL_VERSION) in str(e.value)
 
 
-def test_decoding_uses_no_per_element_copies():
-    f = P.decode(load("step_reply.bin"))
-    # numpy.frombuffer views the received bytes.
-    assert f.arrays["observations"].base is not None
+def test_decoded_arrays_view_the_received_buffer():
+    # Zero copy: every array is a view of the received bytes. (``.base`` is no proof: a reshaped
+    # copy has a base too.)
+    raw = load("step_reply.bin")
+    received = np.frombuffer(raw, dtype=np.uint8)
+    f = P.decode(raw)
+    assert set(f.arrays) == {"observations", "rewards"}
+    for name, a in f.arrays.items():
+        assert np.shares_memory(a, received), f"{name} was copied out of the received buffer"
