@@ -177,7 +177,7 @@ fn baselines_raise_spl_on_crowded_layouts() {
 #[test]
 fn offline_design_moves_respect_the_grid() {
     let mut config = ScenarioConfig::default();
-    // Obstacle 0 in the corner, obstacle 1 next to it, a start cell above it.
+    // Obstacle 0 in the corner, obstacle 1 next to it, a start cell above obstacle 0.
     config.offline.obstacles = 2;
     config.offline.agents = 1;
     config.offline.obstacle_cells = Some(vec![[0, 0], [1, 0]]);
@@ -187,21 +187,44 @@ fn offline_design_moves_respect_the_grid() {
     let mut s = scenario(ScenarioKind::OfflineGrid, &config);
     s.as_dyn_mut().reset(0).unwrap();
     let AnyScenario::Offline(o) = &mut s else { unreachable!() };
-    // Off the grid, into another obstacle, into a start cell: all stopped and penalised.
-    for mv in [GridMove::Left, GridMove::Right, GridMove::Up] {
-        let j = o.current_obstacle().unwrap();
-        let t = o.step(&Action::Move(if j == 0 { mv } else { GridMove::Stay })).unwrap();
-        if j == 0 {
-            assert!(t.rewards[0] < 0.0, "{mv:?} should be penalised");
-            assert_eq!(o.obstacle_cells()[0], (0, 0));
+    // Turns alternate 0, 1, 0, 1: each refused move is made by the obstacle it concerns, on its
+    // own turn, and must be stopped and penalised by itself; the last one is free and is made.
+    let turns = [
+        (0, GridMove::Left, "off the grid", None),
+        (1, GridMove::Left, "into obstacle 0", None),
+        (0, GridMove::Up, "into the start cell", None),
+        (1, GridMove::Up, "into a free cell", Some((1, 1))),
+    ];
+    let mut stopped = 0;
+    for (j, mv, what, lands) in turns {
+        assert_eq!(o.current_obstacle(), Some(j), "{what}: not obstacle {j}'s turn");
+        let before = o.obstacle_cells().to_vec();
+        assert_eq!(o.move_allowed(j, mv), lands.is_some(), "{what}");
+        let t = o.step(&Action::Move(mv)).unwrap();
+        let other = 1 - j;
+        assert_eq!(t.rewards[other], 0.0, "{what}: obstacle {other} was rewarded for obstacle {j}'s move");
+        match lands {
+            None => {
+                stopped += 1;
+                assert!(t.rewards[j] < 0.0, "{what}: {mv:?} by obstacle {j} was not penalised");
+                assert_eq!(o.obstacle_cells(), &before[..], "{what}: {mv:?} by obstacle {j} was not stopped");
+            }
+            Some(cell) => {
+                assert_eq!(t.rewards[j], 0.0, "{what}: an allowed move was penalised");
+                assert_eq!(o.obstacle_cells()[j], cell, "{what}: {mv:?} by obstacle {j} was not made");
+                assert_eq!(o.obstacle_cells()[other], before[other]);
+            }
         }
+        assert_eq!(o.metrics().obstacle_collisions, stopped, "{what}: stopped moves counted");
     }
-    assert!(o.metrics().obstacle_collisions >= 2);
-    // The grid observation marks obstacles, starts, goals and whose turn it is.
+    assert_eq!(o.world().obstacles.iter().map(|b| b.blocked_moves).collect::<Vec<_>>(), vec![2, 1]);
+    // The grid observation marks obstacles, starts, goals and whose turn it is (obstacle 0's).
     let g = o.grid_observation();
     assert_eq!(g.len(), 4 * 64);
     assert_eq!(g[..64].iter().sum::<f32>(), 2.0);
+    assert_eq!((g[0], g[8 + 1]), (1.0, 1.0)); // obstacles at (0, 0) and (1, 1)
     assert_eq!(g[64 + 8], 1.0); // start (0, 1)
     assert_eq!(g[128 + 63], 1.0); // goal (7, 7)
     assert_eq!(g[192..].iter().sum::<f32>(), 1.0);
+    assert_eq!(g[192], 1.0);
 }
