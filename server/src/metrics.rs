@@ -53,30 +53,43 @@ impl EpisodeMetrics {
         let n = world.agents.len().max(1) as f64;
         let dt = world.config.time_step;
         let mut m = EpisodeMetrics { steps, ..Default::default() };
+        // A count over N, not a sum of 1/N: six of six agents make exactly 1, not 0.999….
+        let arrived = world.agents.iter().filter(|a| a.arrived()).count();
+        m.success_rate = arrived as f64 / n;
         for a in &world.agents {
             let success = a.arrived();
             let shortest = (a.goal - a.start).norm();
-            m.success_rate += success as u8 as f64 / n;
             m.spl += spl_term(success, shortest, a.path_length) / n;
             m.pct_speed += pct_speed_term(a.path_length, a.arrived_at.unwrap_or(steps), dt, a.max_speed) / n;
         }
         m.agent_collisions = world.counters.agent_agent_overlaps;
         m.agent_obstacle_collisions = world.counters.agent_obstacle_overlaps;
         m.obstacle_collisions = world.counters.blocked_moves;
-        m.obstacle_travel = world.obstacles.iter().map(|o| o.travel).sum();
+        m.obstacle_travel = sum(world.obstacles.iter().map(|o| o.travel));
         m
     }
 }
 
-/// Mean and (population) standard deviation.
+/// A sum that starts from +0.0: `Iterator::sum` of f64 starts from −0.0 (the IEEE identity),
+/// so an empty sum (no obstacles) would print as `-0.0`.
+fn sum(values: impl Iterator<Item = f64>) -> f64 {
+    values.fold(0.0, |a, b| a + b)
+}
+
+/// Mean and (population) standard deviation. The mean of equal values is that value exactly
+/// (every episode at success 1 gives 1), and neither is ever −0.0.
 pub fn mean_std(values: &[f64]) -> (f64, f64) {
     if values.is_empty() {
         return (0.0, 0.0);
     }
     let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
-    (mean, var.sqrt())
+    let mean = sum(values.iter().copied()) / n;
+    if values.iter().all(|&v| v == values[0]) {
+        // Exactly, not up to the rounding of the sum; `+ 0.0` turns −0.0 into 0.0.
+        return (values[0] + 0.0, 0.0);
+    }
+    let var = sum(values.iter().map(|v| (v - mean) * (v - mean))) / n;
+    (mean + 0.0, var.sqrt())
 }
 
 #[cfg(test)]
@@ -103,6 +116,10 @@ mod tests {
     fn mean_std_by_hand() {
         let (m, s) = mean_std(&[1.0, 3.0]);
         assert_eq!((m, s), (2.0, 1.0));
+        // Ten times 0.1 sums to 0.9999999999999999; the mean of equal values is that value.
+        assert_eq!(mean_std(&[0.1; 10]), (0.1, 0.0));
+        let (m, s) = mean_std(&[-0.0, -0.0]);
+        assert!(m.is_sign_positive() && s.is_sign_positive(), "{m} ± {s}");
     }
 }
 
