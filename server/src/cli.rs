@@ -1,10 +1,17 @@
 //! The `envopt` command line: `simulate`, `compare` and `check`.
 //!
-//! Every bad input ends in one line `error: <field>: <reason>` on stderr and exit code 2.
+//! Every bad input ends in one line `error: <field>: <reason>` on stderr and exit code 2; so does
+//! an output that cannot be written (a missing directory, a full disk: the message names the
+//! file, or stdout). A failed daemon exits 1.
+//!
+//! A reader that stops reading stdout (`envopt simulate --json | head`) ends the command early,
+//! quietly and with exit code 0, as ripgrep does: the output was cut short on purpose, nothing
+//! failed. (A C program would die of SIGPIPE, which a shell reports as 141; Rust ignores
+//! SIGPIPE, so the write fails with `BrokenPipe` instead, and that is where the run stops.)
 
 use std::fs::File;
-use std::io::{BufWriter, Write};
-use std::path::PathBuf;
+use std::io::{BufWriter, ErrorKind, Write};
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Parser, Subcommand};
 use serde_json::json;
@@ -137,13 +144,17 @@ pub struct CheckArgs {
     pub json: bool,
 }
 
-/// A CLI failure: bad input (exit 2) or a failed write (exit 1).
+/// A CLI failure: bad input or an unwritable output (exit 2), or a failed daemon (exit 1).
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
     #[error("{0}")]
     Input(#[from] SimError),
+    /// A file that cannot be read or written: what it is for and its path, then the cause.
     #[error("{0}: {1}")]
     File(String, std::io::Error),
+    /// Results cannot be written (a broken pipe on stdout ends [`run`] quietly instead).
+    #[error("writing to stdout: {0}")]
+    Stdout(std::io::Error),
     #[error("{0}")]
     Run(#[from] RunError),
     #[error("{0}")]
@@ -153,10 +164,23 @@ pub enum CliError {
 impl CliError {
     pub fn exit_code(&self) -> i32 {
         match self {
-            CliError::Input(_) | CliError::File(..) | CliError::Run(RunError::Sim(_)) => 2,
-            CliError::Run(RunError::Io(_)) | CliError::Serve(_) => 1,
+            CliError::Input(_) | CliError::File(..) | CliError::Stdout(_) | CliError::Run(_) => 2,
+            CliError::Serve(_) => 1,
         }
     }
+}
+
+/// `--episodes` must ask for at least one episode (a summary of none would print 0 ± 0).
+fn check_episodes(episodes: u32) -> Result<(), CliError> {
+    if episodes == 0 {
+        return Err(SimError::config("--episodes", "must be at least 1, got 0").into());
+    }
+    Ok(())
+}
+
+/// A write to the trajectory file that failed.
+fn trajectory_write_error(path: &Path, e: std::io::Error) -> CliError {
+    CliError::File(format!("trajectory: cannot write {}", path.display()), e)
 }
 
 /// The config file's scenario config, or the defaults without one.
@@ -223,7 +247,8 @@ pub fn summary_json(scenario: ScenarioKind, controller: ControllerKind, all: &[E
     serde_json::Value::Object(obj)
 }
 
-/// Runs `episodes` episodes; `each` sees every episode's metrics as it ends.
+/// Runs `episodes` episodes; `each` sees every episode's metrics as it ends, and an error it
+/// returns ends the run.
 fn run_many<'r>(
     kind: ScenarioKind,
     controller: ControllerKind,
@@ -231,7 +256,7 @@ fn run_many<'r>(
     seed: u64,
     episodes: u32,
     mut recorder: Option<&mut (dyn Recorder + 'r)>,
-    mut each: impl FnMut(u32, u64, &EpisodeMetrics),
+    mut each: impl FnMut(u32, u64, &EpisodeMetrics) -> Result<(), CliError>,
 ) -> Result<Vec<EpisodeMetrics>, CliError> {
     let mut scenario = AnyScenario::new(kind, config)?;
     let mut ctrl = controller.build();
@@ -239,13 +264,14 @@ fn run_many<'r>(
     for e in 0..episodes {
         let s = seed.wrapping_add(e as u64);
         let m = run_episode(&mut scenario, ctrl.as_mut(), e, s, recorder.as_deref_mut())?;
-        each(e, s, &m);
+        each(e, s, &m)?;
         all.push(m);
     }
     Ok(all)
 }
 
 fn simulate(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    check_episodes(args.episodes)?;
     let config = load_config(&args.common, Some(args.scenario))?;
     let mut file = match &args.trajectory {
         Some(p) => Some(JsonlRecorder::new(BufWriter::new(
@@ -254,7 +280,6 @@ fn simulate(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
         None => None,
     };
     let json = args.json;
-    let mut write_err = None;
     let all = run_many(
         args.scenario,
         args.controller,
@@ -274,21 +299,21 @@ fn simulate(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
                 m.success_rate, m.spl, m.pct_speed, m.agent_collisions, m.agent_obstacle_collisions, m.obstacle_collisions, m.obstacle_travel, m.steps
             )
             };
-            if let Err(err) = writeln!(out, "{line}") {
-                write_err.get_or_insert(err);
-            }
+            writeln!(out, "{line}").map_err(CliError::Stdout)
         },
-    )?;
-    if let Some(e) = write_err {
-        return Err(CliError::Run(RunError::Io(e)));
-    }
+    );
+    // Only the recorder writes the trajectory, so its I/O errors are the file's.
+    let all = all.map_err(|e| match (e, &args.trajectory) {
+        (CliError::Run(RunError::Io(e)), Some(path)) => trajectory_write_error(path, e),
+        (e, _) => e,
+    })?;
     let summary = summary_json(args.scenario, args.controller, &all);
     if json {
-        writeln!(out, "{summary}").map_err(|e| CliError::Run(RunError::Io(e)))?;
+        writeln!(out, "{summary}").map_err(CliError::Stdout)?;
     } else {
         writeln!(out, "{}", table_header())
             .and_then(|_| writeln!(out, "{}", table_row(&summary)))
-            .map_err(|e| CliError::Run(RunError::Io(e)))?;
+            .map_err(CliError::Stdout)?;
     }
     Ok(())
 }
@@ -316,14 +341,15 @@ fn table_row(s: &serde_json::Value) -> String {
 }
 
 fn compare(args: CompareArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    check_episodes(args.episodes)?;
     let config = load_config(&args.common, None)?;
-    let io = |e| CliError::Run(RunError::Io(e));
+    let io = CliError::Stdout;
     if !args.json {
         writeln!(out, "{}", table_header()).map_err(io)?;
     }
     for kind in [ScenarioKind::OfflineGrid, ScenarioKind::OnlineContinuous] {
         for controller in ControllerKind::ALL {
-            let all = run_many(kind, controller, &config, args.seed, args.episodes, None, |_, _, _| {})?;
+            let all = run_many(kind, controller, &config, args.seed, args.episodes, None, |_, _, _| Ok(()))?;
             let summary = summary_json(kind, controller, &all);
             let line = if args.json { summary.to_string() } else { table_row(&summary) };
             writeln!(out, "{line}").map_err(io)?;
@@ -344,7 +370,7 @@ fn check(args: CheckArgs, out: &mut dyn Write) -> Result<(), CliError> {
         AnyScenario::Offline(s) => constructive::offline_layout(s).1,
         AnyScenario::Online(s) => constructive::online_targets(s).1,
     };
-    let io = |e| CliError::Run(RunError::Io(e));
+    let io = CliError::Stdout;
     if args.json {
         let v = json!({
             "scenario": args.scenario.name(),
@@ -428,16 +454,21 @@ fn serve(a: ServeArgs) -> Result<(), CliError> {
     })
 }
 
-/// Runs a parsed command line, writing results to `out`.
+/// Runs a parsed command line, writing results to `out`. A broken pipe on `out` ends the
+/// command early with `Ok` (see the module doc).
 pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
-    match cli.command {
+    let result = match cli.command {
         Command::Simulate(a) => simulate(a, out),
         Command::Compare(a) => compare(a, out),
         Command::Check(a) => check(a, out),
         Command::Serve(a) => serve(a),
         Command::Defaults => {
             let text = toml::to_string(&ScenarioConfig::default()).expect("defaults serialise");
-            out.write_all(text.as_bytes()).map_err(|e| CliError::Run(RunError::Io(e)))
+            out.write_all(text.as_bytes()).map_err(CliError::Stdout)
         }
+    };
+    match result {
+        Err(CliError::Stdout(e)) if e.kind() == ErrorKind::BrokenPipe => Ok(()),
+        other => other,
     }
 }

@@ -25,6 +25,11 @@ use crate::sim::{SimError, World};
 pub trait Recorder {
     fn begin(&mut self, episode: u32, seed: u64, scenario: &AnyScenario, controller: &str) -> std::io::Result<()>;
     fn frame(&mut self, episode: u32, phase: &str, world: &World) -> std::io::Result<()>;
+    /// The episode is over: whatever is buffered must be written now, so that a failed write
+    /// surfaces before the episode's results are reported (default: nothing to do).
+    fn end(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
 }
 
 /// Writes the JSON Lines trajectory format described in the module docs.
@@ -74,6 +79,12 @@ impl<W: Write> Recorder for JsonlRecorder<W> {
         });
         writeln!(self.out, "{frame}")
     }
+
+    /// A `BufWriter` dropped unflushed would lose the error of its last write (a full disk
+    /// would go unnoticed), so every episode ends with a flush.
+    fn end(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
 }
 
 /// Errors of a run: the simulation's, or the recorder's.
@@ -81,7 +92,8 @@ impl<W: Write> Recorder for JsonlRecorder<W> {
 pub enum RunError {
     #[error(transparent)]
     Sim(#[from] SimError),
-    #[error("writing the trajectory: {0}")]
+    /// The recorder failed (the CLI names the file).
+    #[error("recording the trajectory: {0}")]
     Io(#[from] std::io::Error),
 }
 
@@ -115,6 +127,9 @@ pub fn run_episode<'r>(
         if let Some(r) = recorder.as_deref_mut() {
             r.frame(episode, phase_name(scenario), scenario.as_dyn().world())?;
         }
+    }
+    if let Some(r) = recorder {
+        r.end()?;
     }
     Ok(scenario.as_dyn().metrics())
 }

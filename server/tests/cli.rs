@@ -1,9 +1,15 @@
 //! The command line: JSON output, and one-line errors with exit code 2 for bad input.
 
-use std::process::{Command, Output};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 fn envopt(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_envopt")).args(args).output().expect("run envopt")
+}
+
+/// Runs envopt with its stdout going to `stdout`.
+fn envopt_to(args: &[&str], stdout: impl Into<Stdio>) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_envopt")).args(args).stdout(stdout).output().expect("run envopt")
 }
 
 fn temp_config(name: &str, text: &str) -> String {
@@ -14,7 +20,12 @@ fn temp_config(name: &str, text: &str) -> String {
 
 /// Asserts exit code 2 and a single stderr line that mentions every `needle`.
 fn assert_bad_input(args: &[&str], needles: &[&str]) {
-    let out = envopt(args);
+    assert_refused(args, envopt(args), needles);
+}
+
+/// Asserts that `out` (of running `args`) is exit code 2 with one stderr line that mentions
+/// every `needle`, and no results.
+fn assert_refused(args: &[&str], out: Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err}");
@@ -240,4 +251,118 @@ fn partly_fixed_offline_layouts_work_for_every_seed() {
     let out = envopt(&["simulate", "--scenario", "offline_grid", "--config", &cfg, "--episodes", "30", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 31);
+}
+
+/// Six of six agents arriving is success 1, exactly: a sum of six 1/6 terms would be
+/// 0.9999999999999999. Checked on the text: serde_json (without `float_roundtrip`) may parse
+/// that as 1.0.
+#[test]
+fn all_agents_arriving_is_success_one_exactly() {
+    let args = ["simulate", "--scenario", "online_continuous", "--agents", "6", "--obstacles", "0", "--episodes", "2"];
+    let out = envopt(&[&args[..], &["--json"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8(out.stdout).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 3, "{text}");
+    for l in &lines[..2] {
+        assert!(l.contains(r#""success_rate":1.0,"#) || l.ends_with(r#""success_rate":1.0}"#), "{l}");
+    }
+    assert!(lines[2].contains(r#""success_rate_mean":1.0,"#), "{}", lines[2]);
+    assert!(lines[2].contains(r#""success_rate_std":0.0,"#), "{}", lines[2]);
+}
+
+/// Every number in a JSON value, with its path.
+fn numbers(v: &serde_json::Value, path: String, out: &mut Vec<(String, f64)>) {
+    match v {
+        serde_json::Value::Number(n) => out.push((path, n.as_f64().unwrap())),
+        serde_json::Value::Array(a) => a.iter().enumerate().for_each(|(i, x)| numbers(x, format!("{path}[{i}]"), out)),
+        serde_json::Value::Object(o) => o.iter().for_each(|(k, x)| numbers(x, format!("{path}.{k}"), out)),
+        _ => {}
+    }
+}
+
+/// No obstacles travel no distance: 0, not -0.0 (an empty f64 sum is -0.0), in JSON and text.
+#[test]
+fn no_negative_zero_in_outputs() {
+    let base = ["simulate", "--scenario", "online_continuous", "--obstacles", "0", "--agents", "2"];
+    let json = envopt(&[&base[..], &["--json"]].concat());
+    assert!(json.status.success(), "{}", String::from_utf8_lossy(&json.stderr));
+    let text = String::from_utf8(json.stdout).unwrap();
+    let mut all = Vec::new();
+    for (k, l) in text.lines().enumerate() {
+        numbers(&serde_json::from_str(l).unwrap(), format!("line {k}"), &mut all);
+    }
+    assert!(all.iter().any(|(p, _)| p.ends_with(".obstacle_travel")), "{text}");
+    let negative_zeros: Vec<&(String, f64)> = all.iter().filter(|(_, v)| *v == 0.0 && v.is_sign_negative()).collect();
+    assert!(negative_zeros.is_empty(), "{negative_zeros:?} in {text}");
+    assert!(!text.contains("-0"), "{text}");
+    // The human-readable lines and table.
+    let human = envopt(&base);
+    assert!(human.status.success());
+    let human = String::from_utf8(human.stdout).unwrap();
+    assert!(human.contains("travel 0.00 m"), "{human}");
+    assert!(!human.contains("-0"), "{human}");
+}
+
+/// A reader that stops reading (`| head`) ends the run at the next write: quietly, exit 0.
+#[test]
+fn closed_stdout_ends_the_run_quietly() {
+    // A pipe whose read end is closed before envopt starts: its first write fails (EPIPE).
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_envopt"))
+        .args(["simulate", "--scenario", "online_continuous", "--episodes", "100000", "--json"])
+        .stdout(writer)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // 100 000 episodes take hours: ending in time means the run stopped at the broken pipe.
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if started.elapsed() > Duration::from_secs(60) {
+            child.kill().unwrap();
+            panic!("envopt went on simulating after its stdout was closed");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.stderr.is_empty(), "not quiet: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// Any other stdout failure is reported as one, not as a trajectory error.
+#[test]
+fn unwritable_stdout_is_named() {
+    let args = ["simulate", "--scenario", "online_continuous", "--json"];
+    let out = envopt_to(&args, std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap());
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("trajectory"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_refused(&args, out, &["stdout", "No space left"]);
+}
+
+#[test]
+fn zero_episodes_is_a_usage_error() {
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--episodes", "0"],
+        &["--episodes", "at least 1"],
+    );
+    assert_bad_input(&["compare", "--episodes", "0"], &["--episodes", "at least 1"]);
+}
+
+/// A full disk is an unwritable output like any other: exit 2, the file named. Offline
+/// trajectories fill the write buffer within the first episode; an online one of two steps
+/// fails only when the episode's frames are flushed.
+#[test]
+fn full_disk_for_the_trajectory_is_refused() {
+    assert_bad_input(
+        &["simulate", "--scenario", "offline_grid", "--trajectory", "/dev/full"],
+        &["trajectory", "/dev/full", "No space left"],
+    );
+    let cfg = temp_config("short", "[online]\nmax_steps = 2\n");
+    assert_bad_input(
+        &["simulate", "--scenario", "online_continuous", "--config", &cfg, "--trajectory", "/dev/full"],
+        &["trajectory", "/dev/full", "No space left"],
+    );
 }
