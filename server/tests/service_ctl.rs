@@ -54,7 +54,6 @@ async fn trajectory_through_the_daemon_equals_the_simulation() {
 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let (rows, width) = (spec.action.rows, spec.action.width);
-    let mut steps = 0;
     for t in 0..60u64 {
         let actions: Vec<f32> = (0..rows * width).map(|_| rng.random_range(-0.1f32..0.1)).collect();
         let reply = request(&s, &ctl, &step("w0", 1, t, &actions, rows, width)).await;
@@ -64,9 +63,10 @@ async fn trajectory_through_the_daemon_equals_the_simulation() {
         assert_eq!(reply.array("observations").unwrap().to_f32().unwrap(), ours.observations);
         assert_eq!(reply.array("rewards").unwrap().to_f32().unwrap(), ours.rewards);
         assert_eq!(worlds[0].step, t + 1);
-        steps += 1;
     }
-    assert_eq!(steps, 60);
+    // The daemon's own count: every one of the 60 requests stepped the world once.
+    let spec = request(&s, &ctl, &Frame::new("w0", 0, 0, Body::Spec)).await;
+    assert_eq!((spec.header.episode, spec.header.step), (1, 60));
     daemon.stop().await;
 }
 

@@ -47,10 +47,11 @@ async fn lockstep_applies_the_default_after_the_deadline_and_goes_on() {
     let events = s.declare_subscriber(keys::events("default", "d")).await.unwrap();
     // A deadline long enough that the answering workers (this test, on a loaded machine) are
     // never late themselves.
-    request(&s, &keys::namespace_ctl("default"), &create("d", Mode::Lockstep, 400, 50)).await;
+    let deadline = Duration::from_millis(400);
+    request(&s, &keys::namespace_ctl("default"), &create("d", Mode::Lockstep, deadline.as_millis() as u64, 50)).await;
+    let reset_sent = Instant::now();
     request(&s, &keys::world_ctl("default", "d"), &Frame::new("d", 0, 0, Body::Reset { seed: 5 })).await;
     let silent = 3u32;
-    let mut timeouts = 0;
     for expected_step in 0..4u64 {
         // Ten observations for this step; everyone but obstacle 3 answers.
         for _ in 0..10 {
@@ -62,21 +63,21 @@ async fn lockstep_applies_the_default_after_the_deadline_and_goes_on() {
                 send_action(&s, "d", obstacle, f.header.episode, f.header.step, [0.05, 0.0]).await;
             }
         }
-        let first_seen = Instant::now();
         let e = next(&events).await;
         match e.header.body {
-            Body::Event(Event::TimedOut { obstacles, .. }) => {
-                assert_eq!(obstacles, vec![silent]);
-                timeouts += 1;
-            }
+            Body::Event(Event::TimedOut { obstacles, .. }) => assert_eq!(obstacles, vec![silent]),
             other => panic!("expected a timeout, got {other:?}"),
         }
-        // The step waited for the deadline (armed before the observations went out, so at
-        // least a good part of it is still ahead once they have all arrived here).
-        let _ = first_seen;
+        // The step waited for its deadline: the first deadline is armed at the reset, each
+        // next one when the step before is taken, so timeout k cannot come before k + 1
+        // deadlines have passed since the reset was sent.
+        let waited = reset_sent.elapsed();
+        assert!(waited >= deadline * (expected_step as u32 + 1), "timeout {expected_step} after only {waited:?}");
         assert_eq!(e.header.step, expected_step, "the timeout reports the step it concerns");
     }
-    assert_eq!(timeouts, 4);
+    // The daemon's own count: the world stepped four times, each time at a deadline.
+    let spec = request(&s, &keys::world_ctl("default", "d"), &Frame::new("d", 0, 0, Body::Spec)).await;
+    assert_eq!(spec.header.step, 4);
     daemon.stop().await;
 }
 
