@@ -24,9 +24,9 @@ use proptest::test_runner::{Config, TestRunner};
 const UNBOUNDED_SPEED: f64 = 1e3;
 /// Both frames' half-planes and velocities must agree this closely (m/s).
 const TOLERANCE: f64 = 1e-9;
-/// At most this fraction of cases may disagree on which edges are covered (the known bug of
-/// [`issue_covered_edge_apex_test_depends_on_the_frame`]).
-const MAX_COVERED_DISAGREEMENTS: f64 = 0.03;
+/// No case may disagree on which edges are covered (the bug of
+/// [`issue_covered_edge_apex_test_depends_on_the_frame`], fixed).
+const MAX_COVERED_DISAGREEMENTS: f64 = 0.0;
 
 #[derive(Clone, Debug)]
 struct Case {
@@ -198,16 +198,15 @@ fn frame_of_reference() {
     assert!(share <= MAX_COVERED_DISAGREEMENTS, "{:.1} % of cases disagree on covered edges", share * 100.0);
 }
 
-/// Known bug, found by [`frame_of_reference`]: `obstacle_lines` skips an edge as covered by an
+/// Regression (found by [`frame_of_reference`], fixed in `orca.rs`): `obstacle_lines` skips an edge as covered by an
 /// earlier line when both its cut-off circles lie beyond that line and the cone's apex `u`
 /// satisfies it, `det(l.direction, l.point - u) <= 0.0`. That last test has no tolerance, but a
 /// leg line passes through the apex exactly, so for the edge next to it the sign is rounding
 /// noise: here the moving frame skips the left edge and the obstacle's frame adds a line for
 /// it, which turns the plan from standing still into moving with the obstacle. For static
-/// obstacles the same noise can add a line RVO2 (which has no apex test) would not. Proposed
-/// fix, in `orca.rs`: `<= ORCA_EPSILON`, like the other two conditions. Run with `--ignored`.
+/// obstacles the same noise can add a line RVO2 (which has no apex test) would not. The fix:
+/// `<= ORCA_EPSILON`, like the other two conditions.
 #[test]
-#[ignore = "known bug in orca.rs: the covered-edge apex test has no tolerance (see the doc comment)"]
 fn issue_covered_edge_apex_test_depends_on_the_frame() {
     let case = Case {
         half_extents: (0.2, 0.9729194670443594),

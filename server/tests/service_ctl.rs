@@ -65,7 +65,7 @@ async fn trajectory_through_the_daemon_equals_the_simulation() {
         assert_eq!(worlds[0].step, t + 1);
     }
     // The daemon's own count: every one of the 60 requests stepped the world once.
-    let spec = request(&s, &ctl, &Frame::new("w0", 0, 0, Body::Spec)).await;
+    let spec = request(&s, &ctl, &Frame::new("w0", 0, 0, Body::Spec {})).await;
     assert_eq!((spec.header.episode, spec.header.step), (1, 60));
     daemon.stop().await;
 }

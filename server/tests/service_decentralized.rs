@@ -76,7 +76,7 @@ async fn lockstep_applies_the_default_after_the_deadline_and_goes_on() {
         assert_eq!(e.header.step, expected_step, "the timeout reports the step it concerns");
     }
     // The daemon's own count: the world stepped four times, each time at a deadline.
-    let spec = request(&s, &keys::world_ctl("default", "d"), &Frame::new("d", 0, 0, Body::Spec)).await;
+    let spec = request(&s, &keys::world_ctl("default", "d"), &Frame::new("d", 0, 0, Body::Spec {})).await;
     assert_eq!(spec.header.step, 4);
     daemon.stop().await;
 }

@@ -69,7 +69,8 @@ async fn long_requests_in_other_namespaces_do_not_hold_up_this_one() {
         wait_for_daemon(&s, ns).await;
     }
     // A navigation of several seconds inside one step request.
-    let crawl = "[offline]\nrounds = 0\nagent_max_speed = 0.0000001\nagent_pref_speed = 0.0000001\nmax_steps = 400000\n";
+    let crawl =
+        "[offline]\nrounds = 0\nagent_max_speed = 0.0000001\nagent_pref_speed = 0.0000001\nmax_steps = 400000\n";
     let mut long = Vec::new();
     for ns in busy {
         let c = requests::create("slow", "offline_grid").with_config(crawl);

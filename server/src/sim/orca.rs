@@ -182,7 +182,7 @@ fn obstacle_lines(
         let covered = lines.iter().any(|l| {
             det(inv_t * rel1 + u - l.point, l.direction) - inv_t * r >= -ORCA_EPSILON
                 && det(inv_t * rel2 + u - l.point, l.direction) - inv_t * r >= -ORCA_EPSILON
-                && det(l.direction, l.point - u) <= 0.0
+                && det(l.direction, l.point - u) <= ORCA_EPSILON
         });
         if covered {
             continue;
