@@ -41,18 +41,11 @@ async fn open(mode: &str, listen: Option<&str>, connect: Option<&str>) -> zenoh:
 }
 
 async fn request_bytes(s: &zenoh::Session, key: &str, payload: Vec<u8>) -> Vec<u8> {
-    let replies =
-        s.get(key).payload(payload).congestion_control(CongestionControl::Block).timeout(TIMEOUT).await.unwrap();
-    let reply = tokio::time::timeout(TIMEOUT, replies.recv_async()).await.unwrap().unwrap();
-    reply.into_result().unwrap().payload().to_bytes().into_owned()
+    envopt::client::query(s, key, payload, TIMEOUT).await.unwrap()
 }
 
 async fn request(s: &zenoh::Session, key: &str, f: &Frame) -> Frame {
-    let f = decode(&request_bytes(s, key, encode(f)).await).unwrap();
-    if let Body::Error { message, .. } = &f.header.body {
-        panic!("{message}");
-    }
-    f
+    envopt::client::request(s, key, f, TIMEOUT).await.unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -65,19 +58,11 @@ fn online(obstacles: usize) -> String {
 }
 
 async fn create(s: &zenoh::Session, world: &str, config: String, mode: Option<Mode>) -> Spec {
-    let c = Frame::new(
-        "",
-        0,
-        0,
-        Body::Create {
-            world: world.into(),
-            scenario: "online_continuous".into(),
-            config: Some(config),
-            mode,
-            deadline_ms: Some(5_000),
-            period_ms: None,
-        },
-    );
+    let c = requests::Create {
+        mode,
+        ..requests::create(world, "online_continuous").with_config(&config).with_deadline_ms(5_000)
+    }
+    .frame();
     match request(s, &keys::namespace_ctl("default"), &c).await.header.body {
         Body::Created { spec } => spec,
         other => panic!("{other:?}"),

@@ -6,9 +6,8 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use common::{CommonArgs, Error};
-use envopt_protocol::{decode, encode, keys, Array, Body, Frame, WorldRef};
+use envopt_protocol::{keys, requests, Body, Frame};
 use rand::{Rng, SeedableRng};
-use zenoh::qos::CongestionControl;
 
 mod common;
 
@@ -25,19 +24,7 @@ struct Args {
 }
 
 async fn request(session: &zenoh::Session, key: &str, frame: Frame) -> Result<Frame, Error> {
-    let replies = session
-        .get(key)
-        .payload(encode(&frame))
-        .congestion_control(CongestionControl::Block)
-        .timeout(Duration::from_secs(5))
-        .await?;
-    let reply = tokio::time::timeout(Duration::from_secs(5), replies.recv_async()).await??;
-    let sample = reply.into_result().map_err(|e| format!("{e:?}"))?;
-    let frame = decode(&sample.payload().to_bytes())?;
-    if let Body::Error { code, message } = &frame.header.body {
-        return Err(format!("{code:?}: {message}").into());
-    }
-    Ok(frame)
+    Ok(envopt::client::request(session, key, &frame, Duration::from_secs(5)).await?)
 }
 
 #[tokio::main]
@@ -45,24 +32,14 @@ async fn main() -> Result<(), Error> {
     let args = Args::parse();
     let session = args.common.open().await?;
     let ns = keys::namespace_ctl(&args.common.namespace);
-    let hello =
-        request(&session, &ns, Frame::new("", 0, 0, Body::Hello { client: "z_step".into(), capabilities: vec![] }))
-            .await?;
+    let hello = request(&session, &ns, requests::hello("z_step")).await?;
     println!("connected: {:?}", hello.header.body);
-    let create = Body::Create {
-        world: args.world.clone(),
-        scenario: "online_continuous".into(),
-        config: None,
-        mode: None,
-        deadline_ms: None,
-        period_ms: None,
-    };
-    let Body::Created { spec } = request(&session, &ns, Frame::new("", 0, 0, create)).await?.header.body else {
+    let create = requests::create(&args.world, "online_continuous").frame();
+    let Body::Created { spec } = request(&session, &ns, create).await?.header.body else {
         return Err("no spec".into());
     };
     let ctl = keys::world_ctl(&args.common.namespace, &args.world);
-    let mut episode =
-        request(&session, &ctl, Frame::new(&args.world, 0, 0, Body::Reset { seed: args.seed })).await?.header.episode;
+    let mut episode = request(&session, &ctl, requests::reset(&args.world, args.seed)).await?.header.episode;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let (mut step, mut episodes, mut total_reward) = (0u64, 0u32, 0.0f64);
     let high = spec.action.high.unwrap_or(0.1);
@@ -70,13 +47,7 @@ async fn main() -> Result<(), Error> {
     for _ in 0..args.steps {
         let actions: Vec<f32> =
             (0..spec.action.rows * spec.action.width).map(|_| rng.random_range(-high..high)).collect();
-        let frame = Frame::new(
-            &args.world,
-            episode,
-            step,
-            Body::Step { worlds: vec![WorldRef { world: args.world.clone(), episode, step }] },
-        )
-        .with(Array::f32("actions", &[spec.action.rows, spec.action.width], &actions));
+        let frame = requests::step(&args.world, episode, step, &actions, spec.action.width);
         let reply = request(&session, &ctl, frame).await?;
         total_reward += reply.array("rewards")?.to_f32()?.iter().map(|&r| r as f64).sum::<f64>();
         let Body::StepReply { worlds } = reply.header.body else { return Err("no step reply".into()) };
@@ -86,14 +57,10 @@ async fn main() -> Result<(), Error> {
                 println!("episode {episode}: SPL {:.3}, PCTSpeed {:.3}, {} steps", s.spl, s.pct_speed, s.steps);
             }
             episodes += 1;
-            episode = request(
-                &session,
-                &ctl,
-                Frame::new(&args.world, 0, 0, Body::Reset { seed: args.seed + episodes as u64 }),
-            )
-            .await?
-            .header
-            .episode;
+            episode = request(&session, &ctl, requests::reset(&args.world, args.seed + episodes as u64))
+                .await?
+                .header
+                .episode;
             step = 0;
         }
     }
@@ -104,7 +71,7 @@ async fn main() -> Result<(), Error> {
         args.steps as f64 / secs,
         total_reward / (args.steps as f64 * spec.obstacles as f64)
     );
-    request(&session, &ctl, Frame::new(&args.world, 0, 0, Body::Close {})).await?;
+    request(&session, &ctl, requests::close(&args.world)).await?;
     session.close().await?;
     Ok(())
 }

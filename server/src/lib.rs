@@ -8,9 +8,11 @@
 //! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
 //! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
 //! - [`service`]: the zenoh daemon `envopt serve` (wire types in the `envopt-protocol` crate).
+//! - [`client`]: a small client of the daemon (tests, benches, examples).
 //! - [`cli`]: the `envopt` command line.
 
 pub mod cli;
+pub mod client;
 pub mod completeness;
 pub mod controllers;
 pub mod metrics;

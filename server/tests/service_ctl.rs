@@ -10,19 +10,7 @@ use envopt_protocol::*;
 use rand::{Rng, SeedableRng};
 
 fn create(world: &str, scenario: &str) -> Frame {
-    Frame::new(
-        "",
-        0,
-        0,
-        Body::Create {
-            world: world.into(),
-            scenario: scenario.into(),
-            config: None,
-            mode: None,
-            deadline_ms: None,
-            period_ms: None,
-        },
-    )
+    requests::create(world, scenario).frame()
 }
 
 fn step(world: &str, episode: u64, step: u64, actions: &[f32], rows: u32, width: u32) -> Frame {

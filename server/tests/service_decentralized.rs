@@ -10,19 +10,11 @@ use envopt_protocol::*;
 use zenoh::qos::CongestionControl;
 
 fn create(world: &str, mode: Mode, deadline_ms: u64, period_ms: u64) -> Frame {
-    Frame::new(
-        "",
-        0,
-        0,
-        Body::Create {
-            world: world.into(),
-            scenario: "online_continuous".into(),
-            config: None,
-            mode: Some(mode),
-            deadline_ms: Some(deadline_ms),
-            period_ms: Some(period_ms),
-        },
-    )
+    requests::create(world, "online_continuous")
+        .with_mode(mode)
+        .with_deadline_ms(deadline_ms)
+        .with_period_ms(period_ms)
+        .frame()
 }
 
 async fn send_action(s: &zenoh::Session, world: &str, obstacle: u32, episode: u64, step: u64, v: [f32; 2]) {
@@ -181,19 +173,7 @@ async fn two_namespaces_see_zero_cross_talk() {
     wait_for_daemon(&s, "beta").await;
     let beta_traffic = s.declare_subscriber("envopt/beta/**").await.unwrap();
     for ns in ["alpha", "beta"] {
-        let c = Frame::new(
-            "",
-            0,
-            0,
-            Body::Create {
-                world: "w".into(),
-                scenario: "online_continuous".into(),
-                config: None,
-                mode: None,
-                deadline_ms: None,
-                period_ms: None,
-            },
-        );
+        let c = requests::create("w", "online_continuous").frame();
         request(&s, &keys::namespace_ctl(ns), &c).await;
     }
     let ctl = keys::world_ctl("alpha", "w");

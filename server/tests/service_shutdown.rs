@@ -51,19 +51,7 @@ async fn shutdown_under_load(sig: &str) {
     let ns = keys::namespace_ctl("default");
     let worlds: Vec<String> = (0..32).map(|k| format!("L{k}")).collect();
     for w in &worlds {
-        let c = Frame::new(
-            "",
-            0,
-            0,
-            Body::Create {
-                world: w.clone(),
-                scenario: "online_continuous".into(),
-                config: None,
-                mode: None,
-                deadline_ms: None,
-                period_ms: None,
-            },
-        );
+        let c = requests::create(w, "online_continuous").frame();
         request(&s, &ns, &c).await;
         request(&s, &keys::world_ctl("default", w), &Frame::new(w, 0, 0, Body::Reset { seed: 1 })).await;
     }

@@ -5,8 +5,7 @@
 use std::time::Duration;
 
 use envopt::service::{serve, ServeConfig, ServeReport};
-use envopt_protocol::{decode, encode, keys, Body, Frame};
-use zenoh::qos::CongestionControl;
+use envopt_protocol::{Body, Frame};
 
 pub const TIMEOUT: Duration = Duration::from_secs(5);
 
@@ -39,54 +38,24 @@ impl Daemon {
     }
 }
 
-/// A client session connected to `endpoint` (multicast off, as the daemon). A client-mode
-/// session fails to open while nothing listens yet, so retry until the deadline.
+/// A client session connected to `endpoint` (see [`envopt::client::open`]).
 pub async fn client(endpoint: &str) -> zenoh::Session {
-    let deadline = tokio::time::Instant::now() + TIMEOUT;
-    loop {
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"client\"").unwrap();
-        c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        match tokio::time::timeout(TIMEOUT, zenoh::open(c)).await.expect("session opens in time") {
-            Ok(s) => return s,
-            Err(e) if tokio::time::Instant::now() < deadline => {
-                let _ = e;
-                tokio::time::sleep(std::time::Duration::from_millis(50)).await;
-            }
-            Err(e) => panic!("cannot connect to {endpoint}: {e}"),
-        }
-    }
+    envopt::client::open(endpoint, TIMEOUT).await.unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Waits until the daemon's liveliness token for `ns` is visible.
 pub async fn wait_for_daemon(session: &zenoh::Session, ns: &str) {
-    let deadline = tokio::time::Instant::now() + TIMEOUT;
-    loop {
-        let replies =
-            session.liveliness().get(keys::daemon_token(ns)).timeout(Duration::from_millis(500)).await.unwrap();
-        if let Ok(Ok(_)) = tokio::time::timeout(Duration::from_millis(600), replies.recv_async()).await {
-            return;
-        }
-        assert!(tokio::time::Instant::now() < deadline, "daemon did not come up");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    envopt::client::wait_for_daemon(session, ns, TIMEOUT).await.expect("daemon did not come up");
 }
 
 /// Sends raw bytes as a query and returns the single reply's bytes.
 pub async fn request_raw(session: &zenoh::Session, key: &str, payload: Vec<u8>) -> Vec<u8> {
-    let replies =
-        session.get(key).payload(payload).congestion_control(CongestionControl::Block).timeout(TIMEOUT).await.unwrap();
-    let reply = tokio::time::timeout(TIMEOUT, replies.recv_async()).await.expect("a reply in time").expect("a reply");
-    let sample = reply.into_result().expect("an ok reply");
-    // Exactly one reply per request.
-    let extra = tokio::time::timeout(TIMEOUT, replies.recv_async()).await.expect("query completes in time");
-    assert!(extra.is_err(), "more than one reply");
-    sample.payload().to_bytes().into_owned()
+    envopt::client::query(session, key, payload, TIMEOUT).await.unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// The reply frame of a request, error replies included.
 pub async fn request(session: &zenoh::Session, key: &str, frame: &Frame) -> Frame {
-    decode(&request_raw(session, key, encode(frame)).await).expect("reply decodes")
+    envopt::client::call(session, key, frame, TIMEOUT).await.unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// The error code and message of an error reply (panics on anything else).
