@@ -43,9 +43,26 @@ fn wait_exit(child: &mut Child, limit: Duration) -> Option<std::process::ExitSta
     None
 }
 
+/// Sends `sig` and waits for the exit, at most 5 s (then kills the child); returns the status
+/// (None: it did not exit) and the time the exit took.
+async fn terminate(mut child: Child, sig: &str) -> (Option<std::process::ExitStatus>, Duration) {
+    let t = Instant::now();
+    signal(&child, sig);
+    let status = tokio::task::spawn_blocking(move || {
+        let status = wait_exit(&mut child, Duration::from_secs(5));
+        if status.is_none() {
+            let _ = child.kill();
+        }
+        status
+    })
+    .await
+    .unwrap();
+    (status, t.elapsed())
+}
+
 async fn shutdown_under_load(sig: &str) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut child = spawn(&endpoint);
+    let child = spawn(&endpoint);
     let s = client(&endpoint).await;
     wait_for_daemon(&s, "default").await;
     let ns = keys::namespace_ctl("default");
@@ -115,18 +132,7 @@ async fn shutdown_under_load(sig: &str) {
         })
     };
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let t = Instant::now();
-    signal(&child, sig);
-    let status = tokio::task::spawn_blocking(move || {
-        let status = wait_exit(&mut child, Duration::from_secs(5));
-        if status.is_none() {
-            let _ = child.kill();
-        }
-        status
-    })
-    .await
-    .unwrap();
-    let took = t.elapsed();
+    let (status, took) = terminate(child, sig).await;
     let status = status.expect("the daemon did not exit within 5 s");
     assert!(status.success(), "exit status {status:?}");
     assert!(took < Duration::from_secs(2), "shutdown took {took:?}");
@@ -181,7 +187,7 @@ async fn sigterm_in_the_middle_of_a_long_request_exits_within_two_seconds() {
     // An offline navigation that runs for minutes inside one step (allowed by a raised
     // --max-work): SIGTERM must still end the daemon within 2 s.
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut child = spawn_with(&endpoint, &["--max-work", "1000000000000"]);
+    let child = spawn_with(&endpoint, &["--max-work", "1000000000000"]);
     let s = client(&endpoint).await;
     wait_for_daemon(&s, "default").await;
     let crawl =
@@ -203,18 +209,7 @@ async fn sigterm_in_the_middle_of_a_long_request_exits_within_two_seconds() {
     };
     tokio::time::sleep(Duration::from_millis(700)).await;
     assert!(!long.is_finished(), "the long step should still be running");
-    let t = Instant::now();
-    signal(&child, "TERM");
-    let status = tokio::task::spawn_blocking(move || {
-        let status = wait_exit(&mut child, Duration::from_secs(5));
-        if status.is_none() {
-            let _ = child.kill();
-        }
-        status
-    })
-    .await
-    .unwrap();
-    let took = t.elapsed();
+    let (status, took) = terminate(child, "TERM").await;
     assert!(status.is_some(), "the daemon did not exit within 5 s of SIGTERM");
     assert!(took < Duration::from_secs(2), "SIGTERM took {took:?}");
     eprintln!("SIGTERM during a long step: exited ({status:?}) after {took:?}");
