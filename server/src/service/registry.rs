@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use super::decentralized::{Accepted, Decentral};
 use super::limits::Limits;
 use super::request::{Publication, RequestError, Scope};
-use super::world_entry::{LastStep, StepPart, WorldEntry, WorldStep};
+use super::world_entry::{LastStep, WorldEntry, WorldStep};
 use crate::scenarios::{Action, ScenarioConfig, ScenarioKind};
 
 /// Batches of at least this many worlds step in parallel. Between requests rayon's workers go
@@ -342,7 +342,7 @@ impl Registry {
             .filter(|(r, b)| self.worlds[&r.world].last_step.as_ref().is_some_and(|l| l.repeats(r, b)))
             .count();
         if repeats == refs.len() {
-            return Ok((self.step_reply(refs, |e| e.last_step.as_ref().map(LastStep::part)), Vec::new()));
+            return Ok((self.step_reply(refs), Vec::new()));
         }
         // Validate: readiness, staleness, shapes and values, and the work of the whole batch.
         let mut parsed = Vec::with_capacity(refs.len());
@@ -405,7 +405,7 @@ impl Registry {
             })?;
             finished.push((r.world.as_str(), summary));
         }
-        let reply = self.step_reply(refs, |e| e.last_step.as_ref().map(LastStep::part));
+        let reply = self.step_reply(refs);
         let publications = finished.into_iter().flat_map(|(w, summary)| self.after_step(w, summary)).collect();
         Ok((reply, publications))
     }
@@ -460,29 +460,24 @@ impl Registry {
     }
 
     /// The reply of a (batched) step, assembled from every listed world's last step.
-    fn step_reply<'a>(&'a self, refs: &[WorldRef], part: impl Fn(&'a WorldEntry) -> Option<StepPart<'a>>) -> Frame {
-        let parts: Vec<StepPart> = refs.iter().filter_map(|r| part(&self.worlds[&r.world])).collect();
+    fn step_reply(&self, refs: &[WorldRef]) -> Frame {
+        let parts: Vec<&LastStep> = refs.iter().filter_map(|r| self.worlds[&r.world].last_step.as_ref()).collect();
         let width = self.worlds[&refs[0].world].spec.observation.width;
         let rows: u32 = parts.iter().map(|p| p.rows).sum();
         let mut observations = Vec::with_capacity(parts.iter().map(|p| p.observations.len()).sum());
         let mut rewards = Vec::with_capacity(parts.iter().map(|p| p.rewards.len()).sum());
         for p in &parts {
-            observations.extend_from_slice(p.observations);
-            rewards.extend_from_slice(p.rewards);
+            observations.extend_from_slice(&p.observations);
+            rewards.extend_from_slice(&p.rewards);
         }
         let (world, episode, step) = match parts.as_slice() {
             [one] => (one.outcome.world.clone(), one.outcome.episode, one.outcome.step),
             _ => (String::new(), 0, 0),
         };
         let reward_count = rewards.len() as u32;
-        Frame::new(
-            &world,
-            episode,
-            step,
-            Body::StepReply { worlds: parts.into_iter().map(|p| p.outcome.clone()).collect() },
-        )
-        .with(Array::f32("observations", &[rows, width], &observations))
-        .with(Array::f32("rewards", &[reward_count], &rewards))
+        Frame::new(&world, episode, step, Body::StepReply { worlds: parts.iter().map(|p| p.outcome.clone()).collect() })
+            .with(Array::f32("observations", &[rows, width], &observations))
+            .with(Array::f32("rewards", &[reward_count], &rewards))
     }
 
     /// State (and, when an episode ended, its summary) of a world after a reset or step.

@@ -46,22 +46,10 @@ pub struct LastStep {
     pub rows: u32,
 }
 
-/// One world's part of a step reply.
-pub struct StepPart<'a> {
-    pub outcome: &'a WorldOutcome,
-    pub observations: &'a [f32],
-    pub rewards: &'a [f32],
-    pub rows: u32,
-}
-
 impl LastStep {
     /// Whether a step request for this world repeats this step exactly.
     pub fn repeats(&self, r: &WorldRef, actions: &[f32]) -> bool {
         self.answered == (r.episode, r.step) && self.actions == actions
-    }
-
-    pub fn part(&self) -> StepPart<'_> {
-        StepPart { outcome: &self.outcome, observations: &self.observations, rewards: &self.rewards, rows: self.rows }
     }
 }
 
@@ -155,11 +143,12 @@ impl WorldEntry {
     /// Agents plus obstacles (what the daemon's limits count).
     pub fn bodies(&self) -> usize {
         let w = self.scenario.as_dyn().world();
-        match &self.scenario {
-            // Before the first reset the world is empty: count what the config asks for.
-            AnyScenario::Online(s) => (s.config.agents + s.config.obstacles).max(w.agents.len() + w.obstacles.len()),
-            AnyScenario::Offline(s) => (s.config.agents + s.config.obstacles).max(w.agents.len() + w.obstacles.len()),
-        }
+        // Before the first reset the world is empty: count what the config asks for.
+        let asked = match &self.scenario {
+            AnyScenario::Online(s) => s.config.agents + s.config.obstacles,
+            AnyScenario::Offline(s) => s.config.agents + s.config.obstacles,
+        };
+        asked.max(w.agents.len() + w.obstacles.len())
     }
 
     /// Body-steps the next step may simulate: one step online; offline, the last design turn
