@@ -123,54 +123,167 @@ fn align(n: usize) -> usize {
     n.div_ceil(ALIGN) * ALIGN
 }
 
-/// Encodes a frame. Array offsets depend on the header's length, which depends on the offsets'
-/// digits: the header up to the array list is serialised once, then the (small) list is
-/// iterated until stable. The bytes are those of serialising the wire header struct (same keys, same
-/// order, no spaces).
-pub fn encode(frame: &Frame) -> Vec<u8> {
-    let h = &frame.header;
-    let mut head = format!("{{\"v\":{},\"world\":", h.v).into_bytes();
-    serde_json::to_writer(&mut head, &h.world).expect("strings serialise");
-    head.extend_from_slice(format!(",\"episode\":{},\"step\":{},\"body\":", h.episode, h.step).as_bytes());
-    serde_json::to_writer(&mut head, &h.body).expect("bodies serialise");
-    head.extend_from_slice(b",\"arrays\":");
-    let mut header_len_guess = head.len() + 3;
-    loop {
-        let mut offset = align(PREFIX_BYTES + header_len_guess);
-        let metas: Vec<ArrayMeta> = frame
-            .arrays
-            .iter()
-            .map(|a| {
-                let m = ArrayMeta {
-                    name: a.name.clone(),
-                    dtype: a.dtype,
-                    shape: a.shape.clone(),
-                    offset: offset as u64,
-                    nbytes: a.data.len() as u64,
-                };
-                offset = align(offset + a.data.len());
-                m
-            })
-            .collect();
-        let tail = serde_json::to_vec(&metas).expect("array lists serialise");
-        let header_len = head.len() + tail.len() + 1;
-        if header_len != header_len_guess {
-            header_len_guess = header_len;
-            continue;
-        }
-        let mut out = Vec::with_capacity(offset);
-        out.extend_from_slice(&MAGIC);
-        out.extend_from_slice(&h.v.to_le_bytes());
-        out.extend_from_slice(&(header_len as u32).to_le_bytes());
-        out.extend_from_slice(&head);
-        out.extend_from_slice(&tail);
-        out.push(b'}');
-        for a in &frame.arrays {
-            out.resize(align(out.len()), 0);
-            out.extend_from_slice(&a.data);
-        }
-        return out;
+/// The layout of one array in a frame being written: its bytes are supplied afterwards, in
+/// order, through a [`FrameWriter`].
+#[derive(Clone, Debug)]
+pub struct ArrayLayout<'a> {
+    pub name: &'a str,
+    pub dtype: DType,
+    pub shape: Vec<u32>,
+}
+
+impl<'a> ArrayLayout<'a> {
+    pub fn new(name: &'a str, dtype: DType, shape: &[u32]) -> Self {
+        Self { name, dtype, shape: shape.to_vec() }
     }
+
+    fn nbytes(&self) -> usize {
+        self.shape.iter().map(|&d| d as usize).product::<usize>() * self.dtype.size()
+    }
+}
+
+/// Writes a frame straight into its final buffer: the header (with every array's offset) first,
+/// then each array's values as the caller supplies them, so that bulk data is copied once, from
+/// wherever it lives into the bytes that go on the wire.
+///
+/// Arrays are filled in the order of their layouts; [`end_array`](Self::end_array) moves to the following
+/// one. Whatever the caller writes, the result is a well-formed frame: an array given too few
+/// bytes is zero-filled to its declared size, and bytes beyond it are dropped (tests check that
+/// writers supply exactly what they declare).
+pub struct FrameWriter {
+    out: Vec<u8>,
+    /// (start, nbytes) of every array.
+    slots: Vec<(usize, usize)>,
+    /// The array being written, `slots.len()` once all are.
+    current: usize,
+}
+
+impl FrameWriter {
+    /// Starts a frame of `header` whose arrays have these layouts. Array offsets depend on the
+    /// header's length, which depends on the offsets' digits: the header up to the array list is
+    /// serialised once, then the (small) list is iterated until stable. The bytes are those of
+    /// serialising the wire header struct (same keys, same order, no spaces).
+    pub fn new(header: &Header, layouts: &[ArrayLayout]) -> Self {
+        let h = header;
+        let mut head = format!("{{\"v\":{},\"world\":", h.v).into_bytes();
+        serde_json::to_writer(&mut head, &h.world).expect("strings serialise");
+        head.extend_from_slice(format!(",\"episode\":{},\"step\":{},\"body\":", h.episode, h.step).as_bytes());
+        serde_json::to_writer(&mut head, &h.body).expect("bodies serialise");
+        head.extend_from_slice(b",\"arrays\":");
+        let mut header_len_guess = head.len() + 3;
+        loop {
+            let mut offset = align(PREFIX_BYTES + header_len_guess);
+            let mut slots = Vec::with_capacity(layouts.len());
+            let metas: Vec<ArrayMeta> = layouts
+                .iter()
+                .map(|a| {
+                    let nbytes = a.nbytes();
+                    let m = ArrayMeta {
+                        name: a.name.to_string(),
+                        dtype: a.dtype,
+                        shape: a.shape.clone(),
+                        offset: offset as u64,
+                        nbytes: nbytes as u64,
+                    };
+                    slots.push((offset, nbytes));
+                    offset = align(offset + nbytes);
+                    m
+                })
+                .collect();
+            let tail = serde_json::to_vec(&metas).expect("array lists serialise");
+            let header_len = head.len() + tail.len() + 1;
+            if header_len != header_len_guess {
+                header_len_guess = header_len;
+                continue;
+            }
+            let end = slots.last().map_or(PREFIX_BYTES + header_len, |&(o, n)| o + n);
+            let mut out = Vec::with_capacity(end);
+            out.extend_from_slice(&MAGIC);
+            out.extend_from_slice(&h.v.to_le_bytes());
+            out.extend_from_slice(&(header_len as u32).to_le_bytes());
+            out.extend_from_slice(&head);
+            out.extend_from_slice(&tail);
+            out.push(b'}');
+            let mut w = Self { out, slots, current: 0 };
+            w.open();
+            return w;
+        }
+    }
+
+    /// Pads up to the current array's offset.
+    fn open(&mut self) {
+        if let Some(&(start, _)) = self.slots.get(self.current) {
+            self.out.resize(start, 0);
+        }
+    }
+
+    /// Room left in the current array.
+    fn room(&self) -> usize {
+        self.slots.get(self.current).map_or(0, |&(start, n)| (start + n).saturating_sub(self.out.len()))
+    }
+
+    /// Appends raw little-endian bytes to the current array.
+    pub fn bytes(&mut self, data: &[u8]) -> &mut Self {
+        let n = data.len().min(self.room());
+        self.out.extend_from_slice(&data[..n]);
+        self
+    }
+
+    /// Appends f32 values (little-endian) to the current array.
+    pub fn f32s(&mut self, values: &[f32]) -> &mut Self {
+        let n = (self.room() / 4).min(values.len());
+        let at = self.out.len();
+        self.out.resize(at + n * 4, 0);
+        // Fixed-size chunks let the compiler turn this into plain copies.
+        for (chunk, v) in self.out[at..].chunks_exact_mut(4).zip(&values[..n]) {
+            chunk.copy_from_slice(&v.to_le_bytes());
+        }
+        self
+    }
+
+    /// Appends one u32 (little-endian) to the current array.
+    pub fn u32(&mut self, v: u32) -> &mut Self {
+        self.bytes(&v.to_le_bytes())
+    }
+
+    /// Appends one u64 (little-endian) to the current array.
+    pub fn u64(&mut self, v: u64) -> &mut Self {
+        self.bytes(&v.to_le_bytes())
+    }
+
+    /// Appends one byte to the current array.
+    pub fn u8(&mut self, v: u8) -> &mut Self {
+        self.bytes(&[v])
+    }
+
+    /// Completes the current array (zero-filled to its size) and moves to the next.
+    pub fn end_array(&mut self) -> &mut Self {
+        if let Some(&(start, n)) = self.slots.get(self.current) {
+            self.out.resize(start + n, 0);
+            self.current += 1;
+            self.open();
+        }
+        self
+    }
+
+    /// The frame's bytes; arrays not written are zero.
+    pub fn finish(mut self) -> Vec<u8> {
+        while self.current < self.slots.len() {
+            self.end_array();
+        }
+        self.out
+    }
+}
+
+/// Encodes a frame (its arrays are copied once, into the result).
+pub fn encode(frame: &Frame) -> Vec<u8> {
+    let layouts: Vec<ArrayLayout> =
+        frame.arrays.iter().map(|a| ArrayLayout { name: &a.name, dtype: a.dtype, shape: a.shape.clone() }).collect();
+    let mut w = FrameWriter::new(&frame.header, &layouts);
+    for a in &frame.arrays {
+        w.bytes(&a.data).end_array();
+    }
+    w.finish()
 }
 
 /// Whether an encoded frame is within the limits a decoder accepts (a reply that is not
@@ -256,24 +369,20 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, DecodeError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::message::{StepInfo, WorldOutcome};
+    use crate::message::{EpisodeSummary, FinishedEpisode};
 
     /// The single-pass header equals serialising the whole wire header, also when the array
     /// offsets gain a digit between passes.
     #[test]
     fn encode_matches_the_wire_header_serialisation() {
         for (worlds, values) in [(0usize, 0usize), (1, 3), (7, 100), (40, 2_000), (300, 40_000)] {
-            let outcomes = (0..worlds)
-                .map(|k| WorldOutcome {
-                    world: format!("w\"{k}\\"),
-                    episode: k as u64,
-                    step: 3,
-                    terminated: k % 2 == 0,
-                    truncated: false,
-                    info: StepInfo { blocked: vec![k as u32], ..Default::default() },
+            let finished = (0..worlds)
+                .map(|k| FinishedEpisode {
+                    index: k as u32,
+                    summary: EpisodeSummary { seed: k as u64, ..Default::default() },
                 })
                 .collect();
-            let frame = Frame::new("wé", 2, 9, Body::StepReply { worlds: outcomes })
+            let frame = Frame::new("w\"é\\", 2, 9, Body::StepReply { finished })
                 .with(Array::f32("observations", &[values as u32], &vec![0.5; values]))
                 .with(Array::u8("mask", &[5], &[1, 2, 3, 4, 5]));
             let bytes = encode(&frame);
@@ -282,5 +391,18 @@ mod tests {
             assert_eq!(serde_json::to_vec(&parsed).unwrap(), &bytes[PREFIX_BYTES..PREFIX_BYTES + len]);
             assert_eq!(decode(&bytes).unwrap(), frame);
         }
+    }
+
+    /// A writer given too few or too many bytes for an array still produces a well-formed frame
+    /// of the declared layout.
+    #[test]
+    fn writer_keeps_the_declared_layout() {
+        let header = Frame::new("w", 0, 0, Body::List {}).header;
+        let layouts = [ArrayLayout::new("a", DType::F32, &[3]), ArrayLayout::new("b", DType::U8, &[2])];
+        let mut w = FrameWriter::new(&header, &layouts);
+        w.f32s(&[1.0]).end_array().bytes(&[7, 8, 9, 10]);
+        let f = decode(&w.finish()).unwrap();
+        assert_eq!(f.array("a").unwrap().to_f32().unwrap(), [1.0, 0.0, 0.0]);
+        assert_eq!(f.array("b").unwrap().data, [7, 8]);
     }
 }

@@ -45,11 +45,11 @@ pub struct WorldRef {
     pub step: u64,
 }
 
-/// What one world's step produced (its observation rows and rewards are in the reply's arrays).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// What one world's step produced, as [`step_reply::outcomes`](crate::step_reply::outcomes)
+/// decodes it from a step reply's arrays (its observation rows and rewards stay in the reply's
+/// arrays). Not itself a wire type: the reply carries these values as arrays.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct WorldOutcome {
-    pub world: String,
     pub episode: u64,
     /// Step index after the step.
     pub step: u64,
@@ -58,9 +58,8 @@ pub struct WorldOutcome {
     pub info: StepInfo,
 }
 
-/// Per-step diagnostics.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+/// Per-step diagnostics of one world.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepInfo {
     /// Obstacles whose move was stopped by contact.
     pub blocked: Vec<u32>,
@@ -68,13 +67,19 @@ pub struct StepInfo {
     pub agent_obstacle_overlaps: u32,
     /// Agents that arrived in this step.
     pub arrived: Vec<u32>,
-    /// Decentralized lockstep: obstacles whose action missed the deadline (default applied).
-    pub timed_out: Vec<u32>,
     /// Present when the episode ended in this step.
     pub episode: Option<EpisodeSummary>,
-    /// FNV-1a hash of the exact (f64) world state after the step, 16 hex digits: two runs are
-    /// bit-identical when their hashes are.
-    pub state_hash: String,
+    /// FNV-1a hash of the exact (f64) world state after the step: two runs are bit-identical
+    /// when their hashes are.
+    pub state_hash: u64,
+}
+
+/// An episode that ended in a step: `index` is the world's position in the step request.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FinishedEpisode {
+    pub index: u32,
+    pub summary: EpisodeSummary,
 }
 
 /// Metrics of a finished episode.
@@ -99,12 +104,14 @@ pub enum DType {
     F32,
     U8,
     U32,
+    U64,
 }
 
 impl DType {
     pub fn size(self) -> usize {
         match self {
             DType::F32 | DType::U32 => 4,
+            DType::U64 => 8,
             DType::U8 => 1,
         }
     }
@@ -144,6 +151,27 @@ pub struct Spec {
     pub max_observed_obstacles: u32,
     /// World bounds [x min, y min, x max, y max] (m), for renderers.
     pub bounds: [f64; 4],
+    /// The offline scenario's design grid; `None` (null) online.
+    pub grid: Option<GridSpec>,
+}
+
+/// The offline scenario's design phase: the observation is `planes × height × width` values
+/// (plane-major, then rows of the grid), and design turn `k` moves obstacle
+/// `turn_order[k mod turn_order.len()]`, for `turns` turns in all.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridSpec {
+    pub width: u32,
+    pub height: u32,
+    /// Observation planes: obstacles, agent starts, goals, the obstacle whose turn it is.
+    pub planes: u32,
+    /// Edge length of a cell (m).
+    pub cell_size: f64,
+    pub rounds: u32,
+    /// Design turns of an episode (`rounds × obstacles`); the navigation follows the last.
+    pub turns: u32,
+    /// Obstacle moved by each turn of a round.
+    pub turn_order: Vec<u32>,
 }
 
 /// Why an action was rejected or replaced (decentralized mode), published on `…/events`.
@@ -201,9 +229,10 @@ pub enum Body {
     Step {
         worlds: Vec<WorldRef>,
     },
-    /// Arrays: `observations` f32 [Σ rows, width], `rewards` f32 [Σ obstacles].
+    /// The listed worlds' outcomes, as arrays in the order of the request (see
+    /// [`step_reply`](crate::step_reply)); `finished` lists the episodes that ended.
     StepReply {
-        worlds: Vec<WorldOutcome>,
+        finished: Vec<FinishedEpisode>,
     },
     Spec {},
     SpecReply {

@@ -3,18 +3,70 @@
 use envopt_protocol::*;
 use proptest::prelude::*;
 
+/// Two worlds' outcomes: the second blocked obstacle 1, saw agent 2 arrive and ended its episode.
+fn outcomes() -> Vec<WorldOutcome> {
+    vec![
+        WorldOutcome {
+            episode: 3,
+            step: 18,
+            terminated: false,
+            truncated: false,
+            info: StepInfo { agent_agent_overlaps: 1, state_hash: 0x0123_4567_89ab_cdef, ..Default::default() },
+        },
+        WorldOutcome {
+            episode: 1,
+            step: 500,
+            terminated: false,
+            truncated: true,
+            info: StepInfo {
+                blocked: vec![1],
+                agent_obstacle_overlaps: 2,
+                arrived: vec![2],
+                episode: Some(EpisodeSummary { seed: 9, success_rate: 0.75, steps: 500, ..Default::default() }),
+                state_hash: u64::MAX,
+                ..Default::default()
+            },
+        },
+    ]
+}
+
 fn step_reply() -> Frame {
-    let outcome = WorldOutcome {
-        world: "w0".into(),
-        episode: 3,
-        step: 18,
-        terminated: false,
-        truncated: true,
-        info: StepInfo { blocked: vec![1], timed_out: vec![2], ..Default::default() },
-    };
-    Frame::new("w0", 3, 18, Body::StepReply { worlds: vec![outcome] })
-        .with(Array::f32("observations", &[2, 3], &[0.0, 1.5, -2.25, 3.0, 1e-3, f32::MAX]))
-        .with(Array::f32("rewards", &[2], &[0.5, -1.0]))
+    let o = outcomes();
+    let observations = [0.0, 1.5, -2.25, 3.0, 1e-3, f32::MAX, 7.0, 8.0, 9.0, 10.0, 11.0, 12.0];
+    let parts = [
+        step_reply::WorldPart {
+            outcome: &o[0],
+            observations: &observations[..6],
+            rows: 2,
+            rewards: &[0.5, -1.0],
+            agents: 3,
+        },
+        step_reply::WorldPart {
+            outcome: &o[1],
+            observations: &observations[6..],
+            rows: 2,
+            rewards: &[0.25, 2.0],
+            agents: 3,
+        },
+    ];
+    decode(&step_reply::encode("", 0, 0, 3, &parts)).unwrap()
+}
+
+#[test]
+fn step_reply_outcomes_round_trip() {
+    let f = step_reply();
+    assert_eq!(step_reply::outcomes(&f).unwrap(), outcomes());
+    let names: Vec<&str> = f.arrays.iter().map(|a| a.name.as_str()).collect();
+    assert_eq!(names, step_reply::ARRAYS);
+    assert_eq!(f.array("observations").unwrap().shape, [4, 3]);
+    assert_eq!(f.array("blocked").unwrap().data, [0, 0, 0, 1]);
+    assert_eq!(f.array("arrived").unwrap().data, [0, 0, 0, 0, 0, 1]);
+    assert_eq!(f.array("done").unwrap().data, [0, 0, 0, 1]);
+    // A reply whose arrays disagree with its counts is a typed error.
+    let mut bad = f.clone();
+    bad.arrays.iter_mut().find(|a| a.name == "arrived").unwrap().data.pop();
+    bad.arrays.iter_mut().find(|a| a.name == "arrived").unwrap().shape = vec![5];
+    assert!(matches!(step_reply::outcomes(&bad), Err(DecodeError::Array { .. })));
 }
 
 #[test]
@@ -53,14 +105,14 @@ fn malformed_frames_are_typed_errors() {
     long[4..8].copy_from_slice(&u32::MAX.to_le_bytes());
     assert!(matches!(decode(&long), Err(DecodeError::HeaderOutOfBounds { .. })));
     // Wrong types in the header.
-    let json = br#"{"v":1,"world":5,"episode":0,"step":0,"body":{"kind":"close"}}"#;
-    let mut bad = b"EO\x01\x00".to_vec();
+    let json = br#"{"v":2,"world":5,"episode":0,"step":0,"body":{"kind":"close"}}"#;
+    let mut bad = b"EO\x02\x00".to_vec();
     bad.extend_from_slice(&(json.len() as u32).to_le_bytes());
     bad.extend_from_slice(json);
     assert!(matches!(decode(&bad), Err(DecodeError::Header(_))));
     // Unknown message kind.
-    let json = br#"{"v":1,"world":"w","episode":0,"step":0,"body":{"kind":"launch_missiles"}}"#;
-    let mut bad = b"EO\x01\x00".to_vec();
+    let json = br#"{"v":2,"world":"w","episode":0,"step":0,"body":{"kind":"launch_missiles"}}"#;
+    let mut bad = b"EO\x02\x00".to_vec();
     bad.extend_from_slice(&(json.len() as u32).to_le_bytes());
     bad.extend_from_slice(json);
     assert!(matches!(decode(&bad), Err(DecodeError::Header(_))));
@@ -88,6 +140,35 @@ fn golden() -> Vec<(&'static str, Frame)> {
         max_observed_agents: 4,
         max_observed_obstacles: 8,
         bounds: [0.0, 0.0, 10.0, 10.0],
+        grid: None,
+    };
+    let offline = Spec {
+        scenario: "offline_grid".into(),
+        agents: 2,
+        obstacles: 3,
+        observation: SpaceSpec {
+            rows: 1,
+            width: 4 * 8 * 6,
+            dtype: DType::F32,
+            low: Some(0.0),
+            high: Some(1.0),
+            discrete: None,
+        },
+        action: SpaceSpec { rows: 1, width: 1, dtype: DType::F32, low: Some(0.0), high: Some(4.0), discrete: Some(5) },
+        communication_radius: 0.0,
+        max_observed_agents: 0,
+        max_observed_obstacles: 0,
+        bounds: [0.0, 0.0, 6.0, 8.0],
+        grid: Some(GridSpec {
+            width: 6,
+            height: 8,
+            planes: 4,
+            cell_size: 1.0,
+            rounds: 2,
+            turns: 6,
+            turn_order: vec![0, 1, 2],
+        }),
+        ..spec.clone()
     };
     vec![
         (
@@ -101,6 +182,7 @@ fn golden() -> Vec<(&'static str, Frame)> {
         ),
         ("step_reply.bin", step_reply()),
         ("spec_reply.bin", Frame::new("w0", 0, 0, Body::SpecReply { spec })),
+        ("spec_reply_offline.bin", Frame::new("g0", 0, 0, Body::SpecReply { spec: offline })),
         (
             "error.bin",
             Frame::new(
@@ -158,7 +240,7 @@ fn golden_files_decode_to_the_expected_messages() {
 
 /// A frame with the given header JSON and `data` bytes after it.
 fn raw(header: &str, data: usize) -> Vec<u8> {
-    let mut b = b"EO\x01\x00".to_vec();
+    let mut b = b"EO\x02\x00".to_vec();
     b.extend_from_slice(&(header.len() as u32).to_le_bytes());
     b.extend_from_slice(header.as_bytes());
     b.resize(b.len() + data, 0);
@@ -168,15 +250,15 @@ fn raw(header: &str, data: usize) -> Vec<u8> {
 #[test]
 fn arrays_cannot_alias_or_amplify() {
     // Two arrays on the same bytes (an amplification attempt): refused.
-    let h = r#"{"v":1,"world":"","episode":0,"step":0,"body":{"kind":"list"},"arrays":[{"name":"a","dtype":"u8","shape":[64],"offset":128,"nbytes":64},{"name":"b","dtype":"u8","shape":[64],"offset":128,"nbytes":64}]}"#;
+    let h = r#"{"v":2,"world":"","episode":0,"step":0,"body":{"kind":"list"},"arrays":[{"name":"a","dtype":"u8","shape":[64],"offset":128,"nbytes":64},{"name":"b","dtype":"u8","shape":[64],"offset":128,"nbytes":64}]}"#;
     assert!(matches!(decode(&raw(h, 400)), Err(DecodeError::Array { .. })));
     // Misaligned, duplicate names, too many arrays: refused.
-    let h = r#"{"v":1,"world":"","episode":0,"step":0,"body":{"kind":"list"},"arrays":[{"name":"a","dtype":"u8","shape":[4],"offset":250,"nbytes":4}]}"#;
+    let h = r#"{"v":2,"world":"","episode":0,"step":0,"body":{"kind":"list"},"arrays":[{"name":"a","dtype":"u8","shape":[4],"offset":250,"nbytes":4}]}"#;
     assert!(matches!(decode(&raw(h, 400)), Err(DecodeError::Array { .. })));
     let many: Vec<String> =
         (0..65).map(|i| format!(r#"{{"name":"a{i}","dtype":"u8","shape":[0],"offset":4096,"nbytes":0}}"#)).collect();
     let h =
-        format!(r#"{{"v":1,"world":"","episode":0,"step":0,"body":{{"kind":"list"}},"arrays":[{}]}}"#, many.join(","));
+        format!(r#"{{"v":2,"world":"","episode":0,"step":0,"body":{{"kind":"list"}},"arrays":[{}]}}"#, many.join(","));
     assert!(matches!(decode(&raw(&h, 5000)), Err(DecodeError::Array { .. })));
 }
 
@@ -193,14 +275,14 @@ proptest! {
     /// frame holds.
     #[test]
     fn decode_never_panics_on_hostile_array_tables(
-        arrays in prop::collection::vec((0u64..600, 0u64..600, prop::collection::vec(0u32..40, 0..3), 0u8..3), 0..6),
+        arrays in prop::collection::vec((0u64..600, 0u64..600, prop::collection::vec(0u32..40, 0..3), 0u8..4), 0..6),
         data in 0usize..512,
     ) {
         let metas: Vec<String> = arrays.iter().enumerate().map(|(i, (offset, nbytes, shape, t))| {
-            let dtype = ["f32", "u8", "u32"][*t as usize];
+            let dtype = ["f32", "u8", "u32", "u64"][*t as usize];
             format!(r#"{{"name":"a{i}","dtype":"{dtype}","shape":{shape:?},"offset":{offset},"nbytes":{nbytes}}}"#)
         }).collect();
-        let h = format!(r#"{{"v":1,"world":"w","episode":1,"step":2,"body":{{"kind":"list"}},"arrays":[{}]}}"#, metas.join(","));
+        let h = format!(r#"{{"v":2,"world":"w","episode":1,"step":2,"body":{{"kind":"list"}},"arrays":[{}]}}"#, metas.join(","));
         let bytes = raw(&h, data);
         if let Ok(f) = decode(&bytes) {
             let total: usize = f.arrays.iter().map(|a| a.data.len()).sum();

@@ -110,7 +110,7 @@ async fn step_latency(client: &zenoh::Session) {
         let r = request_bytes(client, &ctl, f).await;
         let dt = t.elapsed().as_secs_f64();
         // Only real steps count; an ended episode is restarted outside the timing.
-        let Body::StepReply { worlds: outcomes } = decode(&r).unwrap().header.body else { panic!("step failed") };
+        let outcomes = envopt_protocol::step_reply::outcomes(&decode(&r).unwrap()).expect("a step reply");
         step += 1;
         if outcomes[0].terminated || outcomes[0].truncated {
             episode =
@@ -158,9 +158,8 @@ async fn batched(client: &zenoh::Session) {
                 &[14 * n as u32, 2],
                 &actions,
             ));
-            let Body::StepReply { worlds: outcomes } = request(client, &key, &f).await.header.body else {
-                unreachable!()
-            };
+            let outcomes =
+                envopt_protocol::step_reply::outcomes(&request(client, &key, &f).await).expect("a step reply");
             for (r, o) in refs.iter_mut().zip(outcomes) {
                 r.step = o.step;
                 if o.terminated || o.truncated {

@@ -50,7 +50,7 @@ async fn main() -> Result<(), Error> {
         let frame = requests::step(&args.world, episode, step, &actions, spec.action.width);
         let reply = request(&session, &ctl, frame).await?;
         total_reward += reply.array("rewards")?.to_f32()?.iter().map(|&r| r as f64).sum::<f64>();
-        let Body::StepReply { worlds } = reply.header.body else { return Err("no step reply".into()) };
+        let worlds = envopt_protocol::step_reply::outcomes(&reply)?;
         step = worlds[0].step;
         if worlds[0].terminated || worlds[0].truncated {
             if let Some(s) = &worlds[0].info.episode {

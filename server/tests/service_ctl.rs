@@ -45,7 +45,7 @@ async fn trajectory_through_the_daemon_equals_the_simulation() {
     for t in 0..60u64 {
         let actions: Vec<f32> = (0..rows * width).map(|_| rng.random_range(-0.1f32..0.1)).collect();
         let reply = request(&s, &ctl, &step("w0", 1, t, &actions, rows, width)).await;
-        let Body::StepReply { worlds } = &reply.header.body else { panic!("{reply:?}") };
+        let worlds = step_reply::outcomes(&reply).unwrap_or_else(|e| panic!("{e}: {reply:?}"));
         let ours = local.apply(&local.parse_actions(&actions).unwrap()).unwrap();
         assert_eq!(worlds[0].info.state_hash, ours.info.state_hash, "state differs at step {t}");
         assert_eq!(reply.array("observations").unwrap().to_f32().unwrap(), ours.observations);
@@ -120,8 +120,10 @@ async fn malformed_payloads_get_errors_and_the_daemon_keeps_serving() {
     let ns = keys::namespace_ctl("default");
     let good = encode(&create("w", "online_continuous"));
     let wrong_type = {
-        let json = br#"{"v":1,"world":7,"episode":0,"step":0,"body":{"kind":"list"}}"#;
-        let mut b = b"EO\x01\x00".to_vec();
+        let json = format!(r#"{{"v":{PROTOCOL_VERSION},"world":7,"episode":0,"step":0,"body":{{"kind":"list"}}}}"#);
+        let json = json.as_bytes();
+        let mut b = b"EO".to_vec();
+        b.extend_from_slice(&PROTOCOL_VERSION.to_le_bytes());
         b.extend_from_slice(&(json.len() as u32).to_le_bytes());
         b.extend_from_slice(json);
         b
@@ -182,7 +184,7 @@ async fn batched_step_over_many_worlds() {
             )),
         )
         .await;
-        let Body::StepReply { worlds } = &reply.header.body else { panic!("{reply:?}") };
+        let worlds = step_reply::outcomes(&reply).unwrap_or_else(|e| panic!("{e}: {reply:?}"));
         assert_eq!(worlds.len(), n);
         for (k, (o, l)) in worlds.iter().zip(locals.iter_mut()).enumerate() {
             let ours = l.apply(&l.parse_actions(&actions[k * 20..(k + 1) * 20]).unwrap()).unwrap();

@@ -12,11 +12,11 @@ fn registry(limits: Limits) -> Registry {
 }
 
 fn ns(r: &mut Registry, f: Frame) -> Frame {
-    r.handle(&Scope::Namespace, f).0
+    r.handle(&Scope::Namespace, f).0.frame().expect("replies decode")
 }
 
 fn at(r: &mut Registry, world: &str, f: Frame) -> Frame {
-    r.handle(&Scope::World(world.into()), f).0
+    r.handle(&Scope::World(world.into()), f).0.frame().expect("replies decode")
 }
 
 fn error_of(f: &Frame) -> (ErrorCode, String) {
@@ -169,9 +169,10 @@ fn unknown_fields_are_refused_in_every_body() {
         r#"{"kind":"list","all":true}"#,
         r#"{"kind":"reset","seed":1,"hard":true}"#,
     ] {
-        let header = format!(r#"{{"v":1,"world":"w","episode":0,"step":0,"body":{body},"arrays":[]}}"#);
+        let v = envopt_protocol::PROTOCOL_VERSION;
+        let header = format!(r#"{{"v":{v},"world":"w","episode":0,"step":0,"body":{body},"arrays":[]}}"#);
         let mut bytes = b"EO".to_vec();
-        bytes.extend_from_slice(&1u16.to_le_bytes());
+        bytes.extend_from_slice(&v.to_le_bytes());
         bytes.extend_from_slice(&(header.len() as u32).to_le_bytes());
         bytes.extend_from_slice(header.as_bytes());
         let err = envopt_protocol::decode(&bytes).expect_err(body);

@@ -103,7 +103,7 @@ async fn shutdown_under_load(sig: &str) {
                     return served;
                 };
                 let outcomes = match f.header.body {
-                    Body::StepReply { worlds } => worlds,
+                    Body::StepReply { .. } => step_reply::outcomes(&f).expect("a step reply"),
                     // A request still queued when the daemon stopped: answered, not dropped.
                     Body::Error { code: ErrorCode::ShuttingDown, .. } => return served,
                     other => panic!("load step failed: {other:?}"),
@@ -247,7 +247,7 @@ async fn a_step_retried_after_a_lost_reply_gets_its_reply() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     // The retry gets the step's reply, not `stale_message`, and the world stepped once.
     let retry = request(&s, &ctl, &step).await;
-    let Body::StepReply { worlds } = &retry.header.body else { panic!("retry: {retry:?}") };
+    let worlds = step_reply::outcomes(&retry).unwrap_or_else(|e| panic!("retry: {e}: {retry:?}"));
     assert_eq!(worlds[0].step, 1);
     assert_eq!(worlds[0].info.state_hash, expected.info.state_hash);
     assert_eq!(retry.array("observations").unwrap().to_f32().unwrap(), expected.observations);

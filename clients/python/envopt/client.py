@@ -238,13 +238,23 @@ class Client:
         f = self.request(
             P.world_ctl(self.namespace, world), P.Frame(world, int(episode), int(step), body, {"actions": a.reshape(-1, a.shape[-1]) if a.ndim else a})
         )
-        return f.arrays["observations"], f.arrays["rewards"], f.body["worlds"][0]
+        return f.arrays["observations"], f.arrays["rewards"], P.StepReply(f)[0]
 
-    def step_many(self, refs: Iterable[tuple[str, int, int]], actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, list[dict]]:
-        """Steps several worlds in one request. ``refs``: [(world, episode, step)]; ``actions``: [Σ rows, width]."""
-        body = {"kind": "step", "worlds": [{"world": w, "episode": int(e), "step": int(s)} for w, e, s in refs]}
-        f = self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, body, {"actions": np.asarray(actions, dtype=np.float32)}))
-        return f.arrays["observations"], f.arrays["rewards"], f.body["worlds"]
+    def step_many(self, refs: Iterable[tuple[str, int, int]], actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, P.StepReply]:
+        """Steps several worlds in one request. ``refs``: [(world, episode, step)]; ``actions``: [Σ rows, width].
+        Returns ``(observations, rewards, outcomes)``: ``outcomes`` holds every world's values
+        as arrays, and ``outcomes[k]`` is world ``k``'s outcome as a dict (:class:`protocol.StepReply`)."""
+        refs = list(refs)
+        worlds, episodes, steps = zip(*refs, strict=True) if refs else ((), (), ())
+        return self.step_batch(worlds, episodes, steps, actions)
+
+    def step_batch(self, worlds: Sequence[str], episodes: ArrayLike, steps: ArrayLike, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, P.StepReply]:
+        """:meth:`step_many` with the worlds' ids, episodes and steps as three sequences (or
+        integer arrays): what a batched env holds already."""
+        frame = P.step_request(worlds, episodes, steps, actions)
+        frame.world, frame.episode, frame.step = "", 0, 0  # the namespace key: a batch of any size
+        f = self.request(P.namespace_ctl(self.namespace), frame)
+        return f.arrays["observations"], f.arrays["rewards"], P.StepReply(f)
 
     def spec(self, world: str) -> dict:
         """The world's spec (a dict, as :meth:`create` returned it)."""

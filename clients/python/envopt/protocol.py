@@ -7,19 +7,21 @@ no per-element Python loops.
 """
 
 import json
+import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAGIC = b"EO"
 PREFIX = struct.Struct("<2sHI")
 MAX_FRAME_BYTES = 64 << 20
 MAX_HEADER_BYTES = 1 << 20
 MAX_ARRAYS = 64
 _ALIGN = 8
-_DTYPES = {"f32": np.dtype("<f4"), "u8": np.dtype("u1"), "u32": np.dtype("<u4")}
+_DTYPES = {"f32": np.dtype("<f4"), "u8": np.dtype("u1"), "u32": np.dtype("<u4"), "u64": np.dtype("<u8")}
 
 
 class DecodeError(ValueError):
@@ -31,6 +33,41 @@ class VersionMismatch(DecodeError):
         super().__init__(f"protocol version mismatch: peer speaks {peer}, this side speaks {ours}")
         self.peer = peer
         self.ours = ours
+
+
+class BodyText(str):
+    """A body already serialised as compact JSON, sent as it is. A batched step's world list
+    built as text takes ~15 µs for 64 worlds, where ``json.dumps`` of the same dicts takes
+    ~75 µs and building them ~50 µs more (:func:`step_request`)."""
+
+    kind: str
+
+    def __new__(cls, text: str, kind: str) -> "BodyText":
+        o = super().__new__(cls, text)
+        o.kind = kind
+        return o
+
+    def get(self, key, default=None):
+        return self.kind if key == "kind" else default
+
+
+_QUOTED: dict = {}
+
+
+def step_request(worlds, episodes, steps, actions) -> "Frame":
+    """The step request of ``worlds`` (ids) at ``episodes`` and ``steps`` (sequences or integer
+    arrays of the same length), with ``actions`` [Σ rows, width] (at the world's key when one
+    world is named, else the namespace's)."""
+    if not (len(worlds) == len(episodes) == len(steps)):
+        raise ValueError(f"{len(worlds)} worlds, {len(episodes)} episodes and {len(steps)} steps")
+    episodes, steps = (np.asarray(v, dtype=np.int64).tolist() for v in (episodes, steps))  # %d is slower on numpy ints
+    quoted = [_QUOTED.get(w) or _QUOTED.setdefault(w, json.dumps(w)) for w in worlds]
+    if len(_QUOTED) > 65536:
+        _QUOTED.clear()
+    refs = ",".join(['{"world":%s,"episode":%d,"step":%d}' % r for r in zip(quoted, episodes, steps, strict=True)])  # noqa: UP031
+    world, episode, step = (worlds[0], int(episodes[0]), int(steps[0])) if len(worlds) == 1 else ("", 0, 0)
+    body = BodyText('{"kind":"step","worlds":[%s]}' % refs, "step")  # noqa: UP031
+    return Frame(world, episode, step, body, {"actions": np.asarray(actions, dtype=np.float32)})
 
 
 @dataclass
@@ -47,11 +84,14 @@ class Frame:
         return self.body.get("kind")
 
 
+_KINDS = {(dt.kind, dt.itemsize): kind for kind, dt in _DTYPES.items()}
+
+
 def _wire_dtype(name, a):
-    for kind, dt in _DTYPES.items():
-        if a.dtype in (dt, dt.newbyteorder(">")):
-            return kind
-    raise TypeError(f"array {name!r}: dtype {a.dtype} is not f32, u8 or u32")
+    kind = _KINDS.get((a.dtype.kind, a.dtype.itemsize))
+    if kind is None:
+        raise TypeError(f"array {name!r}: dtype {a.dtype} is not f32, u8, u32 or u64")
+    return kind
 
 
 def _align(n):
@@ -70,7 +110,7 @@ def encode(frame):
         json.dumps(frame.world),
         frame.episode,
         frame.step,
-        json.dumps(frame.body, separators=(",", ":")),
+        frame.body if isinstance(frame.body, BodyText) else json.dumps(frame.body, separators=(",", ":")),
     )
     guess = len(head) + 2
     while True:
@@ -88,7 +128,7 @@ def encode(frame):
     out[: PREFIX.size] = PREFIX.pack(MAGIC, frame.v, len(text))
     out[PREFIX.size : PREFIX.size + len(text)] = text
     for (_, a), m in zip(arrays, metas, strict=True):
-        out[m["offset"] : m["offset"] + m["nbytes"]] = a.astype(_DTYPES[m["dtype"]], copy=False).tobytes()
+        out[m["offset"] : m["offset"] + m["nbytes"]] = memoryview(np.ascontiguousarray(a, dtype=_DTYPES[m["dtype"]])).cast("B")
     return bytes(out)
 
 
@@ -125,7 +165,7 @@ def decode(buf):
             name, dtype, shape, offset, nbytes = m["name"], _DTYPES[m["dtype"]], tuple(int(d) for d in m["shape"]), int(m["offset"]), int(m["nbytes"])
         except (KeyError, TypeError, ValueError) as e:
             raise DecodeError(f"bad array entry {m!r}: {e}") from None
-        count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+        count = math.prod(shape)
         if any(d < 0 for d in shape) or count * dtype.itemsize != nbytes:
             raise DecodeError(f"array {name!r}: shape {shape} does not match {nbytes} bytes")
         if offset < cursor or offset % _ALIGN or offset + nbytes > n or name in arrays:
@@ -133,6 +173,73 @@ def decode(buf):
         arrays[name] = np.frombuffer(buf, dtype=dtype, count=count, offset=offset).reshape(shape)
         cursor = offset + nbytes
     return Frame(world=world, episode=episode, step=step, body=body, arrays=arrays, v=version)
+
+
+class StepReply(Sequence):
+    """The outcomes of a (batched) step reply, one per world in the order of the request.
+
+    The reply carries them as arrays (``protocol/README.md``), exposed here without a copy:
+    ``episode``, ``step``, ``state_hash`` [W] u64; ``terminated``, ``truncated`` [W] bool;
+    ``overlaps`` [W, 2] u32 (agent–agent, agent–obstacle); ``counts`` [W, 3] u32 (observation
+    rows, obstacles, agents); ``blocked`` [Σ obstacles] and ``arrived`` [Σ agents] bool;
+    ``finished``: {world index: episode summary} for the episodes that ended.
+
+    Indexing gives world ``k``'s outcome as a dict with the names of protocol 1's
+    ``{"episode", "step", "terminated", "truncated", "info": {"blocked", "arrived",
+    "agent_agent_overlaps", "agent_obstacle_overlaps", "episode", "state_hash"}}`` (the hash as
+    16 hex digits), built only when asked for.
+    """
+
+    def __init__(self, frame: Frame) -> None:
+        if frame.kind != "step_reply":
+            raise DecodeError(f"expected a step_reply, got {frame.kind!r}")
+        a = frame.arrays
+        try:
+            self.counts = a["counts"].reshape(-1, 3)
+            n = len(self.counts)
+            self.episode, self.step, self.state_hash = a["episode"], a["step"], a["state_hash"]
+            done = a["done"].reshape(n, 2).astype(bool)
+            self.terminated, self.truncated = done[:, 0], done[:, 1]
+            self.overlaps = a["overlaps"].reshape(n, 2)
+            self.blocked, self.arrived = a["blocked"].astype(bool), a["arrived"].astype(bool)
+            sizes = (self.episode.shape, self.step.shape, self.state_hash.shape)
+            if any(s != (n,) for s in sizes) or len(self.blocked) != int(self.counts[:, 1].sum()) or len(self.arrived) != int(self.counts[:, 2].sum()):
+                raise ValueError("array lengths disagree with the counts")
+            self.finished = {int(e["index"]): e["summary"] for e in frame.body.get("finished", [])}
+            if any(not 0 <= k < n for k in self.finished):
+                raise ValueError("a finished episode names a world outside the reply")
+        except (KeyError, ValueError, TypeError) as e:
+            raise DecodeError(f"malformed step reply: {e}") from None
+        self._starts = None
+
+    def __len__(self) -> int:
+        return len(self.counts)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        n = len(self)
+        if not -n <= k < n:
+            raise IndexError(k)
+        k %= n
+        if self._starts is None:
+            c = self.counts[:, 1:].astype(np.int64)
+            self._starts = np.vstack([np.zeros((1, 2), np.int64), np.cumsum(c, axis=0)])
+        (o0, a0), (o1, a1) = self._starts[k], self._starts[k + 1]
+        return {
+            "episode": int(self.episode[k]),
+            "step": int(self.step[k]),
+            "terminated": bool(self.terminated[k]),
+            "truncated": bool(self.truncated[k]),
+            "info": {
+                "blocked": np.flatnonzero(self.blocked[o0:o1]).tolist(),
+                "agent_agent_overlaps": int(self.overlaps[k, 0]),
+                "agent_obstacle_overlaps": int(self.overlaps[k, 1]),
+                "arrived": np.flatnonzero(self.arrived[a0:a1]).tolist(),
+                "episode": self.finished.get(k),
+                "state_hash": f"{int(self.state_hash[k]):016x}",
+            },
+        }
 
 
 # Key expressions (see protocol/README.md).

@@ -27,15 +27,15 @@ use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use envopt_protocol::{decode, encode, keys, Body, ErrorCode, Frame};
+use envopt_protocol::{decode, encode, keys, Body, ErrorCode};
 use tokio::sync::{mpsc, watch};
 use tracing::{debug, error, info, warn};
 use zenoh::qos::{CongestionControl, Priority};
 
 use crate::scenarios::ScenarioConfig;
 pub use limits::Limits;
-use registry::{Registry, WorldDefaults};
-use request::{Publication, RequestError, Scope};
+use registry::{OnAction, Registry, WorldDefaults};
+use request::{Publication, Reply, RequestError, Scope};
 
 /// How the daemon runs.
 #[derive(Clone, Debug)]
@@ -483,24 +483,23 @@ impl Namespace {
                 ctx.shared.requests.fetch_add(1, Ordering::Relaxed);
                 self.refresh_state_interest().await;
                 let registry = &mut self.registry;
-                let (reply, publications, bytes) = ctx.compute(|| {
-                    let (reply, publications) = handle_query(registry, &scope, &query);
-                    let bytes = encode(&reply);
-                    (reply, publications, bytes)
-                });
-                let bytes = if !envopt_protocol::codec::within_limits(&bytes) {
+                let (reply, publications) = ctx.compute(|| handle_query(registry, &scope, &query));
+                let bytes = if !envopt_protocol::codec::within_limits(&reply.bytes) {
                     ctx.shared.errors.fetch_add(1, Ordering::Relaxed);
                     let message = format!(
                         "the reply would take {} bytes, beyond the frame limits: use smaller batches",
-                        bytes.len()
+                        reply.bytes.len()
                     );
-                    let h = &reply.header;
-                    encode(&RequestError::new(ErrorCode::TooLarge, message).frame(&h.world, h.episode, h.step))
+                    encode(&RequestError::new(ErrorCode::TooLarge, message).frame(
+                        &reply.world,
+                        reply.episode,
+                        reply.step,
+                    ))
                 } else {
-                    if matches!(reply.header.body, Body::Error { .. }) {
+                    if reply.error.is_some() {
                         ctx.shared.errors.fetch_add(1, Ordering::Relaxed);
                     }
-                    bytes
+                    reply.bytes
                 };
                 // A reply travels with the query's congestion control: clients send their
                 // requests with Block (see the client examples).
@@ -512,9 +511,14 @@ impl Namespace {
             }
             Incoming::Action { world, obstacle, payload } => {
                 ctx.shared.actions.fetch_add(1, Ordering::Relaxed);
-                self.refresh_state_interest().await;
-                let registry = &mut self.registry;
-                let publications = ctx.compute(|| registry.on_action(&world, &obstacle, &payload, Instant::now()));
+                let publications = match self.registry.on_action(&world, &obstacle, &payload) {
+                    OnAction::Publish(p) => p,
+                    OnAction::Ready => {
+                        self.refresh_state_interest().await;
+                        let registry = &mut self.registry;
+                        ctx.compute(|| registry.decentral_step(&world, Instant::now()))
+                    }
+                };
                 ctx.enqueue(publications).await;
             }
         }
@@ -592,9 +596,9 @@ fn literal(key: &str) -> bool {
 }
 
 /// Decodes and handles one query: exactly one reply frame.
-fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Query) -> (Frame, Vec<Publication>) {
+fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Query) -> (Reply, Vec<Publication>) {
     let world = scope.world();
-    let error = |code, message: String| (RequestError::new(code, message).frame(world, 0, 0), Vec::new());
+    let error = |code, message: String| (RequestError::new(code, message).frame(world, 0, 0).into(), Vec::new());
     let Some(payload) = query.payload() else {
         return error(ErrorCode::Malformed, "the request has no payload".into());
     };
@@ -611,10 +615,10 @@ fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Qu
     };
     let kind = frame.header.body.kind();
     let (reply, publications) = registry.handle(scope, frame);
-    if let Body::Error { code, message } = &reply.header.body {
-        warn!(namespace = %registry.namespace, world = %world, request = kind, code = ?code, "{message}");
+    if let Some(e) = &reply.error {
+        warn!(namespace = %registry.namespace, world = %world, request = kind, code = ?e.code, "{}", e.message);
     } else {
-        debug!(namespace = %registry.namespace, world = %reply.header.world, episode = reply.header.episode, step = reply.header.step, request = kind, "handled");
+        debug!(namespace = %registry.namespace, world = %reply.world, episode = reply.episode, step = reply.step, request = kind, "handled");
     }
     (reply, publications)
 }

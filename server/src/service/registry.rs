@@ -7,20 +7,30 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use envopt_protocol::{keys, Array, Body, ErrorCode, Event, Frame, Mode, WorldRef, PROTOCOL_VERSION};
+use envopt_protocol::{keys, step_reply, Array, Body, ErrorCode, Event, Frame, Mode, WorldRef, PROTOCOL_VERSION};
 use rayon::prelude::*;
 
 use super::decentralized::{Accepted, Decentral};
 use super::limits::Limits;
-use super::request::{Publication, RequestError, Scope};
+use super::request::{Publication, Reply, RequestError, Scope};
 use super::world_entry::{LastStep, WorldEntry, WorldStep};
-use crate::scenarios::{Action, ScenarioConfig, ScenarioKind};
+use crate::scenarios::{ScenarioConfig, ScenarioKind};
 
-/// Batches of at least this many worlds step in parallel. Between requests rayon's workers go
-/// to sleep, and waking them costs more than it saves for small batches: on 2 cores, 64 worlds
-/// (0.3 ms of stepping) took p50 0.32–0.41 ms sequentially and 0.45–0.50 ms in parallel when
-/// batches came 1.5 ms apart, as a learner's requests do (December 2026).
-const PARALLEL_BATCH: usize = 128;
+/// Batches of at least this much work (body-steps, as `--max-work` counts them) step their
+/// worlds in parallel. Between requests rayon's workers go to sleep, and waking them costs more
+/// than it saves for small batches: on 2 cores, 64 worlds of 0.3 ms of stepping took p50
+/// 0.32–0.41 ms sequentially and 0.45–0.50 ms in parallel. With 64 worlds of 4 agents and 10
+/// obstacles (896 body-steps, ~1.4 ms) a learner's step took p50 3.55 ms sequentially and
+/// 2.37–2.96 ms in parallel (`clients/python/bench/step_floor.py`, December 2026).
+const PARALLEL_WORK: u64 = 400;
+
+/// What an action sample led to.
+#[derive(Debug)]
+pub enum OnAction {
+    Publish(Vec<Publication>),
+    /// The world has every action of its step (lockstep): step it.
+    Ready,
+}
 
 /// Capabilities announced in the hello reply.
 pub const CAPABILITIES: [&str; 4] = ["batch_step", "lockstep", "realtime", "state"];
@@ -122,16 +132,18 @@ impl Registry {
     }
 
     /// Handles one request; always one reply.
-    pub fn handle(&mut self, scope: &Scope, request: Frame) -> (Frame, Vec<Publication>) {
+    pub fn handle(&mut self, scope: &Scope, request: Frame) -> (Reply, Vec<Publication>) {
         let world = scope.world().to_string();
-        match self.dispatch(scope, request) {
-            Ok(r) => r,
-            Err(e) => {
-                // Let the client resynchronise: the world's current episode and step.
-                let (episode, step) = self.worlds.get(&world).map(|w| (w.episode, w.step_index())).unwrap_or((0, 0));
-                (e.frame(&world, episode, step), Vec::new())
-            }
-        }
+        let result = match (scope, &request.header.body) {
+            // Step replies are written straight from the worlds' last steps.
+            (_, Body::Step { .. }) => self.step(scope, &request),
+            _ => self.dispatch(scope, request).map(|(f, p)| (f.into(), p)),
+        };
+        result.unwrap_or_else(|e| {
+            // Let the client resynchronise: the world's current episode and step.
+            let (episode, step) = self.worlds.get(&world).map(|w| (w.episode, w.step_index())).unwrap_or((0, 0));
+            (e.frame(&world, episode, step).into(), Vec::new())
+        })
     }
 
     fn not_found(&self, world: &str) -> RequestError {
@@ -195,13 +207,6 @@ impl Registry {
                 self.retired.insert(w, e.episode, self.limits.worlds_per_namespace);
                 Ok((Frame::new(w, 0, 0, Body::Closed {}), none()))
             }
-            (Scope::World(w), Body::Step { worlds }) => {
-                if worlds.len() != 1 || &worlds[0].world != w {
-                    return Err(RequestError::new(ErrorCode::InvalidRequest, format!("a step sent to world {w:?} must name exactly that world; batch steps go to the namespace key")));
-                }
-                self.step(&request)
-            }
-            (Scope::Namespace, Body::Step { .. }) => self.step(&request),
             (scope, body) => Err(RequestError::new(
                 ErrorCode::UnexpectedMessage,
                 format!(
@@ -319,8 +324,26 @@ impl Registry {
     /// batches): either every world steps or none does. A repeat of a world's last step request
     /// (same episode, step and actions: a client retrying after a lost reply) gets the same
     /// reply again; a batch is either all repeats or all new steps.
-    fn step(&mut self, request: &Frame) -> Result<(Frame, Vec<Publication>), RequestError> {
-        let Body::Step { worlds: refs } = &request.header.body else { unreachable!("dispatched on the kind") };
+    fn step(&mut self, scope: &Scope, request: &Frame) -> Result<(Reply, Vec<Publication>), RequestError> {
+        let Body::Step { worlds: refs } = &request.header.body else {
+            return Err(RequestError::new(ErrorCode::Internal, "a step handler got another message"));
+        };
+        if let Scope::World(w) = scope {
+            if !request.header.world.is_empty() && &request.header.world != w {
+                return Err(RequestError::new(
+                    ErrorCode::InvalidRequest,
+                    format!("header names world {:?} but the request was sent to {w:?}", request.header.world),
+                ));
+            }
+            if refs.len() != 1 || &refs[0].world != w {
+                return Err(RequestError::new(
+                    ErrorCode::InvalidRequest,
+                    format!(
+                        "a step sent to world {w:?} must name exactly that world; batch steps go to the namespace key"
+                    ),
+                ));
+            }
+        }
         if refs.is_empty() {
             return Err(RequestError::new(ErrorCode::InvalidRequest, "a step names no world"));
         }
@@ -342,14 +365,15 @@ impl Registry {
             .filter(|(r, b)| self.worlds[&r.world].last_step.as_ref().is_some_and(|l| l.repeats(r, b)))
             .count();
         if repeats == refs.len() {
-            return Ok((self.step_reply(refs), Vec::new()));
+            return Ok((self.step_reply(scope, refs), Vec::new()));
         }
-        // Validate: readiness, staleness, shapes and values, and the work of the whole batch.
+        // Validate: readiness, shapes and values, staleness, and the work of the whole batch.
         let mut parsed = Vec::with_capacity(refs.len());
         let mut work = 0u64;
         for (r, block) in refs.iter().zip(&blocks) {
             let e = &self.worlds[&r.world];
-            e.check_running()?;
+            // Readiness, shape and values (WorldEntry checks them, nothing else does).
+            let checked = e.parse_actions(block)?;
             if r.episode != e.episode || r.step != e.step_index() {
                 let retry = e.last_step.as_ref().is_some_and(|l| l.answered == (r.episode, r.step));
                 return Err(RequestError::new(
@@ -369,7 +393,7 @@ impl Registry {
                     ),
                 ));
             }
-            parsed.push(e.parse_actions(block)?);
+            parsed.push(checked);
             work += e.work_of_next_step();
         }
         Limits::check("--max-work", self.limits.work_per_request, work, || {
@@ -387,7 +411,7 @@ impl Registry {
             e.remember(&refs[*i], blocks[*i], s);
             Ok::<_, RequestError>(summary)
         };
-        let results: Vec<_> = if selected.len() >= PARALLEL_BATCH {
+        let results: Vec<_> = if selected.len() > 1 && work >= PARALLEL_WORK {
             selected.par_iter_mut().map(run).collect()
         } else {
             selected.iter_mut().map(run).collect()
@@ -405,7 +429,7 @@ impl Registry {
             })?;
             finished.push((r.world.as_str(), summary));
         }
-        let reply = self.step_reply(refs);
+        let reply = self.step_reply(scope, refs);
         let publications = finished.into_iter().flat_map(|(w, summary)| self.after_step(w, summary)).collect();
         Ok((reply, publications))
     }
@@ -459,25 +483,17 @@ impl Registry {
         Ok(blocks)
     }
 
-    /// The reply of a (batched) step, assembled from every listed world's last step.
-    fn step_reply(&self, refs: &[WorldRef]) -> Frame {
-        let parts: Vec<&LastStep> = refs.iter().filter_map(|r| self.worlds[&r.world].last_step.as_ref()).collect();
+    /// The reply of a (batched) step, written straight from every listed world's last step
+    /// into the reply's bytes.
+    fn step_reply(&self, scope: &Scope, refs: &[WorldRef]) -> Reply {
+        let parts: Vec<_> =
+            refs.iter().filter_map(|r| self.worlds[&r.world].last_step.as_ref().map(LastStep::part)).collect();
         let width = self.worlds[&refs[0].world].spec.observation.width;
-        let rows: u32 = parts.iter().map(|p| p.rows).sum();
-        let mut observations = Vec::with_capacity(parts.iter().map(|p| p.observations.len()).sum());
-        let mut rewards = Vec::with_capacity(parts.iter().map(|p| p.rewards.len()).sum());
-        for p in &parts {
-            observations.extend_from_slice(&p.observations);
-            rewards.extend_from_slice(&p.rewards);
-        }
-        let (world, episode, step) = match parts.as_slice() {
-            [one] => (one.outcome.world.clone(), one.outcome.episode, one.outcome.step),
-            _ => (String::new(), 0, 0),
+        let (world, episode, step) = match (scope, parts.as_slice()) {
+            (Scope::World(w), [one]) => (w.as_str(), one.outcome.episode, one.outcome.step),
+            _ => ("", 0, 0),
         };
-        let reward_count = rewards.len() as u32;
-        Frame::new(&world, episode, step, Body::StepReply { worlds: parts.iter().map(|p| p.outcome.clone()).collect() })
-            .with(Array::f32("observations", &[rows, width], &observations))
-            .with(Array::f32("rewards", &[reward_count], &rewards))
+        Reply::encoded(world, episode, step, step_reply::encode(world, episode, step, width, &parts))
     }
 
     /// State (and, when an episode ended, its summary) of a world after a reset or step.
@@ -499,18 +515,20 @@ impl Registry {
 
     // -- decentralized modes --------------------------------------------------------------------
 
-    /// Handles one action sample on `…/<world>/act/<obstacle>`; returns what to publish (a
-    /// rejection, or the results of a lockstep step that this action completed).
-    pub fn on_action(&mut self, world: &str, key_obstacle: &str, payload: &[u8], now: Instant) -> Vec<Publication> {
+    /// Handles one action sample on `…/<world>/act/<obstacle>`: either what to publish now (a
+    /// rejection, or nothing while the world waits for more actions), or that the world is
+    /// ready to step ([`decentral_step`](Self::decentral_step), which the caller runs once it
+    /// has refreshed [`state_wanted`](Self::state_wanted): once per step, not once per action).
+    pub fn on_action(&mut self, world: &str, key_obstacle: &str, payload: &[u8]) -> OnAction {
         let Some(e) = self.worlds.get_mut(world) else {
-            return Vec::new(); // Not ours (or closed): nobody to tell but the log.
+            return OnAction::Publish(Vec::new()); // Not ours (or closed): nobody to tell but the log.
         };
         let (episode, step) = (e.episode, e.step_index());
         let mut obstacle = u32::MAX;
         match accept_action(e, key_obstacle, payload, &mut obstacle) {
-            Ok(Accepted::Ready) => self.decentral_step(world, now),
-            Ok(Accepted::Waiting) => Vec::new(),
-            Err(err) => vec![rejected(&self.namespace, world, episode, step, obstacle, err)],
+            Ok(Accepted::Ready) => OnAction::Ready,
+            Ok(Accepted::Waiting) => OnAction::Publish(Vec::new()),
+            Err(err) => OnAction::Publish(vec![rejected(&self.namespace, world, episode, step, obstacle, err)]),
         }
     }
 
@@ -531,13 +549,13 @@ impl Registry {
     }
 
     /// Steps a decentralized world with the actions it has (defaults for the rest).
-    fn decentral_step(&mut self, world: &str, now: Instant) -> Vec<Publication> {
+    pub fn decentral_step(&mut self, world: &str, now: Instant) -> Vec<Publication> {
         let ns = self.namespace.clone();
         let Some(e) = self.worlds.get_mut(world) else { return Vec::new() };
         let Some((velocities, timed_out)) = e.decentral.as_ref().map(Decentral::take) else { return Vec::new() };
         let (episode, step) = (e.episode, e.step_index());
         let mut out = Vec::new();
-        match e.apply(&Action::Velocities(velocities)) {
+        match e.check_velocities(velocities).and_then(|v| e.apply(&v)) {
             Ok(s) => {
                 let over = s.terminated || s.truncated;
                 if let Some(dc) = e.decentral.as_mut() {
@@ -607,18 +625,16 @@ fn accept_action(
             format!("unknown obstacle {body_obstacle} (key says {key_obstacle}, world has {})", e.spec.obstacles),
         ));
     }
-    if e.check_running().is_err() {
-        return Err(RequestError::new(ErrorCode::NotReady, format!("world {:?} is not running an episode", e.id)));
-    }
-    let answers = (frame.header.episode, frame.header.step);
-    let world_at = (e.episode, e.step_index());
-    let dc = e.decentral.as_ref().expect("checked above");
-    dc.check_fresh(answers, world_at)?;
     let values = frame
         .array("action")
         .and_then(|a| a.to_f32())
         .map_err(|err| RequestError::new(ErrorCode::InvalidAction, err.to_string()))?;
+    // Readiness, width, finiteness and bounds, in one place.
     let velocity = e.parse_obstacle_action(body_obstacle, &values)?;
+    let answers = (frame.header.episode, frame.header.step);
+    let world_at = (e.episode, e.step_index());
+    let dc = e.decentral.as_ref().expect("checked above");
+    dc.check_fresh(answers, world_at)?;
     e.decentral.as_mut().expect("checked above").accept(body_obstacle as usize, answers.1, velocity)
 }
 

@@ -1,7 +1,7 @@
 //! What every layer of the daemon speaks: where a request arrived, a typed failure, and a
 //! message to publish. Nothing here knows about worlds or zenoh.
 
-use envopt_protocol::{Body, ErrorCode, Frame};
+use envopt_protocol::{decode, encode, Body, DecodeError, ErrorCode, Frame};
 
 use crate::sim::SimError;
 
@@ -30,6 +30,41 @@ pub struct Publication {
     /// Monitoring data (state, realtime observations) may be dropped under congestion; the rest
     /// may not.
     pub droppable: bool,
+}
+
+/// A reply, encoded: its bytes, and what the daemon logs and counts about it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reply {
+    pub world: String,
+    pub episode: u64,
+    pub step: u64,
+    /// Set for error replies.
+    pub error: Option<RequestError>,
+    pub bytes: Vec<u8>,
+}
+
+impl Reply {
+    /// A reply whose bytes were written directly (step replies).
+    pub fn encoded(world: &str, episode: u64, step: u64, bytes: Vec<u8>) -> Self {
+        Self { world: world.into(), episode, step, error: None, bytes }
+    }
+
+    /// The reply decoded again (tests, tools).
+    pub fn frame(&self) -> Result<Frame, DecodeError> {
+        decode(&self.bytes)
+    }
+}
+
+impl From<Frame> for Reply {
+    fn from(f: Frame) -> Self {
+        let error = match &f.header.body {
+            Body::Error { code, message } => Some(RequestError::new(*code, message.clone())),
+            _ => None,
+        };
+        let bytes = encode(&f);
+        let h = f.header;
+        Self { world: h.world, episode: h.episode, step: h.step, error, bytes }
+    }
 }
 
 /// A typed failure of a request, sent back as an error reply.

@@ -2,7 +2,7 @@
 //! the scenario and the wire (specs, flat observation rows, action rows, state arrays).
 
 use envopt_protocol::{
-    Array, DType, EpisodeSummary, ErrorCode, Mode, SpaceSpec, Spec, StepInfo, WorldOutcome, WorldRef,
+    Array, DType, EpisodeSummary, ErrorCode, GridSpec, Mode, SpaceSpec, Spec, StepInfo, WorldOutcome, WorldRef,
 };
 
 use crate::metrics::EpisodeMetrics;
@@ -44,7 +44,25 @@ pub struct LastStep {
     pub rewards: Vec<f32>,
     /// Observation rows.
     pub rows: u32,
+    pub agents: u32,
 }
+
+impl LastStep {
+    /// This world's share of a step reply.
+    pub fn part(&self) -> envopt_protocol::step_reply::WorldPart<'_> {
+        envopt_protocol::step_reply::WorldPart {
+            outcome: &self.outcome,
+            observations: &self.observations,
+            rows: self.rows,
+            rewards: &self.rewards,
+            agents: self.agents,
+        }
+    }
+}
+
+/// An action block that [`WorldEntry::parse_actions`] accepted: the world was running and every
+/// value finite and within bounds. Only such actions are applied, so nothing is checked twice.
+pub struct Checked(Action);
 
 impl LastStep {
     /// Whether a step request for this world repeats this step exactly.
@@ -170,7 +188,6 @@ impl WorldEntry {
             answered: (r.episode, r.step),
             actions: actions.to_vec(),
             outcome: WorldOutcome {
-                world: self.id.clone(),
                 episode: self.episode,
                 step: self.step_index(),
                 terminated: s.terminated,
@@ -180,6 +197,7 @@ impl WorldEntry {
             observations: s.observations,
             rewards: s.rewards,
             rows: self.spec.observation.rows,
+            agents: self.spec.agents,
         });
     }
 
@@ -200,6 +218,7 @@ impl WorldEntry {
     /// Checks one obstacle's action row (decentralized modes) with the same rules as a whole
     /// block, and returns its desired velocity.
     pub fn parse_obstacle_action(&self, obstacle: u32, values: &[f32]) -> Result<Vec2, RequestError> {
+        self.check_running()?;
         let width = self.spec.action.width as usize;
         if values.len() != width {
             return Err(RequestError::new(
@@ -238,8 +257,10 @@ impl WorldEntry {
         Ok(())
     }
 
-    /// Checks an action block without touching the world.
-    pub fn parse_actions(&self, values: &[f32]) -> Result<Action, RequestError> {
+    /// Checks an action block without touching the world: the episode is running, the block
+    /// has the spec's shape, and every value is finite and within bounds.
+    pub fn parse_actions(&self, values: &[f32]) -> Result<Checked, RequestError> {
+        self.check_running()?;
         let a = &self.spec.action;
         let expected = (a.rows * a.width) as usize;
         if values.len() != expected {
@@ -257,16 +278,16 @@ impl WorldEntry {
         }
         self.check_values(values, 0)?;
         match &self.scenario {
-            AnyScenario::Online(_) => {
-                Ok(Action::Velocities(values.chunks_exact(2).map(|c| Vec2::new(c[0] as f64, c[1] as f64)).collect()))
-            }
+            AnyScenario::Online(_) => Ok(Checked(Action::Velocities(
+                values.chunks_exact(2).map(|c| Vec2::new(c[0] as f64, c[1] as f64)).collect(),
+            ))),
             AnyScenario::Offline(s) => {
                 if s.phase() == Phase::Navigate {
-                    return Ok(Action::Wait);
+                    return Ok(Checked(Action::Wait));
                 }
                 let v = values[0];
                 match (v.fract() == 0.0).then(|| GridMove::from_index(v as u32)).flatten() {
-                    Some(m) if v >= 0.0 => Ok(Action::Move(m)),
+                    Some(m) if v >= 0.0 => Ok(Checked(Action::Move(m))),
                     _ => Err(RequestError::new(
                         ErrorCode::InvalidAction,
                         format!("world {:?}: move index {v} is not one of 0..5", self.id),
@@ -276,18 +297,24 @@ impl WorldEntry {
         }
     }
 
-    /// Applies a parsed action. Offline: when the design phase ends, the navigation runs to its
+    /// The velocities a decentralized world steps with (each one checked as it arrived, the
+    /// rest defaults), once the episode is known to run.
+    pub fn check_velocities(&self, velocities: Vec<Vec2>) -> Result<Checked, RequestError> {
+        self.check_running()?;
+        Ok(Checked(Action::Velocities(velocities)))
+    }
+
+    /// Applies a checked action. Offline: when the design phase ends, the navigation runs to its
     /// end within this step.
-    pub fn apply(&mut self, action: &Action) -> Result<WorldStep, RequestError> {
+    pub fn apply(&mut self, action: &Checked) -> Result<WorldStep, RequestError> {
         self.apply_unless(action, &AtomicBool::new(false))
     }
 
     /// [`apply`](Self::apply), giving up (with `shutting_down`) when `cancel` is set during an
     /// offline navigation: the daemon sets it when it stops, so that a long request does not
     /// hold up its exit. The world is then left mid-episode.
-    pub fn apply_unless(&mut self, action: &Action, cancel: &AtomicBool) -> Result<WorldStep, RequestError> {
-        self.check_running()?;
-        let mut t = self.scenario.as_dyn_mut().step(action)?;
+    pub fn apply_unless(&mut self, action: &Checked, cancel: &AtomicBool) -> Result<WorldStep, RequestError> {
+        let mut t = self.scenario.as_dyn_mut().step(&action.0)?;
         let mut info = StepInfo::default();
         if let AnyScenario::Offline(s) = &mut self.scenario {
             while s.phase() == Phase::Navigate && !(t.terminated || t.truncated) {
@@ -307,7 +334,7 @@ impl WorldEntry {
         if t.terminated || t.truncated {
             info.episode = Some(summary(self.seed, &self.scenario.as_dyn().metrics()));
         }
-        info.state_hash = format!("{:016x}", self.scenario.as_dyn().world().state_hash());
+        info.state_hash = self.scenario.as_dyn().world().state_hash();
         Ok(WorldStep {
             observations: self.observations(),
             rewards: t.rewards.iter().map(|&r| r as f32).collect(),
@@ -380,6 +407,7 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 max_observed_agents: c.max_observed_agents as u32,
                 max_observed_obstacles: c.max_observed_obstacles as u32,
                 bounds: [c.bounds.min[0], c.bounds.min[1], c.bounds.max[0], c.bounds.max[1]],
+                grid: None,
             }
         }
         AnyScenario::Offline(s) => {
@@ -411,6 +439,16 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 max_observed_agents: 0,
                 max_observed_obstacles: 0,
                 bounds: [0.0, 0.0, c.width as f64 * c.cell_size, c.height as f64 * c.cell_size],
+                grid: Some(GridSpec {
+                    width: c.width as u32,
+                    height: c.height as u32,
+                    planes: 4,
+                    cell_size: c.cell_size,
+                    rounds: c.rounds as u32,
+                    turns: (c.rounds * c.obstacles) as u32,
+                    // Turn k moves obstacle k mod m (offline_grid.rs).
+                    turn_order: (0..c.obstacles as u32).collect(),
+                }),
             }
         }
     }

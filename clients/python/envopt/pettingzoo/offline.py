@@ -38,8 +38,8 @@ class OfflineAECEnv(AECEnv):
         self.spec = self.client.create(self.world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
         m = self.spec["obstacles"]
         self.possible_agents = [f"obstacle_{j}" for j in range(m)]
-        side = int(round((self.spec["observation"]["width"] // 4) ** 0.5))
-        self._grid_shape = (4, side, side)
+        g = self.spec["grid"]  # the design grid and its turn order, from the daemon
+        self._grid_shape = (int(g["planes"]), int(g["height"]), int(g["width"]))
         self._observation_spaces = {a: spaces.Box(0.0, 1.0, self._grid_shape, np.float32) for a in self.possible_agents}
         self._action_spaces = {a: spaces.Discrete(5) for a in self.possible_agents}
         self._seeds = np.random.default_rng()
@@ -67,7 +67,12 @@ class OfflineAECEnv(AECEnv):
         self.terminations = {a: False for a in self.agents}
         self.truncations = {a: False for a in self.agents}
         self.infos = {a: {} for a in self.agents}
-        self.agent_selection = self.agents[0]
+        self.agent_selection = self._mover(0)
+
+    def _mover(self, turn: int) -> str:
+        """The agent whose turn ``turn`` is, by the spec's turn order."""
+        order = self.spec["grid"]["turn_order"]
+        return self.possible_agents[order[turn % len(order)]]
 
     def step(self, action: int | None) -> None:
         agent = self.agent_selection
@@ -86,7 +91,7 @@ class OfflineAECEnv(AECEnv):
                 if outcome["info"].get("episode"):
                     self.infos[a] = {"episode": outcome["info"]["episode"]}
         else:
-            self.agent_selection = self.possible_agents[self._step_index % len(self.possible_agents)]
+            self.agent_selection = self._mover(self._step_index)
         self._accumulate_rewards()
 
     def render(self) -> np.ndarray | None:

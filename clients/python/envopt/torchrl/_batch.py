@@ -12,6 +12,7 @@ from torchrl.data import Categorical, Composite
 from torchrl.envs import EnvBase
 
 from ..daemon import connect, release
+from ..errors import ProtocolMismatch
 
 
 class WorldBatch(EnvBase):
@@ -108,17 +109,17 @@ class WorldBatch(EnvBase):
         live = np.flatnonzero(~self._done)
         if not len(live):
             return live, None, None
-        refs = [(self.worlds[k], self._episodes[k], self._steps[k]) for k in live]
+        names = self.worlds if len(live) == len(self.worlds) else [self.worlds[k] for k in live]
         t = time.perf_counter()
-        obs, rew, outcomes = self.client.step_many(refs, actions[live].reshape(-1, width))
+        obs, rew, outcomes = self.client.step_batch(names, self._episodes[live], self._steps[live], actions[live].reshape(-1, width))
         self.timing["request_s"] += time.perf_counter() - t
         self.timing["world_steps"] += len(live)
-        self._steps[live] = [o["step"] for o in outcomes]
-        self._ended[live] = [(o["terminated"], o["truncated"]) for o in outcomes]
-        self._done[live] = self._ended[live].any(axis=1)
-        for k, o in zip(live, outcomes, strict=True):
-            if o["info"].get("episode") is not None:
-                self.finished.append((int(k), o["info"]["episode"]))
+        if len(outcomes) != len(live):
+            raise ProtocolMismatch(f"a step of {len(live)} worlds was answered for {len(outcomes)}", "malformed")
+        self._steps[live] = outcomes.step
+        self._ended[live, 0], self._ended[live, 1] = outcomes.terminated, outcomes.truncated
+        self._done[live] = outcomes.terminated | outcomes.truncated
+        self.finished.extend((int(live[i]), summary) for i, summary in sorted(outcomes.finished.items()))
         return live, obs.reshape((len(live),) + self._obs.shape[1:]), rew.reshape(len(live), -1)
 
     def _observations_after(self, live=(), rows=None):

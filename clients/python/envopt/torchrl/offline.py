@@ -41,15 +41,16 @@ class OfflineEnvOptEnv(WorldBatch):
     ) -> None:
         toml = f"[offline]\nobstacles = {int(obstacles)}\n{config}"
         spec = self._open(num_worlds, "trl-off", "offline_grid", toml, endpoint, namespace, spawn_daemon, timeout, device)
-        width = int(spec["observation"]["width"])
-        side = int(round((width // PLANES) ** 0.5))
-        if side * side * PLANES != width:
+        g = spec["grid"]  # the design grid and its turn order, from the daemon
+        planes, height, width = int(g["planes"]), int(g["height"]), int(g["width"])
+        if planes * height * width != int(spec["observation"]["width"]) or planes != PLANES:
             self.close()
-            raise ValueError(f"the offline observation ({width} values) is not {PLANES} square planes")
+            raise ValueError(f"the offline observation ({spec['observation']['width']} values) is not {PLANES} planes of {height}×{width}")
         B = int(num_worlds)
-        self.planes, self.grid = PLANES, (side, side)
+        self.planes, self.grid = PLANES, (height, width)
         self.num_obstacles = int(spec["obstacles"])
-        shape = (B, PLANES, side, side)
+        self._turn_order = np.asarray(g["turn_order"], np.int64)
+        shape = (B, PLANES, height, width)
         self.observation_spec = Composite(observation=Unbounded(shape=shape, dtype=torch.float32, device=device), shape=(B,), device=device)
         self.action_spec = Categorical(MOVES, shape=(B,), dtype=torch.int64, device=device)
         self.reward_spec = Unbounded(shape=(B, 1), dtype=torch.float32, device=device)
@@ -60,12 +61,12 @@ class OfflineEnvOptEnv(WorldBatch):
 
     def _step(self, tensordict: TensorDict) -> TensorDict:
         t0 = time.perf_counter()
-        B, m = self.batch_size[0], self.num_obstacles
+        B = self.batch_size[0]
         actions = tensordict.get("action").detach().cpu().numpy().reshape(B)
         bad = (actions < 0) | (actions >= MOVES)
         if bad.any():
             raise ValueError(f"offline actions are moves 0..{MOVES - 1}, got {actions[bad][:5]}")
-        movers = self._steps % m  # design turn k moves obstacle k mod m
+        movers = self._turn_order[self._steps % len(self._turn_order)]  # the spec's turn order
         live, obs, rew = self._step_worlds(actions.astype(np.float32).reshape(B, 1, 1), 1)
         rewards = np.zeros((B, 1), np.float32)
         if len(live):
