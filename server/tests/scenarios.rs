@@ -228,3 +228,30 @@ fn offline_design_moves_respect_the_grid() {
     assert_eq!(g[192..].iter().sum::<f32>(), 1.0);
     assert_eq!(g[192], 1.0);
 }
+
+/// The spec's grid is the scenario's: its planes × height × width are the observation, and
+/// the turn order names the obstacle each design turn moves (the one marked in plane 3).
+#[test]
+fn offline_spec_grid_and_turn_order_match_the_scenario() {
+    use envopt::service::world_entry::WorldEntry;
+    let mut config = ScenarioConfig::default();
+    config.offline.width = 7;
+    config.offline.height = 5;
+    config.offline.obstacles = 3;
+    config.offline.rounds = 2;
+    let mut e = WorldEntry::new("g", ScenarioKind::OfflineGrid, &config, envopt_protocol::Mode::Centralized).unwrap();
+    let g = e.spec.grid.clone().expect("offline specs carry the grid");
+    assert_eq!((g.width, g.height, g.planes, g.rounds, g.turns), (7, 5, 4, 2, 6));
+    assert_eq!(g.planes * g.height * g.width, e.spec.observation.width);
+    let mut obs = e.reset(3).unwrap();
+    for turn in 0..g.turns as usize {
+        let AnyScenario::Offline(s) = &e.scenario else { unreachable!() };
+        let mover = g.turn_order[turn % g.turn_order.len()] as usize;
+        assert_eq!(s.current_obstacle(), Some(mover), "turn {turn}");
+        let (w, h) = (g.width as usize, g.height as usize);
+        let (x, y) = s.obstacle_cells()[mover];
+        assert_eq!(obs[3 * w * h + y * w + x], 1.0, "turn {turn}: plane 3 marks the mover");
+        let step = e.apply(&e.parse_actions(&[0.0]).unwrap()).unwrap();
+        obs = step.observations;
+    }
+}

@@ -156,7 +156,8 @@ async fn batched_step_over_many_worlds() {
     let s = client(&daemon.endpoint).await;
     wait_for_daemon(&s, "default").await;
     let ns = keys::namespace_ctl("default");
-    let n = 16;
+    // 40 worlds of 14 bodies: 560 body-steps, so the daemon steps them in parallel.
+    let n = 40;
     let mut refs = Vec::new();
     let mut locals = Vec::new();
     for k in 0..n {
@@ -186,9 +187,17 @@ async fn batched_step_over_many_worlds() {
         .await;
         let worlds = step_reply::outcomes(&reply).unwrap_or_else(|e| panic!("{e}: {reply:?}"));
         assert_eq!(worlds.len(), n);
+        let observations = reply.array("observations").unwrap().to_f32().unwrap();
+        let rewards = reply.array("rewards").unwrap().to_f32().unwrap();
+        let width = observations.len() / (n * 10);
         for (k, (o, l)) in worlds.iter().zip(locals.iter_mut()).enumerate() {
             let ours = l.apply(&l.parse_actions(&actions[k * 20..(k + 1) * 20]).unwrap()).unwrap();
             assert_eq!(o.info.state_hash, ours.info.state_hash, "world {k} step {t}");
+            assert_eq!(o.step, t + 1, "world {k} step {t}");
+            assert_eq!(o.info.blocked, ours.info.blocked, "world {k} step {t}");
+            // Each world's rows and rewards sit at its place in the batch.
+            assert_eq!(observations[k * 10 * width..(k + 1) * 10 * width], ours.observations[..], "world {k} step {t}");
+            assert_eq!(rewards[k * 10..(k + 1) * 10], ours.rewards[..], "world {k} step {t}");
         }
         assert_eq!(reply.array("observations").unwrap().shape[0], n as u32 * 10);
         assert_eq!(reply.array("rewards").unwrap().len(), n * 10);
