@@ -16,6 +16,8 @@ Layout
   the worlds' shared bookkeeping.
 - ``models``: the GNN actor and critic (online) and the CNN designer (offline), plain torch.
 - ``config``: the training settings, their defaults, TOML and command-line overrides.
+- ``policy``: :class:`PolicyFile`, the online actor in numpy alone (no torch); checkpoint loading.
+- ``export``: a checkpoint's online actor to a torch-free ``.npz`` (``python -m envopt.export``).
 - ``train``: PPO training (``python -m envopt.train``), checkpoints.
 - ``evaluate``: the paper's evaluation protocol, tables and figures (``python -m envopt.evaluate``).
 - ``report``: the demo's ``REPORT.md`` from a run and an evaluation (``python -m envopt.report``).

@@ -97,7 +97,7 @@ class LearnedPolicy:
     """A checkpoint's policy, acting deterministically."""
 
     def __init__(self, path: str | os.PathLike) -> None:
-        from .train import build_networks, load_checkpoint
+        from .policy import build_networks, load_checkpoint
 
         state = load_checkpoint(path)
         self.path = path

@@ -39,7 +39,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
 from .errors import EnvOptError  # noqa: E402
-from .models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales  # noqa: E402
+from .policy import build_networks, load_checkpoint  # noqa: E402 (both also re-exported for callers of envopt.train)
 
 GROUP = "obstacles"
 # ``reward``: the mean reward the learner saw per decision (after ``reward_scale``, summed over the
@@ -263,21 +263,6 @@ class Trainer:
         self.base_env.close()
 
 
-def build_networks(config, spec):
-    """The policy and critic networks (plain torch modules) for a world spec."""
-    if config.scenario == "online":
-        layout, scales = Layout.from_spec(spec), Scales.from_spec(spec)
-        policy = GNNActor(layout, scales, config.hidden, config.layers)
-        critic = GNNCritic(layout, scales, config.hidden, config.layers, central=config.critic == "central")
-        return policy, critic
-    planes = 4
-    cells = int(spec["observation"]["width"]) // planes
-    size = int(round(cells**0.5))
-    if size * size * planes != int(spec["observation"]["width"]):
-        raise ValueError(f"the offline observation ({spec['observation']['width']} values) is not {planes} square planes")
-    return CNNDesigner(planes, size), CNNDesigner(planes, size)
-
-
 class _First(torch.nn.Module):
     def __init__(self, net, index):
         super().__init__()
@@ -354,18 +339,6 @@ def save_atomic(state, path):
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
-
-
-def load_checkpoint(path):
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"no checkpoint at {path}") from None
-    except Exception as e:
-        raise ValueError(f"{path} is not a readable envopt checkpoint: {e}") from None
-    if not isinstance(state, dict) or state.get("format") != "envopt-checkpoint-1":
-        raise ValueError(f"{path} is not an envopt checkpoint (format {state.get('format') if isinstance(state, dict) else type(state).__name__})")
-    return state
 
 
 def _tensorboard(out):

@@ -1,0 +1,341 @@
+"""A trained online policy that runs without the training stack: numpy only.
+
+``python -m envopt.export CHECKPOINT OUT.npz`` writes the GNN actor of a checkpoint as a ``.npz``
+file: one float32 array per weight, named as in the actor's ``state_dict``, and one array
+``__meta__`` holding UTF-8 JSON (format ``envopt-policy-1``, the layout, the feature scales, the
+action bound, ``action_repeat``, the world spec it was trained on). :class:`PolicyFile` loads it
+and computes the deterministic action of the online actor, ``high * tanh(loc)`` (the location of
+the tanh-normal, as :mod:`envopt.evaluate` acts), with the same arithmetic as
+:class:`envopt.models.GNN`:
+
+- :meth:`PolicyFile.first_layer`: an obstacle's own observation → its hidden state (layer 1);
+- :meth:`PolicyFile.layer`: layer l = 2..K, its state and its neighbours' states → its new state
+  (one communication round);
+- :meth:`PolicyFile.head`: hidden state → action;
+- :meth:`PolicyFile.act`: all three over one world's rows, the obstacle graph built from the
+  positions in the observations; :meth:`PolicyFile.act_local`: one obstacle alone (K = 1).
+
+The policy decides once every ``action_repeat`` simulation steps and holds the action in between,
+as it was trained. Importing this module does not import torch; only :func:`load_checkpoint`,
+:func:`build_networks` and :meth:`PolicyFile.from_checkpoint` need it.
+"""
+
+import json
+import os
+from collections.abc import Mapping
+from typing import Any, Self
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+FORMAT = "envopt-policy-1"
+CHECKPOINT_FORMAT = "envopt-checkpoint-1"
+META = "__meta__"
+# The observation layout of envopt.models (own features, per agent, per obstacle, per neighbour).
+OWN, AGENT, OBSTACLE, NEIGHBOUR = 6, 8, 6, 9
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """A training checkpoint (``envopt-checkpoint-1``) as a dict; FileNotFoundError or ValueError."""
+    import torch
+
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no checkpoint at {path}") from None
+    except Exception as e:
+        raise ValueError(f"{path} is not a readable envopt checkpoint: {e}") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not an envopt checkpoint (format {state.get('format') if isinstance(state, dict) else type(state).__name__})")
+    return state
+
+
+def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
+    """The policy and critic networks (plain torch modules) of a :class:`~envopt.config.TrainConfig` for a world spec."""
+    from .models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales
+
+    if config.scenario == "online":
+        layout, scales = Layout.from_spec(spec), Scales.from_spec(spec)
+        policy = GNNActor(layout, scales, config.hidden, config.layers)
+        critic = GNNCritic(layout, scales, config.hidden, config.layers, central=config.critic == "central")
+        return policy, critic
+    planes = 4
+    cells = int(spec["observation"]["width"]) // planes
+    size = int(round(cells**0.5))
+    if size * size * planes != int(spec["observation"]["width"]):
+        raise ValueError(f"the offline observation ({spec['observation']['width']} values) is not {planes} square planes")
+    return CNNDesigner(planes, size), CNNDesigner(planes, size)
+
+
+def _edge_shapes(prefix: str, node: int, edge: int, hidden: int) -> dict[str, tuple[int, ...]]:
+    return {
+        f"{prefix}.node.weight": (hidden, node),
+        f"{prefix}.node.bias": (hidden,),
+        f"{prefix}.edge.weight": (hidden, edge),
+        f"{prefix}.out.weight": (hidden, hidden),
+        f"{prefix}.out.bias": (hidden,),
+    }
+
+
+def _mlp_shapes(prefix: str, inputs: int, hidden: int) -> dict[str, tuple[int, ...]]:
+    return {f"{prefix}.0.weight": (hidden, inputs), f"{prefix}.0.bias": (hidden,), f"{prefix}.2.weight": (hidden, hidden), f"{prefix}.2.bias": (hidden,)}
+
+
+def weight_shapes(hidden: int, layers: int) -> dict[str, tuple[int, ...]]:
+    """The GNN actor's ``state_dict`` names and shapes for a hidden width and K layers."""
+    shapes = {
+        **_mlp_shapes("gnn.embed", OWN, hidden),
+        **_edge_shapes("gnn.message", hidden, NEIGHBOUR, hidden),
+        **_mlp_shapes("gnn.update", 2 * hidden, hidden),
+    }
+    for k in range(layers - 1):
+        shapes |= _edge_shapes(f"gnn.messages.{k}", hidden, hidden + 2, hidden) | _mlp_shapes(f"gnn.updates.{k}", 2 * hidden, hidden)
+    return shapes | {"head.weight": (4, hidden), "head.bias": (4,)}
+
+
+class _Linear:
+    """y = x Wᵀ + b, with Wᵀ kept contiguous (float64)."""
+
+    def __init__(self, weights: Mapping[str, np.ndarray], name: str, bias: bool = True) -> None:
+        self.wt = np.ascontiguousarray(weights[f"{name}.weight"].T, dtype=np.float64)
+        self.b = np.asarray(weights[f"{name}.bias"], dtype=np.float64) if bias else None
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        y = x @ self.wt
+        return y if self.b is None else y + self.b
+
+
+class _MLP:
+    """Linear, tanh, linear (``models.mlp`` with depth 2)."""
+
+    def __init__(self, weights: Mapping[str, np.ndarray], name: str) -> None:
+        self.first, self.second = _Linear(weights, f"{name}.0"), _Linear(weights, f"{name}.2")
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.second(np.tanh(self.first(x)))
+
+
+class _Edge:
+    """``models.EdgeMLP``: Σ_j mask_j (W2 tanh(W1 [h; x_j] + b1) + b2), with W2 applied to the sum."""
+
+    def __init__(self, weights: Mapping[str, np.ndarray], name: str) -> None:
+        self.node = _Linear(weights, f"{name}.node")
+        self.edge = _Linear(weights, f"{name}.edge", bias=False)
+        self.out = _Linear(weights, f"{name}.out", bias=False)
+        self.out_bias = np.asarray(weights[f"{name}.out.bias"], dtype=np.float64)
+
+    def __call__(self, h: np.ndarray, x: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        z = np.tanh(self.node(h)[..., None, :] + self.edge(x))
+        return self.out((z * mask[..., None]).sum(-2)) + mask.sum(-1, keepdims=True) * self.out_bias
+
+
+class PolicyFile:
+    """The deterministic online GNN actor in numpy (see the module): ``weights`` named and shaped
+    as the actor's ``state_dict`` (:func:`weight_shapes`), ``meta`` as in the file. Computes in
+    float64; observations may be float32 (as the daemon sends them)."""
+
+    def __init__(self, weights: Mapping[str, ArrayLike], meta: dict, source: str = "<memory>") -> None:
+        self.meta, self.source = dict(meta), str(source)
+        if self.meta.get("format") != FORMAT:
+            raise ValueError(f"{source}: format {self.meta.get('format')!r}, expected {FORMAT!r}")
+        try:
+            hidden, layers = int(self.meta["hidden"]), int(self.meta["layers"])
+            layout, scales = self.meta["layout"], self.meta["scales"]
+            self.max_agents, self.max_obstacles = int(layout["max_agents"]), int(layout["max_obstacles"])
+            self.radius, self.speed, self.extent = float(scales["radius"]), float(scales["speed"]), float(scales["extent"])
+            self.center = np.asarray(scales["center"], dtype=np.float64).reshape(2)
+            self.meta["high"], self.meta["action_repeat"] = float(self.meta["high"]), int(self.meta["action_repeat"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{source}: metadata incomplete or malformed ({type(e).__name__}: {e})") from None
+        if hidden < 1 or layers < 1:
+            raise ValueError(f"{source}: hidden {hidden} and layers {layers} must be positive")
+        want = OWN + self.max_agents * (AGENT + 1) + self.max_obstacles * (OBSTACLE + 1)
+        if int(layout.get("width", want)) != want:
+            raise ValueError(
+                f"{source}: observation width {layout['width']} does not match {self.max_agents} agents and {self.max_obstacles} obstacles ({want})"
+            )
+        shapes = weight_shapes(hidden, layers)
+        arrays = {k: np.asarray(v) for k, v in weights.items()}
+        missing, extra = sorted(set(shapes) - set(arrays)), sorted(set(arrays) - set(shapes))
+        if missing or extra:
+            raise ValueError(f"{source}: weights do not fit a {layers}-layer GNN of width {hidden}: missing {missing}, unexpected {extra}")
+        wrong = {k: (tuple(arrays[k].shape), s) for k, s in shapes.items() if tuple(arrays[k].shape) != s}
+        if wrong:
+            raise ValueError(f"{source}: wrong weight shapes (got, expected): {wrong}")
+        self.weights = {k: arrays[k].astype(np.float32) for k in shapes}
+        self.meta["layout"] = {"max_agents": self.max_agents, "max_obstacles": self.max_obstacles, "width": want}
+        self.embed, self.message, self.update = _MLP(self.weights, "gnn.embed"), _Edge(self.weights, "gnn.message"), _MLP(self.weights, "gnn.update")
+        self.messages = [_Edge(self.weights, f"gnn.messages.{k}") for k in range(layers - 1)]
+        self.updates = [_MLP(self.weights, f"gnn.updates.{k}") for k in range(layers - 1)]
+        self.head_linear = _Linear(self.weights, "head")
+
+    # -- files ----------------------------------------------------------------------------------
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Self:
+        """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                arrays = {k: npz[k] for k in npz.files}
+        except FileNotFoundError:
+            raise FileNotFoundError(f"no policy file at {path}") from None
+        except Exception as e:  # not a zip, a pickled array, a torn file
+            raise ValueError(f"{path} is not a readable policy file ({FORMAT} .npz): {type(e).__name__}: {e}") from None
+        if META not in arrays:
+            raise ValueError(f"{path} has no {META} entry: not a {FORMAT} file")
+        try:
+            meta = json.loads(arrays.pop(META).tobytes().decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: {META} is not UTF-8 JSON: {e}") from None
+        if not isinstance(meta, dict):
+            raise ValueError(f"{path}: {META} is not a JSON object")
+        bad = sorted(k for k, a in arrays.items() if a.dtype != np.float32)
+        if bad:
+            raise ValueError(f"{path}: weights must be float32, these are not: {bad}")
+        return cls(arrays, meta, os.fspath(path))
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Writes the ``.npz`` at ``path`` (exactly that name) through a temporary file and a rename."""
+        path = os.fspath(path)
+        tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".{os.path.basename(path)}.{os.getpid()}.tmp")
+        meta = np.frombuffer(json.dumps(self.meta).encode("utf-8"), dtype=np.uint8)
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **self.weights, **{META: meta})
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike) -> Self:
+        """The actor of a training checkpoint (needs torch). ValueError for an offline (CNN) one."""
+        from . import config as C
+
+        state = load_checkpoint(path)
+        config = C.TrainConfig().update(state["config"], os.fspath(path))
+        if config.scenario != "online":
+            raise ValueError(f"{path} is a checkpoint of the {config.scenario} scenario (the CNN designer): only online (GNN) policies export")
+        actor, _ = build_networks(config, state["world_spec"])
+        actor.load_state_dict(state["policy"])  # the checkpoint must fit its own settings
+        layout, scales = actor.gnn.layout, actor.gnn.scales
+        meta = {
+            "format": FORMAT,
+            "scenario": config.scenario,
+            "layers": config.layers,
+            "hidden": config.hidden,
+            "action_repeat": config.action_repeat,
+            "high": float(state["world_spec"]["action"]["high"]),
+            "layout": {"max_agents": layout.max_agents, "max_obstacles": layout.max_obstacles, "width": layout.width},
+            "scales": {"radius": scales.radius, "speed": scales.speed, "center": list(scales.center), "extent": scales.extent},
+            "world_spec": state["world_spec"],
+            "frames": int(state.get("frames", 0)),
+        }
+        weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
+        return cls(weights, meta, os.fspath(path))
+
+    # -- properties -----------------------------------------------------------------------------
+
+    @property
+    def layers(self) -> int:
+        """K: 1 + the communication rounds per decision."""
+        return int(self.meta["layers"])
+
+    @property
+    def hidden(self) -> int:
+        return int(self.meta["hidden"])
+
+    @property
+    def action_repeat(self) -> int:
+        """Simulation steps each decision is held for."""
+        return int(self.meta["action_repeat"])
+
+    @property
+    def high(self) -> float:
+        """The action bound: actions lie in [−high, high]."""
+        return float(self.meta["high"])
+
+    @property
+    def width(self) -> int:
+        """D, the width of an observation row."""
+        return int(self.meta["layout"]["width"])
+
+    # -- the forward pass -------------------------------------------------------------------------
+
+    def _features(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``models.split_observation`` in numpy: [..., D] → (own [..., 6], neighbours [..., A+O, 9], mask [..., A+O])."""
+        if obs.shape[-1] != self.width:
+            raise ValueError(f"observations have width {obs.shape[-1]}, the policy needs {self.width}")
+        a, o, lead = self.max_agents, self.max_obstacles, obs.shape[:-1]
+        r, v, e = self.radius, self.speed, self.extent
+        k = OWN
+        agents = obs[..., k : k + a * AGENT].reshape(*lead, a, AGENT)
+        k += a * AGENT
+        agent_mask = obs[..., k : k + a]
+        k += a
+        obstacles = obs[..., k : k + o * OBSTACLE].reshape(*lead, o, OBSTACLE)
+        k += o * OBSTACLE
+        obstacle_mask = obs[..., k : k + o]
+        own = np.concatenate([(obs[..., 0:2] - self.center) / e, obs[..., 2:4] / v, obs[..., 4:6] / r], -1)
+        # agents: offset, velocity, goal offset, radius, arrived, is_agent = 1; obstacles: offset, velocity, half extents, 0, 0, 0
+        na = np.concatenate(
+            [agents[..., 0:2] / r, agents[..., 2:4] / v, agents[..., 4:6] / e, agents[..., 6:7] / r, agents[..., 7:8], np.ones((*lead, a, 1))], -1
+        )
+        no = np.concatenate([obstacles[..., 0:2] / r, obstacles[..., 2:4] / v, obstacles[..., 4:6] / r, np.zeros((*lead, o, 3))], -1)
+        return own, np.concatenate([na, no], -2), np.concatenate([agent_mask, obstacle_mask], -1)
+
+    def first_layer(self, obs: ArrayLike) -> np.ndarray:
+        """Layer 1 from each obstacle's own observation: [..., D] → h [..., hidden] (``GNN.local``)."""
+        own, neighbours, mask = self._features(np.asarray(obs, dtype=np.float64))
+        e = self.embed(own)
+        return np.tanh(self.update(np.concatenate([e, self.message(e, neighbours, mask)], -1)))
+
+    def layer(self, index: int, h: ArrayLike, neighbour_h: ArrayLike, offsets: ArrayLike, mask: ArrayLike) -> np.ndarray:
+        """Layer ``index`` in 1..K−1 (layer 0 is :meth:`first_layer`) for obstacles with hidden
+        states ``h`` [..., hidden] and N neighbour slots (the other obstacles): their states ``neighbour_h`` [..., N, hidden], ``offsets`` [..., N, 2] = p_j − p_i **in
+        metres** (unscaled: divided by the communication radius here), ``mask`` [..., N] (1 for a
+        neighbour within the radius, 0 for padding) → new h [..., hidden]. One communication round."""
+        if not 1 <= index < self.layers:
+            raise ValueError(f"layer index {index} out of range: this policy has layers 1..{self.layers - 1} after the first")
+        h, hj = np.asarray(h, dtype=np.float64), np.asarray(neighbour_h, dtype=np.float64)
+        x = np.concatenate([hj, np.asarray(offsets, dtype=np.float64) / self.radius], -1)
+        m = self.messages[index - 1](h, x, np.asarray(mask, dtype=np.float64))
+        return np.tanh(self.updates[index - 1](np.concatenate([h, m], -1)))
+
+    def head(self, h: ArrayLike) -> np.ndarray:
+        """Hidden states [..., hidden] → deterministic actions [..., 2] = high · tanh(loc)."""
+        return self.high * np.tanh(self.head_linear(np.asarray(h, dtype=np.float64))[..., :2])
+
+    def graph(self, positions: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacle graph of one world as ``GNN.forward`` builds it: positions [..., M, 2] →
+        (offsets [..., M, M, 2] = p_j − p_i in metres, mask [..., M, M]: distance ≤ radius, no self loops)."""
+        p = np.asarray(positions, dtype=np.float64)
+        offsets = p[..., None, :, :] - p[..., :, None, :]
+        mask = (np.linalg.norm(offsets / self.radius, axis=-1) <= 1.0) & ~np.eye(p.shape[-2], dtype=bool)
+        return offsets, mask.astype(np.float64)
+
+    def act(self, observations: ArrayLike) -> np.ndarray:
+        """One world's observation rows [M, D] (or [..., M, D]) → actions [M, 2] (float64): the
+        K-layer forward, the neighbours of layers 2..K from the positions in the observations."""
+        obs = np.asarray(observations, dtype=np.float64)
+        if obs.ndim < 2:
+            raise ValueError(f"act takes one world's rows [M, D], got shape {obs.shape}; use act_local for one obstacle")
+        h = self.first_layer(obs)
+        if self.layers > 1:
+            offsets, mask = self.graph(obs[..., 0:2])
+            for index in range(1, self.layers):
+                h = self.layer(index, h, np.broadcast_to(h[..., None, :, :], offsets.shape[:-1] + h.shape[-1:]), offsets, mask)
+        return self.head(h)
+
+    def act_local(self, observation: ArrayLike) -> np.ndarray:
+        """One obstacle's action [2] from its own observation [D] alone (K = 1 only)."""
+        if self.layers != 1:
+            raise ValueError(f"act_local needs a 1-layer policy: with {self.layers} layers an obstacle also needs its neighbours' layer outputs (use layer())")
+        obs = np.asarray(observation, dtype=np.float64)
+        if obs.ndim != 1:
+            raise ValueError(f"act_local takes one observation of shape [D], got {obs.shape}")
+        return self.head(self.first_layer(obs))
+
+    def __repr__(self) -> str:
+        return f"PolicyFile({self.source!r}, layers={self.layers}, hidden={self.hidden}, action_repeat={self.action_repeat}, high={self.high})"
