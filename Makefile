@@ -45,9 +45,11 @@ test:
 	$(MAKE) --no-print-directory examples
 	$(MAKE) --no-print-directory test-python
 
-# The Python tests start their own daemons from target/release/envopt.
+# The Python tests start their own daemons from target/release/envopt; tests/ holds the
+# end-to-end ones across processes (daemon binary, worker processes, launcher).
 test-python: setup build
 	$(PY) -m pytest -q clients/python/tests
+	ENVOPT_BIN=$(BIN) $(PY) -m pytest -q tests
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/random_rollout.py --spawn
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/render_rollout.py --spawn --out target/frames --every 50
 
@@ -57,6 +59,8 @@ lint: setup
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
 	$(VENV)/bin/ruff check clients/python
 	$(VENV)/bin/ruff format --check clients/python
+	$(VENV)/bin/ruff check --config clients/python/pyproject.toml tests
+	$(VENV)/bin/ruff format --check --config clients/python/pyproject.toml tests
 
 examples: build
 	$(CARGO) run --release --example online_heuristic -- 14 1

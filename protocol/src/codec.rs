@@ -53,6 +53,16 @@ impl Array {
         Self { name: name.into(), dtype: DType::U8, shape: shape.to_vec(), data: values.to_vec() }
     }
 
+    pub fn u32(name: &str, shape: &[u32], values: &[u32]) -> Self {
+        debug_assert_eq!(shape.iter().map(|&d| d as usize).product::<usize>(), values.len());
+        Self {
+            name: name.into(),
+            dtype: DType::U32,
+            shape: shape.to_vec(),
+            data: values.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        }
+    }
+
     /// Number of elements.
     pub fn len(&self) -> usize {
         self.data.len() / self.dtype.size()

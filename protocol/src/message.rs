@@ -95,6 +95,10 @@ pub struct EpisodeSummary {
     pub obstacle_collisions: u64,
     pub obstacle_travel: f64,
     pub steps: u32,
+    /// Decentralized modes: per obstacle, the steps at which it had no action of its own (its
+    /// worker missed the lockstep deadline, or answered after the realtime tick). Empty for
+    /// centralized worlds.
+    pub defaulted: Vec<u32>,
 }
 
 /// Element type of an array.
@@ -249,7 +253,10 @@ pub enum Body {
         code: ErrorCode,
         message: String,
     },
-    /// One obstacle's local observation (decentralized). Arrays: `observation` f32 [width].
+    /// One obstacle's local observation (decentralized). Arrays: `observation` f32 [width],
+    /// `neighbours` u32 [max observed obstacles]: the ids of the obstacles in the observation's
+    /// obstacle slots, in slot order, `u32::MAX` in empty slots (what a worker needs to combine
+    /// its neighbours' messages; empty offline).
     Observation {
         obstacle: u32,
     },
@@ -265,6 +272,18 @@ pub enum Body {
     /// `obstacles` f32 [m, 6] (x, y, vx, vy, half width, half height).
     State {},
     Event(Event),
+    /// A recorded episode: a file written by `envopt serve --record`, read by `envopt replay`
+    /// (never sent on the wire). `config` is the world's whole scenario config as TOML; the header
+    /// carries the world and episode. Arrays: `actions` f32 [steps, rows, width], every action
+    /// the world applied (defaults included), and `state_hash` u64 [steps], the world's state
+    /// hash after each.
+    Recording {
+        scenario: String,
+        config: String,
+        seed: u64,
+        mode: Mode,
+        namespace: String,
+    },
 }
 
 impl Body {
@@ -291,6 +310,7 @@ impl Body {
             Body::Episode { .. } => "episode",
             Body::State {} => "state",
             Body::Event(_) => "event",
+            Body::Recording { .. } => "recording",
         }
     }
 }

@@ -197,11 +197,9 @@ fn golden() -> Vec<(&'static str, Frame)> {
         ),
         (
             "observation.bin",
-            Frame::new("w0", 1, 5, Body::Observation { obstacle: 1 }).with(Array::f32(
-                "observation",
-                &[3],
-                &[1.0, 2.0, 3.0],
-            )),
+            Frame::new("w0", 1, 5, Body::Observation { obstacle: 1 })
+                .with(Array::f32("observation", &[3], &[1.0, 2.0, 3.0]))
+                .with(Array::u32("neighbours", &[3], &[4, 0, u32::MAX])),
         ),
         (
             "episode.bin",
@@ -216,6 +214,7 @@ fn golden() -> Vec<(&'static str, Frame)> {
                         spl: 0.875,
                         pct_speed: 0.75,
                         steps: 120,
+                        defaulted: vec![0, 3],
                         ..Default::default()
                     },
                 },

@@ -42,6 +42,18 @@ pub enum Command {
     Defaults,
     /// Run the zenoh daemon (its own router on tcp/127.0.0.1:7447 by default) until SIGINT or SIGTERM.
     Serve(ServeArgs),
+    /// Re-simulate an episode recorded by `serve --record` and check every state hash bit for
+    /// bit (exit 1 at the first difference, naming the step).
+    Replay(ReplayArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// A recording (`<namespace>.<world>.<episode>.eorec` from `serve --record DIR`).
+    pub file: PathBuf,
+    /// Write the replayed states as JSON Lines (the format of `simulate --trajectory`).
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -77,6 +89,10 @@ pub struct ServeArgs {
     /// socket too (by default zenoh hands them over in /dev/shm).
     #[arg(long)]
     pub no_shared_memory: bool,
+    /// Record every finished episode into this folder, one file each (created if missing), for
+    /// `envopt replay`.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
     #[command(flatten)]
     pub limits: LimitArgs,
 }
@@ -225,13 +241,16 @@ pub enum CliError {
     Run(#[from] RunError),
     #[error("{0}")]
     Serve(String),
+    /// A replay that differs from its recording.
+    #[error("the replay differs from the recording at {0}")]
+    Replay(String),
 }
 
 impl CliError {
     pub fn exit_code(&self) -> i32 {
         match self {
             CliError::Input(_) | CliError::File(..) | CliError::Stdout(_) | CliError::Run(_) => 2,
-            CliError::Serve(_) => 1,
+            CliError::Serve(_) | CliError::Replay(_) => 1,
         }
     }
 }
@@ -514,11 +533,32 @@ fn serve(a: ServeArgs) -> Result<(), CliError> {
         publish_state: !a.no_state,
         shared_memory: !a.no_shared_memory,
         limits: a.limits.limits()?,
+        record: a.record,
     };
     crate::service::run_blocking(config).map(|_| ()).map_err(|e| match e {
         crate::service::ServeError::Config(m) => CliError::Input(SimError::config("serve", m)),
         other => CliError::Serve(other.to_string()),
     })
+}
+
+fn replay(a: ReplayArgs, out: &mut dyn Write) -> Result<(), CliError> {
+    let file = |what: &str, p: &std::path::Path, e| CliError::File(format!("{what} {}", p.display()), e);
+    let bytes = std::fs::read(&a.file).map_err(|e| file("reading the recording", &a.file, e))?;
+    let mut trajectory = match &a.trajectory {
+        Some(p) => {
+            Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| file("creating the trajectory", p, e))?))
+        }
+        None => None,
+    };
+    let sink = trajectory.as_mut().map(|w| w as &mut dyn Write);
+    let replayed = crate::record::replay(&bytes, sink).map_err(|e| match e {
+        crate::record::ReplayError::Unreadable(m) => CliError::Input(SimError::config(a.file.display().to_string(), m)),
+        crate::record::ReplayError::Differs { .. } => CliError::Replay(e.to_string()),
+        crate::record::ReplayError::Io(io) => {
+            file("writing the trajectory", a.trajectory.as_deref().unwrap_or(&a.file), io)
+        }
+    })?;
+    writeln!(out, "{}", serde_json::to_string(&replayed).expect("replays serialise")).map_err(CliError::Stdout)
 }
 
 /// Runs a parsed command line, writing results to `out`. A broken pipe on `out` ends the
@@ -529,6 +569,7 @@ pub fn run(cli: Cli, out: &mut dyn Write) -> Result<(), CliError> {
         Command::Compare(a) => compare(a, out),
         Command::Check(a) => check(a, out),
         Command::Serve(a) => serve(a),
+        Command::Replay(a) => replay(a, out),
         Command::Defaults => {
             let text = toml::to_string(&ScenarioConfig::default()).expect("defaults serialise");
             out.write_all(text.as_bytes()).map_err(CliError::Stdout)

@@ -71,8 +71,9 @@ def test_other_golden_messages():
     o = P.decode(load("observation.bin"))
     assert o.body == {"kind": "observation", "obstacle": 1}
     np.testing.assert_array_equal(o.arrays["observation"], [1.0, 2.0, 3.0])
+    assert o.arrays["neighbours"].dtype == np.uint32 and o.arrays["neighbours"].tolist() == [4, 0, 2**32 - 1]
     ep = P.decode(load("episode.bin")).body["summary"]
-    assert (ep["seed"], ep["spl"], ep["pct_speed"], ep["steps"]) == (7, 0.875, 0.75, 120)
+    assert (ep["seed"], ep["spl"], ep["pct_speed"], ep["steps"], ep["defaulted"]) == (7, 0.875, 0.75, 120, [0, 3])
 
 
 @pytest.mark.parametrize("name", sorted(p.name for p in TESTDATA.glob("*.bin")))

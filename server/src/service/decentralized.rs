@@ -46,6 +46,10 @@ pub struct Decentral {
     /// When the world steps next without waiting any longer (lockstep deadline or realtime
     /// tick); `None` while no episode runs.
     pub due: Option<Instant>,
+    /// This episode's steps at which each obstacle had no action of its own for the step:
+    /// lockstep, the deadline passed (zero applied); realtime, the tick came before the answer
+    /// to that step (its latest older action, or zero, applied).
+    defaulted: Vec<u32>,
 }
 
 impl Decentral {
@@ -57,12 +61,14 @@ impl Decentral {
             pending: vec![None; obstacles],
             latest: vec![(Vec2::zeros(), None); obstacles],
             due: None,
+            defaulted: vec![0; obstacles],
         }
     }
 
     /// A new episode: every action is forgotten, realtime actions restart at zero.
     pub fn restart(&mut self, now: Instant) {
         self.latest.iter_mut().for_each(|l| *l = (Vec2::zeros(), None));
+        self.defaulted.iter_mut().for_each(|d| *d = 0);
         self.arm(now, false);
     }
 
@@ -131,17 +137,31 @@ impl Decentral {
         }
     }
 
-    /// The desired velocities to step with now, and the obstacles that missed the lockstep
-    /// deadline (given the default action, a zero desired velocity).
-    pub fn take(&self) -> (Vec<Vec2>, Vec<u32>) {
-        match self.mode {
+    /// The desired velocities to step `step` with now, and the obstacles that had no action of
+    /// their own for it (lockstep: given the default action, a zero desired velocity; realtime:
+    /// given their latest older action). Each miss is counted in [`defaulted`](Self::defaulted).
+    pub fn take(&mut self, step: u64) -> (Vec<Vec2>, Vec<u32>) {
+        let (velocities, missing): (Vec<Vec2>, Vec<u32>) = match self.mode {
             Mode::Lockstep => {
                 let missing =
                     self.pending.iter().enumerate().filter(|(_, p)| p.is_none()).map(|(j, _)| j as u32).collect();
                 (self.pending.iter().map(|p| p.unwrap_or_else(Vec2::zeros)).collect(), missing)
             }
-            _ => (self.latest.iter().map(|(v, _)| *v).collect(), Vec::new()),
+            _ => {
+                let missing =
+                    self.latest.iter().enumerate().filter(|(_, l)| l.1 != Some(step)).map(|(j, _)| j as u32).collect();
+                (self.latest.iter().map(|(v, _)| *v).collect(), missing)
+            }
+        };
+        for &j in &missing {
+            self.defaulted[j as usize] += 1;
         }
+        (velocities, missing)
+    }
+
+    /// Per obstacle, this episode's steps without an action of its own (see the field).
+    pub fn defaulted(&self) -> &[u32] {
+        &self.defaulted
     }
 }
 
@@ -161,19 +181,24 @@ mod tests {
         assert_eq!(d.accept(1, 0, Vec2::new(0.1, 0.0)), Ok(Accepted::Waiting));
         assert_eq!(d.accept(1, 0, Vec2::zeros()).unwrap_err().code, ErrorCode::StaleMessage);
         assert_eq!(d.accept(0, 0, Vec2::new(0.0, 0.2)), Ok(Accepted::Ready));
-        assert_eq!(d.take(), (vec![Vec2::new(0.0, 0.2), Vec2::new(0.1, 0.0)], vec![]));
+        assert_eq!(d.take(0), (vec![Vec2::new(0.0, 0.2), Vec2::new(0.1, 0.0)], vec![]));
+        assert_eq!(d.defaulted(), [0, 0]);
     }
 
     #[test]
     fn lockstep_deadline_defaults_the_missing_to_zero() {
         let mut d = lockstep(3);
         d.accept(1, 0, Vec2::new(0.1, 0.1)).unwrap();
-        assert_eq!(d.take(), (vec![Vec2::zeros(), Vec2::new(0.1, 0.1), Vec2::zeros()], vec![0, 2]));
+        assert_eq!(d.take(0), (vec![Vec2::zeros(), Vec2::new(0.1, 0.1), Vec2::zeros()], vec![0, 2]));
+        assert_eq!(d.defaulted(), [1, 0, 1], "each miss is counted");
         let now = Instant::now();
         assert!(!d.is_due(now));
         assert!(d.is_due(now + DEFAULT_DEADLINE + Duration::from_millis(1)));
         d.arm(now, false);
-        assert_eq!(d.take().1, vec![0, 1, 2], "arming clears the step's actions");
+        assert_eq!(d.take(1).1, vec![0, 1, 2], "arming clears the step's actions");
+        assert_eq!(d.defaulted(), [2, 1, 2]);
+        d.restart(now);
+        assert_eq!(d.defaulted(), [0, 0, 0], "a new episode counts afresh");
         d.arm(now, true);
         assert_eq!(d.due, None, "no clock once the episode is over");
     }
@@ -194,12 +219,14 @@ mod tests {
     fn realtime_latest_wins_and_older_is_refused() {
         let mut d = Decentral::new(Mode::Realtime, 2, DEFAULT_DEADLINE, DEFAULT_PERIOD);
         d.restart(Instant::now());
-        assert_eq!(d.take(), (vec![Vec2::zeros(); 2], vec![]), "zero until the first action");
+        assert_eq!(d.take(0), (vec![Vec2::zeros(); 2], vec![0, 1]), "zero until the first action: both missed step 0");
         d.accept(0, 3, Vec2::new(0.1, 0.0)).unwrap();
         d.accept(0, 3, Vec2::new(0.2, 0.0)).unwrap();
         assert_eq!(d.accept(0, 2, Vec2::new(0.3, 0.0)).unwrap_err().code, ErrorCode::StaleMessage);
-        assert_eq!(d.take().0[0], Vec2::new(0.2, 0.0));
+        assert_eq!(d.take(3), (vec![Vec2::new(0.2, 0.0), Vec2::zeros()], vec![1]), "obstacle 0 answered step 3");
+        assert_eq!(d.take(4).1, vec![0, 1], "an answer to step 3 is late for step 4");
+        assert_eq!(d.defaulted(), [2, 3]);
         d.restart(Instant::now());
-        assert_eq!(d.take().0[0], Vec2::zeros(), "a new episode forgets the old actions");
+        assert_eq!(d.take(0).0[0], Vec2::zeros(), "a new episode forgets the old actions");
     }
 }

@@ -62,6 +62,8 @@ pub struct ServeConfig {
     pub shared_memory: bool,
     /// What one client may ask (default: see [`Limits`]).
     pub limits: Limits,
+    /// `--record DIR`: one file per finished episode (see [`crate::record`]).
+    pub record: Option<std::path::PathBuf>,
 }
 
 impl Default for ServeConfig {
@@ -78,6 +80,7 @@ impl Default for ServeConfig {
             publish_state: true,
             shared_memory: true,
             limits: Limits::default(),
+            record: None,
         }
     }
 }
@@ -173,6 +176,9 @@ pub struct ServeReport {
     pub oversized: u64,
     /// World states sent (built only while somebody subscribes).
     pub states: u64,
+    /// Episodes recorded (`--record`), and recordings that could not be written.
+    pub recorded: u64,
+    pub unrecorded: u64,
 }
 
 /// Counters and the queue budget, shared by the zenoh callbacks and the loops.
@@ -185,6 +191,8 @@ struct Shared {
     overloaded: AtomicU64,
     oversized: AtomicU64,
     states: AtomicU64,
+    recorded: AtomicU64,
+    unrecorded: AtomicU64,
     /// Bytes of the requests and actions in every queue now.
     queued_bytes: AtomicUsize,
 }
@@ -200,6 +208,8 @@ impl Shared {
             overloaded: get(&self.overloaded),
             oversized: get(&self.oversized),
             states: get(&self.states),
+            recorded: get(&self.recorded),
+            unrecorded: get(&self.unrecorded),
         }
     }
 
@@ -243,6 +253,8 @@ pub struct Daemon {
     /// Only with several namespaces do the loops step off the runtime's workers
     /// (`block_in_place`), so that one namespace's long request cannot hold up another's.
     isolate: bool,
+    /// Where finished episodes are recorded (`--record`).
+    record: Option<Arc<std::path::PathBuf>>,
 }
 
 /// One namespace: its registry and the loop that owns it.
@@ -263,6 +275,11 @@ impl Daemon {
         if config.namespaces.is_empty() {
             return Err(ServeError::Config("no namespace to serve".into()));
         }
+        if let Some(dir) = &config.record {
+            std::fs::create_dir_all(dir)
+                .and_then(|()| tempfile_probe(dir))
+                .map_err(|e| ServeError::Config(format!("--record {}: {e}", dir.display())))?;
+        }
         let session = zenoh::open(zenoh_config(config)?).await.map_err(zerr)?;
         let shared = Arc::new(Shared::default());
         let limits = Arc::new(config.limits.clone());
@@ -279,6 +296,7 @@ impl Daemon {
             let mut registry = Registry::new(ns, defaults.clone(), config.limits.clone());
             registry.publish_state = config.publish_state;
             registry.cancel = cancel.clone();
+            registry.record = config.record.is_some();
             let ns_key = keys::namespace_ctl(ns);
             let (t, sh, l) = (tx.clone(), shared.clone(), limits.clone());
             queryables.push(
@@ -334,7 +352,20 @@ impl Daemon {
             })
         };
         let isolate = namespaces.len() > 1;
-        Ok(Daemon { session, namespaces, queryables, subscribers, tokens, publish, publisher, shared, cancel, isolate })
+        let record = config.record.clone().map(Arc::new);
+        Ok(Daemon {
+            session,
+            namespaces,
+            queryables,
+            subscribers,
+            tokens,
+            publish,
+            publisher,
+            shared,
+            cancel,
+            isolate,
+            record,
+        })
     }
 
     /// Serves until `shutdown` resolves, then drains.
@@ -348,6 +379,7 @@ impl Daemon {
                     publish: self.publish.clone(),
                     shared: self.shared.clone(),
                     isolate: self.isolate,
+                    record: self.record.clone(),
                 };
                 tokio::spawn(ns.run(ctx))
             })
@@ -416,6 +448,7 @@ struct LoopContext {
     publish: mpsc::Sender<Publication>,
     shared: Arc<Shared>,
     isolate: bool,
+    record: Option<Arc<std::path::PathBuf>>,
 }
 
 impl LoopContext {
@@ -428,6 +461,25 @@ impl LoopContext {
             tokio::task::block_in_place(work)
         } else {
             work()
+        }
+    }
+
+    /// Writes the episodes the registry finished recording (a few tens of KB each; a failed
+    /// write is logged and counted, and the daemon goes on).
+    fn write_recordings(&self, registry: &mut Registry) {
+        let Some(dir) = &self.record else { return };
+        for (name, frame) in registry.recordings.drain(..) {
+            let path = dir.join(name);
+            match std::fs::write(&path, encode(&frame)) {
+                Ok(()) => {
+                    self.shared.recorded.fetch_add(1, Ordering::Relaxed);
+                    debug!(path = %path.display(), "recorded");
+                }
+                Err(e) => {
+                    self.shared.unrecorded.fetch_add(1, Ordering::Relaxed);
+                    warn!(path = %path.display(), error = %e, "recording not written");
+                }
+            }
         }
     }
 
@@ -454,6 +506,7 @@ impl Namespace {
             if self.registry.next_due().is_some_and(|t| t <= now) {
                 self.refresh_state_interest().await;
                 let publications = ctx.compute(|| self.registry.on_timer(now));
+                ctx.write_recordings(&mut self.registry);
                 ctx.enqueue(publications).await;
             }
             let due = self.registry.next_due();
@@ -507,6 +560,7 @@ impl Namespace {
                     warn!(error = %e, "reply failed");
                 }
                 drop(query);
+                ctx.write_recordings(&mut self.registry);
                 ctx.enqueue(publications).await;
             }
             Incoming::Action { world, obstacle, payload } => {
@@ -519,6 +573,7 @@ impl Namespace {
                         ctx.compute(|| registry.decentral_step(&world, Instant::now()))
                     }
                 };
+                ctx.write_recordings(&mut self.registry);
                 ctx.enqueue(publications).await;
             }
         }
@@ -588,6 +643,14 @@ fn queue_action(tx: &mpsc::Sender<Incoming>, shared: &Shared, limits: &Limits, s
         shared.release(bytes);
         shared.dropped_actions.fetch_add(1, Ordering::Relaxed);
     }
+}
+
+/// Fails unless files can be created in `dir` (checked at start, so that a read-only folder is
+/// a usage error rather than a stream of warnings).
+fn tempfile_probe(dir: &std::path::Path) -> std::io::Result<()> {
+    let probe = dir.join(format!(".envopt-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"")?;
+    std::fs::remove_file(probe)
 }
 
 /// Whether a key is literal (no wildcards): only those are served.

@@ -109,6 +109,10 @@ pub struct Registry {
     retired: Retired,
     /// Set by the daemon when it stops: a long offline navigation in flight gives up.
     pub cancel: Arc<AtomicBool>,
+    /// `serve --record`: worlds record their episodes.
+    pub record: bool,
+    /// Finished episodes' recordings, (file name, frame), for the daemon to write.
+    pub recordings: Vec<(std::path::PathBuf, Frame)>,
 }
 
 impl Registry {
@@ -123,6 +127,18 @@ impl Registry {
             bodies: 0,
             retired: Retired::default(),
             cancel: Arc::default(),
+            record: false,
+            recordings: Vec::new(),
+        }
+    }
+
+    /// Takes the recording of the world's episode if it just ended.
+    fn collect_recording(&mut self, world: &str) {
+        if let Some(e) = self.worlds.get_mut(world) {
+            if let Some(r) = e.finished_recording.take() {
+                let name = crate::record::path(std::path::Path::new(""), &self.namespace, world, e.episode);
+                self.recordings.push((name, crate::record::frame(&self.namespace, e, &r)));
+            }
         }
     }
 
@@ -261,6 +277,7 @@ impl Registry {
         self.check_size(world, kind, &config)?;
         let mut entry = WorldEntry::new(world, kind, &config, mode)?;
         entry.episode = self.retired.take(world);
+        entry.record = self.record;
         if mode != Mode::Centralized {
             entry.decentral = Some(Decentral::new(mode, entry.spec.obstacles as usize, deadline, period));
         }
@@ -430,6 +447,11 @@ impl Registry {
             finished.push((r.world.as_str(), summary));
         }
         let reply = self.step_reply(scope, refs);
+        if self.record {
+            for (w, _) in &finished {
+                self.collect_recording(w);
+            }
+        }
         let publications = finished.into_iter().flat_map(|(w, summary)| self.after_step(w, summary)).collect();
         Ok((reply, publications))
     }
@@ -552,8 +574,10 @@ impl Registry {
     pub fn decentral_step(&mut self, world: &str, now: Instant) -> Vec<Publication> {
         let ns = self.namespace.clone();
         let Some(e) = self.worlds.get_mut(world) else { return Vec::new() };
-        let Some((velocities, timed_out)) = e.decentral.as_ref().map(Decentral::take) else { return Vec::new() };
         let (episode, step) = (e.episode, e.step_index());
+        let Some((velocities, missed)) = e.decentral.as_mut().map(|d| d.take(step)) else { return Vec::new() };
+        // Lockstep reports its deadline defaults as events; realtime's late answers are counted only.
+        let timed_out = if e.mode == Mode::Lockstep { missed } else { Vec::new() };
         let mut out = Vec::new();
         match e.check_velocities(velocities).and_then(|v| e.apply(&v)) {
             Ok(s) => {
@@ -581,6 +605,7 @@ impl Registry {
                 }
                 let WorldStep { info, .. } = s;
                 out.extend(self.after_step(world, info.episode));
+                self.collect_recording(world);
             }
             Err(err) => {
                 if let Some(dc) = e.decentral.as_mut() {
@@ -649,11 +674,12 @@ fn observation_publications(ns: &str, e: &WorldEntry) -> Vec<Publication> {
     let droppable = e.mode == Mode::Realtime;
     (0..e.spec.obstacles)
         .map(|j| {
-            let row = e.observation_row(j as usize);
+            let (row, neighbours) = e.local_observation(j as usize);
             Publication {
                 key: keys::observation(ns, &e.id, j),
                 frame: Frame::new(&e.id, e.episode, e.step_index(), Body::Observation { obstacle: j })
-                    .with(Array::f32("observation", &[row.len() as u32], &row)),
+                    .with(Array::f32("observation", &[row.len() as u32], &row))
+                    .with(Array::u32("neighbours", &[neighbours.len() as u32], &neighbours)),
                 droppable,
             }
         })

@@ -15,6 +15,9 @@ use crate::sim::Vec2;
 
 pub use super::request::RequestError;
 
+/// The id in an empty neighbour slot of an observation message (`u32::MAX`).
+pub const NO_NEIGHBOUR: u32 = u32::MAX;
+
 /// Slack on the per-component action bound, for f32 round trips of exactly ±max.
 const BOUND_SLACK: f32 = 1e-6;
 
@@ -32,6 +35,13 @@ pub struct WorldEntry {
     /// The last centralized step, kept so that a client retrying after a lost reply gets the
     /// same reply again (cleared by a reset).
     pub last_step: Option<LastStep>,
+    pub kind: ScenarioKind,
+    /// The whole scenario config the world was built from (recordings store it).
+    pub config: ScenarioConfig,
+    /// Whether episodes are recorded; the current one, and the last one to end.
+    pub record: bool,
+    recording: Option<Recording>,
+    pub finished_recording: Option<Recording>,
 }
 
 /// A world's last centralized step: what it answered and what it replied.
@@ -62,7 +72,20 @@ impl LastStep {
 
 /// An action block that [`WorldEntry::parse_actions`] accepted: the world was running and every
 /// value finite and within bounds. Only such actions are applied, so nothing is checked twice.
-pub struct Checked(Action);
+/// It keeps the wire values, which a recording stores.
+pub struct Checked {
+    action: Action,
+    values: Vec<f32>,
+}
+
+/// The episode being recorded (`envopt serve --record`): every action applied and the state
+/// hash after it.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    pub seed: u64,
+    pub actions: Vec<f32>,
+    pub hashes: Vec<u64>,
+}
 
 impl LastStep {
     /// Whether a step request for this world repeats this step exactly.
@@ -91,6 +114,7 @@ pub fn summary(seed: u64, m: &EpisodeMetrics) -> EpisodeSummary {
         obstacle_collisions: m.obstacle_collisions,
         obstacle_travel: m.obstacle_travel,
         steps: m.steps,
+        defaulted: Vec::new(),
     }
 }
 
@@ -108,6 +132,11 @@ impl WorldEntry {
             mode,
             decentral: None,
             last_step: None,
+            kind,
+            config: config.clone(),
+            record: false,
+            recording: None,
+            finished_recording: None,
         })
     }
 
@@ -128,6 +157,7 @@ impl WorldEntry {
         self.seed = seed;
         self.ready = true;
         self.last_step = None;
+        self.recording = self.record.then(|| Recording { seed, ..Default::default() });
         Ok(self.observations())
     }
 
@@ -148,13 +178,25 @@ impl WorldEntry {
 
     /// One obstacle's observation row (decentralized modes; online only).
     pub fn observation_row(&self, obstacle: usize) -> Vec<f32> {
+        self.local_observation(obstacle).0
+    }
+
+    /// One obstacle's observation row and the ids of the obstacles it lists, in the order of the
+    /// row's obstacle slots, [`NO_NEIGHBOUR`] in the empty ones (online; offline: no ids).
+    pub fn local_observation(&self, obstacle: usize) -> (Vec<f32>, Vec<u32>) {
         match &self.scenario {
             AnyScenario::Online(s) => {
+                let layout = s.config.observation_layout();
+                let o = s.observe(obstacle);
                 let mut out = Vec::new();
-                s.observe(obstacle).to_flat(s.config.observation_layout(), &mut out);
-                out
+                o.to_flat(layout, &mut out);
+                let mut ids = vec![NO_NEIGHBOUR; layout.max_obstacles];
+                for (slot, &id) in ids.iter_mut().zip(&o.obstacle_ids) {
+                    *slot = id as u32;
+                }
+                (out, ids)
             }
-            AnyScenario::Offline(s) => s.grid_observation(),
+            AnyScenario::Offline(s) => (s.grid_observation(), Vec::new()),
         }
     }
 
@@ -278,16 +320,17 @@ impl WorldEntry {
         }
         self.check_values(values, 0)?;
         match &self.scenario {
-            AnyScenario::Online(_) => Ok(Checked(Action::Velocities(
-                values.chunks_exact(2).map(|c| Vec2::new(c[0] as f64, c[1] as f64)).collect(),
-            ))),
+            AnyScenario::Online(_) => {
+                let v = values.chunks_exact(2).map(|c| Vec2::new(c[0] as f64, c[1] as f64)).collect();
+                Ok(Checked { action: Action::Velocities(v), values: values.to_vec() })
+            }
             AnyScenario::Offline(s) => {
                 if s.phase() == Phase::Navigate {
-                    return Ok(Checked(Action::Wait));
+                    return Ok(Checked { action: Action::Wait, values: values.to_vec() });
                 }
                 let v = values[0];
                 match (v.fract() == 0.0).then(|| GridMove::from_index(v as u32)).flatten() {
-                    Some(m) if v >= 0.0 => Ok(Checked(Action::Move(m))),
+                    Some(m) if v >= 0.0 => Ok(Checked { action: Action::Move(m), values: values.to_vec() }),
                     _ => Err(RequestError::new(
                         ErrorCode::InvalidAction,
                         format!("world {:?}: move index {v} is not one of 0..5", self.id),
@@ -301,7 +344,9 @@ impl WorldEntry {
     /// rest defaults), once the episode is known to run.
     pub fn check_velocities(&self, velocities: Vec<Vec2>) -> Result<Checked, RequestError> {
         self.check_running()?;
-        Ok(Checked(Action::Velocities(velocities)))
+        // Every velocity came from f32 values (or is zero): the f32s are exact.
+        let values = velocities.iter().flat_map(|v| [v.x as f32, v.y as f32]).collect();
+        Ok(Checked { action: Action::Velocities(velocities), values })
     }
 
     /// Applies a checked action. Offline: when the design phase ends, the navigation runs to its
@@ -314,7 +359,7 @@ impl WorldEntry {
     /// offline navigation: the daemon sets it when it stops, so that a long request does not
     /// hold up its exit. The world is then left mid-episode.
     pub fn apply_unless(&mut self, action: &Checked, cancel: &AtomicBool) -> Result<WorldStep, RequestError> {
-        let mut t = self.scenario.as_dyn_mut().step(&action.0)?;
+        let mut t = self.scenario.as_dyn_mut().step(&action.action)?;
         let mut info = StepInfo::default();
         if let AnyScenario::Offline(s) = &mut self.scenario {
             while s.phase() == Phase::Navigate && !(t.terminated || t.truncated) {
@@ -332,9 +377,20 @@ impl WorldEntry {
             info.arrived = r.arrived.iter().map(|&i| i as u32).collect();
         }
         if t.terminated || t.truncated {
-            info.episode = Some(summary(self.seed, &self.scenario.as_dyn().metrics()));
+            let mut s = summary(self.seed, &self.scenario.as_dyn().metrics());
+            if let Some(dc) = &self.decentral {
+                s.defaulted = dc.defaulted().to_vec();
+            }
+            info.episode = Some(s);
         }
         info.state_hash = self.scenario.as_dyn().world().state_hash();
+        if let Some(r) = self.recording.as_mut() {
+            r.actions.extend_from_slice(&action.values);
+            r.hashes.push(info.state_hash);
+            if t.terminated || t.truncated {
+                self.finished_recording = self.recording.take();
+            }
+        }
         Ok(WorldStep {
             observations: self.observations(),
             rewards: t.rewards.iter().map(|&r| r as f32).collect(),

@@ -1,0 +1,129 @@
+"""End-to-end tests across processes: the daemon binary, worker processes, the launcher.
+
+Every test that waits on a process or the network has a deadline. The daemon binary is
+``$ENVOPT_BIN`` (default: the repository's release build).
+"""
+
+import os
+import pathlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+BIN = pathlib.Path(os.environ.get("ENVOPT_BIN") or REPO / "target" / "release" / "envopt")
+# One BLAS thread per process: several workers on 2 cores must not each start a pool.
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+
+class Daemon:
+    """An ``envopt serve`` child on ``endpoint`` (stderr kept for the failure message)."""
+
+    def __init__(self, endpoint: str, *args: str, log: pathlib.Path | None = None) -> None:
+        if not BIN.exists():
+            raise FileNotFoundError(f"no envopt binary at {BIN}: make build")
+        self.endpoint = endpoint
+        self.log = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 (open for the child's life)
+        self.proc = subprocess.Popen(
+            [str(BIN), "serve", "--listen", endpoint, "--no-state", *args],
+            stdout=subprocess.DEVNULL,
+            stderr=self.log,
+        )
+        from envopt import Client
+
+        with Client(endpoint, connect_timeout=20.0):  # up and serving
+            pass
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait(10)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                return self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                return self.proc.wait(10)
+        return self.proc.returncode
+
+
+@pytest.fixture
+def endpoint():
+    from envopt.daemon import free_endpoint
+
+    return free_endpoint()
+
+
+@pytest.fixture
+def daemon(endpoint, tmp_path):
+    d = Daemon(endpoint, log=tmp_path / "daemon.log")
+    yield d
+    d.stop()
+
+
+def random_policy_file(
+    path: pathlib.Path,
+    spec: dict,
+    seed: int = 0,
+    layers: int = 1,
+    hidden: int = 16,
+    action_repeat: int = 3,
+) -> pathlib.Path:
+    """A torch-free policy with random weights for the daemon's online layout (a trained policy
+    is not needed to check that the decentralized path runs the same policy)."""
+    from envopt.policy import FORMAT, PolicyFile, weight_shapes
+
+    rng = np.random.default_rng(seed)
+    weights = {k: (rng.standard_normal(s) * 0.5).astype(np.float32) for k, s in weight_shapes(hidden, layers).items()}
+    x0, y0, x1, y1 = spec["bounds"]
+    meta = {
+        "format": FORMAT,
+        "scenario": "online",
+        "layers": layers,
+        "hidden": hidden,
+        "action_repeat": action_repeat,
+        "high": float(spec["action"]["high"]),
+        "layout": {
+            "max_agents": int(spec["max_observed_agents"]),
+            "max_obstacles": int(spec["max_observed_obstacles"]),
+            "width": int(spec["observation"]["width"]),
+        },
+        "scales": {
+            "radius": float(spec["communication_radius"]),
+            "speed": float(spec["action"]["high"]),
+            "center": [(x0 + x1) / 2, (y0 + y1) / 2],
+            "extent": max(x1 - x0, y1 - y0) / 2,
+        },
+        "world_spec": spec,
+        "frames": 0,
+    }
+    PolicyFile(weights, meta).save(path)
+    return path
+
+
+def online_spec(endpoint: str, obstacles: int) -> dict:
+    from envopt import Client
+
+    with Client(endpoint) as c:
+        spec = c.create("spec-probe", "online_continuous", f"[online]\nobstacles = {obstacles}\n")
+        c.close_world("spec-probe")
+    return spec
+
+
+def wait_for(predicate, timeout: float, what: str, every: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = predicate()
+        if v:
+            return v
+        time.sleep(every)
+    raise TimeoutError(f"{what}: not within {timeout} s")
+
+
+PY = sys.executable

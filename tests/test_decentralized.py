@@ -1,0 +1,312 @@
+"""Decentralized rollouts with real processes: one worker process per obstacle, the launcher,
+the daemon binary; equality with the centralized run, worker life cycle, faults, record/replay."""
+
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+from envopt import Client
+from envopt.policy import PolicyFile
+from envopt.rollout import Launcher, centralized
+from envopt.worker import worker_token
+
+from conftest import BIN, PY, Daemon, online_spec, random_policy_file, wait_for
+
+SHORT = "max_steps = 80\n"  # short episodes keep faulty runs (deadline waits) short
+
+
+def test_lockstep_rollout_equals_the_centralized_run(daemon, tmp_path):
+    """Ten worker processes in lockstep give the same episodes as the same policy run in one
+    process: identical metrics and step counts, no decision defaulted."""
+    spec = online_spec(daemon.endpoint, 10)
+    policy = random_policy_file(tmp_path / "p.npz", spec, seed=1)
+    seeds = [1_000_000, 1_000_001]
+    launcher = Launcher(str(policy), 10, daemon.endpoint, deadline_ms=5_000)
+    try:
+        ours = [launcher.episode(s, timeout=120.0) for s in seeds]
+    finally:
+        launcher.close()
+    reference = centralized(PolicyFile.load(policy), 10, seeds, daemon.endpoint)
+    for a, b in zip(ours, reference, strict=True):
+        assert a["defaulted"] == 0 and a["late"] == 0, a
+        assert a["defaulted_by_obstacle"] == [0] * 10, a
+        for key in (
+            "spl",
+            "pct_speed",
+            "success_rate",
+            "collisions",
+            "obstacle_travel",
+            "steps",
+            "seed",
+        ):
+            assert a[key] == b[key], (key, a, b)
+    assert ours[0]["steps"] > 3 * PolicyFile.load(policy).action_repeat, "long enough for several held decisions"
+
+
+def test_rollout_command_writes_the_evaluate_table(tmp_path):
+    """``python -m envopt.rollout --spawn-daemon`` prints the evaluate table and writes its
+    results.json (trial seeds from envopt.evaluate's default)."""
+    from envopt.daemon import SpawnedDaemon
+
+    d = SpawnedDaemon("--no-state", binary=BIN)
+    try:
+        policy = random_policy_file(tmp_path / "p.npz", online_spec(d.endpoint, 6))
+    finally:
+        d.stop()
+    env = {**os.environ, "ENVOPT_BIN": str(BIN)}
+    out = subprocess.run(
+        [
+            PY,
+            "-m",
+            "envopt.rollout",
+            "--policy",
+            str(policy),
+            "--obstacles",
+            "6",
+            "--episodes",
+            "2",
+            "--spawn-daemon",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "| obstacles | method | SPL | PCTSpeed |" in out.stdout and "| 6 | learned |" in out.stdout, out.stdout
+    r = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert r["mode"] == "lockstep" and r["seed"] == 1_000_000 and r["trials"] == 2
+    rows = r["episodes"]["6"]["learned"]
+    assert [e["seed"] for e in rows] == [1_000_000, 1_000_001]
+    assert set(r["results"]["6"]["learned"]) >= {
+        "trials",
+        "spl",
+        "pct_speed",
+        "success_rate",
+    }
+
+
+def _worker(policy, world, obstacle, endpoint, *extra_env):
+    env = dict(os.environ)
+    return subprocess.Popen(
+        [
+            PY,
+            "-m",
+            "envopt.worker",
+            "--policy",
+            str(policy),
+            "--world",
+            world,
+            "--obstacle",
+            str(obstacle),
+            "--endpoint",
+            endpoint,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+def _present(endpoint, world, obstacle):
+    with Client(endpoint) as c:
+        replies = c.session.liveliness().get(worker_token("default", world, obstacle), timeout=1.0)
+        return any(r.ok is not None for r in replies)
+
+
+def test_worker_declares_its_token_and_ends_on_sigterm_within_a_second(daemon, tmp_path):
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 4))
+    w = _worker(policy, "w", 2, daemon.endpoint)
+    try:
+        wait_for(
+            lambda: _present(daemon.endpoint, "w", 2),
+            60.0,
+            "the worker's liveliness token",
+        )
+        t = time.monotonic()
+        w.send_signal(signal.SIGTERM)
+        status = w.wait(10)
+        took = time.monotonic() - t
+    finally:
+        if w.poll() is None:
+            w.kill()
+    out, err = w.communicate(timeout=10)
+    assert status == 0, err
+    assert took < 1.0, f"exit took {took:.2f} s"
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["worker"] == 2 and report["world"] == "w"
+
+
+def test_worker_runs_without_torch(daemon, tmp_path):
+    """The worker imports numpy and zenoh only: with torch made unimportable it still answers a
+    lockstep world's every step."""
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 1))
+    code = "import sys; sys.modules['torch'] = None; from envopt.worker import main; sys.exit(main(sys.argv[1:]))"
+    w = subprocess.Popen(
+        [
+            PY,
+            "-c",
+            code,
+            "--policy",
+            str(policy),
+            "--world",
+            "nt",
+            "--obstacle",
+            "0",
+            "--endpoint",
+            daemon.endpoint,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        with Client(daemon.endpoint) as c:
+            c.create(
+                "nt",
+                "online_continuous",
+                "[online]\nobstacles = 1\n" + SHORT,
+                mode="lockstep",
+                deadline_ms=5_000,
+            )
+            wait_for(lambda: _present(daemon.endpoint, "nt", 0), 60.0, "the worker's token")
+            rows = _episode_via_summary(c, "nt", seed=3)
+            assert rows["defaulted"] == [0], rows
+    finally:
+        w.terminate()
+        _, err = w.communicate(timeout=10)
+    assert w.returncode == 0, err
+    assert "torch" not in err
+
+
+def _episode_via_summary(client, world, seed, timeout=120.0):
+    """Resets ``world`` and waits for its episode summary."""
+    got = []
+    sub = client.session.declare_subscriber(f"envopt/default/{world}/episode", lambda s: got.append(s.payload.to_bytes()))
+    try:
+        _, episode = client.reset(world, seed)
+        from envopt import protocol as P
+
+        def summary():
+            for b in got:
+                f = P.decode(b)
+                if f.episode == episode:
+                    return f.body["summary"]
+            return None
+
+        return wait_for(summary, timeout, f"the summary of episode {episode}")
+    finally:
+        sub.undeclare()
+
+
+def test_worker_rides_through_a_daemon_restart(endpoint, tmp_path):
+    """The daemon is SIGKILLed and started again on the same endpoint: the worker, never
+    restarted, answers the re-created world's next episode."""
+    first = Daemon(endpoint, log=tmp_path / "d1.log")
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(endpoint, 1))
+    w = _worker(policy, "rr", 0, endpoint)
+    second = None
+    try:
+        with Client(endpoint) as c:
+            c.create(
+                "rr",
+                "online_continuous",
+                "[online]\nobstacles = 1\n" + SHORT,
+                mode="lockstep",
+                deadline_ms=5_000,
+            )
+            wait_for(lambda: _present(endpoint, "rr", 0), 60.0, "the worker's token")
+            assert _episode_via_summary(c, "rr", seed=1)["defaulted"] == [0]
+        first.kill()
+        time.sleep(1.0)
+        assert w.poll() is None, "the worker outlives the daemon"
+        second = Daemon(endpoint, log=tmp_path / "d2.log")
+        with Client(endpoint) as c:
+            c.create(
+                "rr",
+                "online_continuous",
+                "[online]\nobstacles = 1\n" + SHORT,
+                mode="lockstep",
+                deadline_ms=5_000,
+            )
+            wait_for(
+                lambda: _present(endpoint, "rr", 0),
+                30.0,
+                "the worker back on the new daemon",
+            )
+            assert _episode_via_summary(c, "rr", seed=2)["defaulted"] == [0]
+    finally:
+        w.terminate()
+        _, err = w.communicate(timeout=10)
+        for d in (first, second):
+            if d is not None:
+                d.stop()
+    assert w.returncode == 0, err
+    assert "went away" in err, err
+
+
+def test_killed_worker_is_defaulted_and_the_recorded_episode_replays(endpoint, tmp_path):
+    """A worker SIGKILLed mid-episode: the daemon steps on at the deadline with the default action
+    and the summary says which obstacle it defaulted for how many steps; a restarted worker
+    rejoins; the recorded episode replays bit for bit, and a changed action is caught at its step."""
+    record = tmp_path / "rec"
+    d = Daemon(endpoint, "--record", str(record), log=tmp_path / "d.log")
+    try:
+        policy = random_policy_file(tmp_path / "p.npz", online_spec(endpoint, 4))
+        launcher = Launcher(str(policy), 4, endpoint, deadline_ms=100, config="max_steps = 200\n")
+        try:
+            result = {}
+            t = threading.Thread(target=lambda: result.update(row=launcher.episode(5, timeout=120.0)))
+            t.start()
+            with Client(endpoint) as c:
+                wait_for(lambda: c.state(launcher.world).step >= 20, 60.0, "step 20")
+                launcher.workers[1].kill()
+                killed_at = c.state(launcher.world).step
+                launcher.restart_worker(1)
+            t.join(150)
+            assert not t.is_alive(), "the episode ended"
+            row = result["row"]
+            missed = row["defaulted_by_obstacle"]
+            assert missed[1] > 0, row
+            assert missed[0] == missed[2] == missed[3] == 0, row
+            assert missed[1] < row["steps"] - killed_at, f"the restarted worker rejoined: {row}"
+            again = launcher.episode(6, timeout=120.0)
+            assert again["defaulted"] == 0, again
+        finally:
+            launcher.close()
+    finally:
+        d.stop()
+    files = sorted(record.glob("*.eorec"))
+    assert len(files) >= 2, files
+    faulty = next(f for f in files if f.name.endswith(".000001.eorec"))
+    ok = subprocess.run(
+        [str(BIN), "replay", str(faulty), "--trajectory", str(tmp_path / "t.jsonl")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert ok.returncode == 0, ok.stderr
+    replayed = json.loads(ok.stdout)
+    assert replayed["seed"] == 5 and replayed["steps"] == row["steps"] and replayed["spl"] == row["spl"], (replayed, row)
+    lines = (tmp_path / "t.jsonl").read_text().splitlines()
+    assert json.loads(lines[0])["type"] == "episode" and len(lines) == 2 + row["steps"]
+    # Change one recorded action: the replay fails at that step.
+    from envopt import protocol as P
+
+    f = P.decode(faulty.read_bytes())
+    actions = f.arrays["actions"].copy()
+    actions[7, 0, 0] = np.float32(-actions[7, 0, 0] if actions[7, 0, 0] else 0.05)
+    f.arrays["actions"] = actions
+    tampered = tmp_path / "tampered.eorec"
+    tampered.write_bytes(P.encode(f))
+    bad = subprocess.run([str(BIN), "replay", str(tampered)], check=False, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1, (bad.stdout, bad.stderr)
+    assert "step 7" in bad.stderr, bad.stderr
