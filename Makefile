@@ -76,6 +76,7 @@ bench: setup build
 	$(VENV)/bin/pip install --quiet vmas==1.5.2
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/env_throughput.py
 	ENVOPT_BIN=$(BIN) ENVOPT_FLOOR_BIN=target/release/examples/z_floor $(PY) clients/python/bench/step_floor.py
+	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/decentralized.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/learning.py
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.

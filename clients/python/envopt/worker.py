@@ -107,8 +107,14 @@ class Worker:
         return None
 
     def _on_daemon(self, sample: zenoh.Sample) -> None:
+        """Reports the daemon's going and coming back (not its first appearance)."""
         gone = sample.kind == zenoh.SampleKind.DELETE
-        self._say("the daemon went away; waiting for it to come back" if gone else "daemon present")
+        if gone:
+            self._lost = True
+            self._say("the daemon went away; waiting for it to come back")
+        elif getattr(self, "_lost", False):
+            self._lost = False
+            self._say("the daemon is back")
 
     def run(self) -> int:
         session = self._open()
