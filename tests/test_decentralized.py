@@ -310,3 +310,45 @@ def test_killed_worker_is_defaulted_and_the_recorded_episode_replays(endpoint, t
     bad = subprocess.run([str(BIN), "replay", str(tampered)], check=False, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1, (bad.stdout, bad.stderr)
     assert "step 7" in bad.stderr, bad.stderr
+
+
+def test_a_killed_daemon_is_reported_within_five_seconds_and_the_rollout_goes_on(endpoint, tmp_path):
+    """The daemon SIGKILLed mid-episode: the launcher raises DaemonUnavailable within 5 s; once a
+    daemon is back on the endpoint it re-creates the world, the workers follow by themselves, and
+    the next episode runs with nothing defaulted."""
+    from envopt import DaemonUnavailable
+
+    first = Daemon(endpoint, log=tmp_path / "d1.log")
+    second = None
+    try:
+        policy = random_policy_file(tmp_path / "p.npz", online_spec(endpoint, 3))
+        launcher = Launcher(str(policy), 3, endpoint, deadline_ms=5_000, config="max_steps = 400\n")
+        try:
+            failure = {}
+
+            def run():
+                try:
+                    launcher.episode(1, timeout=120.0)
+                except Exception as e:  # noqa: BLE001 (the test inspects it)
+                    failure["error"], failure["at"] = e, time.monotonic()
+
+            t = threading.Thread(target=run)
+            t.start()
+            with Client(endpoint) as c:
+                wait_for(lambda: c.state(launcher.world).step >= 5, 60.0, "step 5")
+            killed = time.monotonic()
+            first.kill()
+            t.join(30)
+            assert isinstance(failure.get("error"), DaemonUnavailable), failure
+            assert failure["at"] - killed < 5.0, f"reported after {failure['at'] - killed:.1f} s"
+            second = Daemon(endpoint, log=tmp_path / "d2.log")
+            launcher.recover(timeout=60.0)
+            row = launcher.episode(2, timeout=120.0)
+            assert row["defaulted"] == 0 and row["seed"] == 2, row
+            assert all(p.is_alive() for p in launcher.workers), "the workers were never restarted"
+        finally:
+            launcher.close()
+    finally:
+        for d in (first, second):
+            if d is not None:
+                d.stop()

@@ -90,7 +90,8 @@ class Launcher:
         self.workers: list = []
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         try:
-            self.spec = self.client.create(self.world, "online_continuous", online_config(obstacles) + config, mode, deadline_ms, period_ms)
+            self._create_args = (self.world, "online_continuous", online_config(obstacles) + config, mode, deadline_ms, period_ms)
+            self.spec = self.client.create(*self._create_args)
             if int(self.spec["observation"]["width"]) != self.policy.width:
                 raise ValueError(
                     f"the policy reads observations of width {self.policy.width}, the world sends {self.spec['observation']['width']} (another layout)"
@@ -99,7 +100,9 @@ class Launcher:
             self._declared = [
                 s.declare_subscriber(f"envopt/{namespace}/{self.world}/episode", lambda x: self._events.put(("episode", x.payload.to_bytes()))),
                 s.declare_subscriber(f"envopt/{namespace}/{self.world}/events", lambda x: self._events.put(("event", x.payload.to_bytes()))),
-                s.liveliness().declare_subscriber(P.daemon_token(namespace), self._on_daemon),
+                # With history: the daemon's token is there already, and only a subscriber that saw
+                # it is told when it goes.
+                s.liveliness().declare_subscriber(P.daemon_token(namespace), self._on_daemon, history=True),
             ]
             self._start_workers(start_timeout)
         except BaseException:
@@ -124,6 +127,28 @@ class Launcher:
                 raise RuntimeError(f"workers {dead} exited (status {[self.workers[j].exitcode for j in dead]}) before the rollout began")
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{present} of {self.obstacles} workers were up after {timeout} s")
+            time.sleep(0.05)
+
+    def recover(self, timeout: float = 60.0) -> None:
+        """After the daemon went away: waits for it (or its successor on the same endpoint) and
+        creates the world again under the same name. The workers follow by themselves: zenoh
+        reconnects their sessions and their subscriptions name the same keys."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                self.client._wait_for_daemon(max(deadline - time.monotonic(), 0.5))
+                self.client.create(*self._create_args)
+                break
+            except EnvOptError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        while not self._events.empty():  # the old daemon's last words
+            self._events.get_nowait()
+        wait_until = time.monotonic() + timeout
+        while self.present() < self.obstacles:
+            if time.monotonic() > wait_until:
+                raise TimeoutError(f"{self.present()} of {self.obstacles} workers came back within {timeout} s")
             time.sleep(0.05)
 
     def _spawn(self, j: int):
@@ -233,6 +258,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--namespace", default="default")
     p.add_argument("--spawn-daemon", action="store_true", help="start a private daemon from the built envopt binary")
     p.add_argument("--centralized", action="store_true", help="run the policy in this process (the reference), not in workers")
+    p.add_argument("--recover-s", type=float, default=120.0, help="how long to wait for a daemon that went away (default: 120 s)")
     a = p.parse_args(argv)
     if a.episodes < 1 or a.obstacles < 1:
         print("envopt.rollout: --episodes and --obstacles must be positive", file=sys.stderr)
@@ -250,7 +276,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace)
         else:
             launcher = Launcher(a.policy, a.obstacles, endpoint, a.namespace, a.mode, a.deadline_ms, a.period_ms)
-            rows = [launcher.episode(s) for s in seeds]
+            rows = []
+            for s in seeds:
+                try:
+                    rows.append(launcher.episode(s))
+                except DaemonUnavailable as e:
+                    # Reported at once; the episode is lost, the rollout goes on once the daemon is back.
+                    print(f"envopt.rollout: DaemonUnavailable: {e}; waiting for it to come back (episode of seed {s} lost)", file=sys.stderr, flush=True)
+                    launcher.recover(timeout=a.recover_s)
     except (ValueError, FileNotFoundError) as e:
         print(f"envopt.rollout: {e}", file=sys.stderr)
         return 2
