@@ -352,3 +352,34 @@ def test_a_killed_daemon_is_reported_within_five_seconds_and_the_rollout_goes_on
         for d in (first, second):
             if d is not None:
                 d.stop()
+
+
+def test_a_stopped_worker_does_not_hold_up_a_realtime_world(daemon, tmp_path):
+    """Realtime, 20 ms period: one worker SIGSTOPped for 5 s. The world keeps its period, the
+    other obstacles' actions keep arriving, and the stopped obstacle's missed ticks are counted
+    in the episode summary."""
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 3))
+    # Slow agents: the episode outlasts the 5 s stop (600 ticks of 20 ms).
+    slow = "max_steps = 600\nagent_max_speed = 0.02\nagent_pref_speed = 0.02\n"
+    launcher = Launcher(str(policy), 3, daemon.endpoint, mode="realtime", period_ms=20, config=slow)
+    try:
+        result = {}
+        t = threading.Thread(target=lambda: result.update(row=launcher.episode(9, timeout=120.0)))
+        t.start()
+        with Client(daemon.endpoint) as c:
+            wait_for(lambda: c.state(launcher.world).step >= 30, 60.0, "step 30")
+            pid = launcher.workers[1].pid
+            os.kill(pid, signal.SIGSTOP)
+            before, t0 = c.state(launcher.world).step, time.monotonic()
+            time.sleep(5.0)
+            after, t1 = c.state(launcher.world).step, time.monotonic()
+            os.kill(pid, signal.SIGCONT)
+        t.join(150)
+        assert not t.is_alive(), "the episode ended"
+        period_ms = (t1 - t0) * 1000 / max(after - before, 1)
+        assert after - before >= 0.5 * (t1 - t0) * 1000 / 20, f"{after - before} steps in {t1 - t0:.1f} s ({period_ms:.1f} ms per step)"
+        missed = result["row"]["defaulted_by_obstacle"]
+        assert missed[1] >= 0.9 * (after - before), result["row"]
+        assert max(missed[0], missed[2]) < missed[1] / 2, result["row"]
+    finally:
+        launcher.close()

@@ -3,10 +3,10 @@
 For each obstacle count (default 10, 14, 18): a lockstep world with one worker process per
 obstacle (``envopt.rollout.Launcher``), and the same policy stepping a centralized world
 through ``EnvOptEnv(num_worlds=1)``; the episodes alternate (same seeds), and the per-step
-wall time is sampled from the world's step index every ``--poll`` seconds for the lockstep
-world and timed around ``env.step`` for the centralized one. Also the workers' start-up time
+wall time is the interval between obstacle 0's observation messages for the lockstep world
+(p50, p90; and the mean over the episodes) and timed around ``env.step`` for the centralized one. Also the workers' start-up time
 (spawn to liveliness token), their resident memory and their decision time. Prints one JSON
-line per count; ``target_met``: lockstep p50 ≤ 2 × centralized p50 at 10 obstacles.
+line per count; ``ratio`` is lockstep p50 over centralized p50, ``target_met``: ≤ 2 at 10 obstacles.
 
 ENVOPT_BIN=target/release/envopt python clients/python/bench/decentralized.py [--obstacles 10,14,18] [--episodes 3]
 """
@@ -81,15 +81,25 @@ def main() -> None:
                 t = time.perf_counter()
                 launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=2_000)
                 startup = time.perf_counter() - t
+                # Step latency: the intervals between obstacle 0's observation messages (one per
+                # step, published as the step ends), within each episode.
+                arrivals: list = []
+                sub = launcher.client.session.declare_subscriber(
+                    f"envopt/default/{launcher.world}/obs/0", lambda _s, box=arrivals: box.append(time.perf_counter())
+                )
+                intervals = []
                 try:
                     rss = [rss_mib(w.pid) for w in launcher.workers]
                     steps, seconds = 0, 0.0
                     for s in seeds:
+                        arrivals.clear()
                         t = time.perf_counter()
                         row = launcher.episode(s)
                         seconds += time.perf_counter() - t
                         steps += row["steps"]
+                        intervals += list(np.diff(arrivals))
                 finally:
+                    sub.undeclare()
                     launcher.close()
                 reports = []
                 while not launcher.reports.empty():
@@ -102,9 +112,11 @@ def main() -> None:
                     "obstacles": m,
                     "episodes": a.episodes,
                     "lockstep_step_mean_us": lock_step * 1e6,
+                    "lockstep_step_p50_us": float(np.median(intervals)) * 1e6 if intervals else None,
+                    "lockstep_step_p90_us": float(np.percentile(intervals, 90)) * 1e6 if intervals else None,
                     "centralized_step_p50_us": c50 * 1e6,
                     "centralized_step_p90_us": float(np.percentile(central, 90)) * 1e6,
-                    "ratio": lock_step / c50,
+                    "ratio": (float(np.median(intervals)) if intervals else lock_step) / c50,
                     "workers_startup_s": startup,
                     "worker_rss_mib_median": float(np.median(rss)),
                     "worker_decision_us_p50": float(np.median([r["decision_us_p50"] for r in reports if r.get("decision_us_p50")])) if reports else None,
