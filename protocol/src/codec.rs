@@ -157,9 +157,9 @@ impl<'a> ArrayLayout<'a> {
 /// wherever it lives into the bytes that go on the wire.
 ///
 /// Arrays are filled in the order of their layouts; [`end_array`](Self::end_array) moves to the following
-/// one. Whatever the caller writes, the result is a well-formed frame: an array given too few
-/// bytes is zero-filled to its declared size, and bytes beyond it are dropped (tests check that
-/// writers supply exactly what they declare).
+/// one. Whatever the caller writes, the result is a well-formed frame: ending an array zero-fills
+/// it to its declared size, or drops the bytes beyond it (tests check that writers supply
+/// exactly what they declare).
 pub struct FrameWriter {
     out: Vec<u8>,
     /// (start, nbytes) of every array.
@@ -227,25 +227,18 @@ impl FrameWriter {
         }
     }
 
-    /// Room left in the current array.
-    fn room(&self) -> usize {
-        self.slots.get(self.current).map_or(0, |&(start, n)| (start + n).saturating_sub(self.out.len()))
-    }
-
     /// Appends raw little-endian bytes to the current array.
     pub fn bytes(&mut self, data: &[u8]) -> &mut Self {
-        let n = data.len().min(self.room());
-        self.out.extend_from_slice(&data[..n]);
+        self.out.extend_from_slice(data);
         self
     }
 
     /// Appends f32 values (little-endian) to the current array.
     pub fn f32s(&mut self, values: &[f32]) -> &mut Self {
-        let n = (self.room() / 4).min(values.len());
         let at = self.out.len();
-        self.out.resize(at + n * 4, 0);
+        self.out.resize(at + values.len() * 4, 0);
         // Fixed-size chunks let the compiler turn this into plain copies.
-        for (chunk, v) in self.out[at..].chunks_exact_mut(4).zip(&values[..n]) {
+        for (chunk, v) in self.out[at..].chunks_exact_mut(4).zip(values) {
             chunk.copy_from_slice(&v.to_le_bytes());
         }
         self
@@ -266,7 +259,7 @@ impl FrameWriter {
         self.bytes(&[v])
     }
 
-    /// Completes the current array (zero-filled to its size) and moves to the next.
+    /// Completes the current array (zero-filled or cut to its size) and moves to the next.
     pub fn end_array(&mut self) -> &mut Self {
         if let Some(&(start, n)) = self.slots.get(self.current) {
             self.out.resize(start + n, 0);
@@ -411,7 +404,9 @@ mod tests {
         let layouts = [ArrayLayout::new("a", DType::F32, &[3]), ArrayLayout::new("b", DType::U8, &[2])];
         let mut w = FrameWriter::new(&header, &layouts);
         w.f32s(&[1.0]).end_array().bytes(&[7, 8, 9, 10]);
-        let f = decode(&w.finish()).unwrap();
+        let bytes = w.finish();
+        let f = decode(&bytes).unwrap();
+        assert_eq!(bytes, encode(&f), "nothing beyond the declared arrays");
         assert_eq!(f.array("a").unwrap().to_f32().unwrap(), [1.0, 0.0, 0.0]);
         assert_eq!(f.array("b").unwrap().data, [7, 8]);
     }

@@ -151,6 +151,12 @@ impl Registry {
     pub fn handle(&mut self, scope: &Scope, request: Frame) -> (Reply, Vec<Publication>) {
         let world = scope.world().to_string();
         let result = match (scope, &request.header.body) {
+            (Scope::World(w), _) if !request.header.world.is_empty() && &request.header.world != w => {
+                Err(RequestError::new(
+                    ErrorCode::InvalidRequest,
+                    format!("header names world {:?} but the request was sent to {w:?}", request.header.world),
+                ))
+            }
             // Step replies are written straight from the worlds' last steps.
             (_, Body::Step { .. }) => self.step(scope, &request),
             _ => self.dispatch(scope, request).map(|(f, p)| (f.into(), p)),
@@ -172,14 +178,6 @@ impl Registry {
     }
 
     fn dispatch(&mut self, scope: &Scope, request: Frame) -> Result<(Frame, Vec<Publication>), RequestError> {
-        if let Scope::World(w) = scope {
-            if !request.header.world.is_empty() && &request.header.world != w {
-                return Err(RequestError::new(
-                    ErrorCode::InvalidRequest,
-                    format!("header names world {:?} but the request was sent to {w:?}", request.header.world),
-                ));
-            }
-        }
         let none = Vec::new;
         match (scope, &request.header.body) {
             (Scope::Namespace, Body::Hello { .. }) => Ok((
@@ -346,12 +344,6 @@ impl Registry {
             return Err(RequestError::new(ErrorCode::Internal, "a step handler got another message"));
         };
         if let Scope::World(w) = scope {
-            if !request.header.world.is_empty() && &request.header.world != w {
-                return Err(RequestError::new(
-                    ErrorCode::InvalidRequest,
-                    format!("header names world {:?} but the request was sent to {w:?}", request.header.world),
-                ));
-            }
             if refs.len() != 1 || &refs[0].world != w {
                 return Err(RequestError::new(
                     ErrorCode::InvalidRequest,
