@@ -122,6 +122,11 @@ def _present(endpoint, world, obstacle):
         return any(r.ok is not None for r in replies)
 
 
+def create_one_obstacle_world(client, world):
+    """A lockstep world of one obstacle with short episodes and a generous deadline."""
+    client.create(world, "online_continuous", "[online]\nobstacles = 1\n" + SHORT, mode="lockstep", deadline_ms=5_000)
+
+
 def test_worker_declares_its_token_and_ends_on_sigterm_within_a_second(daemon, tmp_path):
     policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 4))
     w = _worker(policy, "w", 2, daemon.endpoint)
@@ -170,13 +175,7 @@ def test_worker_runs_without_torch(daemon, tmp_path):
     )
     try:
         with Client(daemon.endpoint) as c:
-            c.create(
-                "nt",
-                "online_continuous",
-                "[online]\nobstacles = 1\n" + SHORT,
-                mode="lockstep",
-                deadline_ms=5_000,
-            )
+            create_one_obstacle_world(c, "nt")
             wait_for(lambda: _present(daemon.endpoint, "nt", 0), 60.0, "the worker's token")
             rows = _episode_via_summary(c, "nt", seed=3)
             assert rows["defaulted"] == [0], rows
@@ -216,13 +215,7 @@ def test_worker_rides_through_a_daemon_restart(endpoint, tmp_path):
     second = None
     try:
         with Client(endpoint) as c:
-            c.create(
-                "rr",
-                "online_continuous",
-                "[online]\nobstacles = 1\n" + SHORT,
-                mode="lockstep",
-                deadline_ms=5_000,
-            )
+            create_one_obstacle_world(c, "rr")
             wait_for(lambda: _present(endpoint, "rr", 0), 60.0, "the worker's token")
             assert _episode_via_summary(c, "rr", seed=1)["defaulted"] == [0]
         first.kill()
@@ -230,13 +223,7 @@ def test_worker_rides_through_a_daemon_restart(endpoint, tmp_path):
         assert w.poll() is None, "the worker outlives the daemon"
         second = Daemon(endpoint, log=tmp_path / "d2.log")
         with Client(endpoint) as c:
-            c.create(
-                "rr",
-                "online_continuous",
-                "[online]\nobstacles = 1\n" + SHORT,
-                mode="lockstep",
-                deadline_ms=5_000,
-            )
+            create_one_obstacle_world(c, "rr")
             wait_for(
                 lambda: _present(endpoint, "rr", 0),
                 30.0,

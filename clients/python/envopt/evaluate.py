@@ -34,16 +34,13 @@ warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
 from .daemon import SpawnedDaemon, find_binary  # noqa: E402
+from .results import KEYS, Episode, Results, Summary, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
+from .results import episode_row as _episode  # noqa: E402
 
 CONTROLLERS = ["none", "random", "heuristic", "constructive"]
 SCENARIO = {"online": "online_continuous", "offline": "offline_grid"}
-KEYS = ["spl", "pct_speed", "success_rate", "collisions", "obstacle_travel"]
 
-# One episode's metrics (KEYS and its seed); a summary {"trials": n, key: {"mean", "std"}};
-# results {obstacles: {method: summary}}; one step's agent positions [n, 2] and obstacles [m, 6].
-Episode = dict[str, float]
-Summary = dict[str, int | dict[str, float]]
-Results = dict[int, dict[str, Summary]]
+# One step's agent positions [n, 2] and obstacles [m, 6].
 AgentsAndObstacles = tuple[np.ndarray, np.ndarray]
 
 
@@ -60,13 +57,6 @@ def parse_counts(text: str) -> list[int]:
     if not counts or min(counts) < 1:
         raise ValueError(f"--obstacles: expected positive counts, got {text!r}")
     return counts
-
-
-def _episode(summary):
-    out = {k: float(summary[k]) for k in ("spl", "pct_speed", "success_rate", "obstacle_travel")}
-    out["collisions"] = float(summary["agent_collisions"] + summary["agent_obstacle_collisions"])
-    out["seed"] = int(summary["seed"])
-    return out
 
 
 def run_controller(controller: str, scenario: str, obstacles: int, trials: int, seed: int, binary: str | os.PathLike | None = None) -> list[Episode]:
@@ -166,30 +156,6 @@ def _state(env, k):
     """Agent positions [n, 2] and obstacles [m, 6] of world ``k`` of a batched env."""
     s = env.client.state(env.worlds[k])
     return s.agents[:, :2].copy(), s.obstacles
-
-
-def summarize(episodes: Sequence[Episode]) -> Summary:
-    """Trial count, and mean and std of each metric in ``KEYS``."""
-    out = {"trials": len(episodes)}
-    for k in KEYS:
-        v = np.array([e[k] for e in episodes], float)
-        out[k] = {"mean": float(v.mean()) if len(v) else float("nan"), "std": float(v.std()) if len(v) else float("nan")}
-    return out
-
-
-def _mean_std(summary, key):
-    return f"{summary[key]['mean']:.3f} ± {summary[key]['std']:.3f}"
-
-
-def table(results: Results) -> str:
-    """A Markdown table of ``results`` ({obstacles: {method: summary}})."""
-    lines = ["| obstacles | method | SPL | PCTSpeed | success | collisions | obstacle travel (m) |", "|---|---|---|---|---|---|---|"]
-    for m, methods in results.items():
-        for name, s in methods.items():
-            lines.append(
-                f"| {m} | {name} | {_mean_std(s, 'spl')} | {_mean_std(s, 'pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |"
-            )
-    return "\n".join(lines)
 
 
 def evaluate(

@@ -32,8 +32,9 @@ import torch
 from numpy.typing import ArrayLike
 from torch import nn
 
-OWN, AGENT, OBSTACLE = 6, 8, 6
-NEIGHBOUR = 9  # dx, dy, vx, vy, 4 type-specific values, is_agent
+# The observation row's layout comes from the torch-free policy module, the one place that knows
+# it (NEIGHBOUR: dx, dy, vx, vy, 4 type-specific values, is_agent).
+from .policy import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows
 
 
 @dataclass(frozen=True)
@@ -85,17 +86,7 @@ def split_observation(obs: torch.Tensor, layout: Layout, scales: Scales) -> tupl
     """Flat observations [..., D] → (own [..., 6], neighbours [..., A+O, 9], mask [..., A+O], position [..., 2])."""
     if obs.shape[-1] != layout.width:
         raise ValueError(f"observations have width {obs.shape[-1]}, the layout needs {layout.width}")
-    max_agents, max_obstacles = layout.max_agents, layout.max_obstacles
-    lead = obs.shape[:-1]
-    k = OWN
-    own = obs[..., :k]
-    agents = obs[..., k : k + max_agents * AGENT].reshape(*lead, max_agents, AGENT)
-    k += max_agents * AGENT
-    agent_mask = obs[..., k : k + max_agents]
-    k += max_agents
-    obstacles = obs[..., k : k + max_obstacles * OBSTACLE].reshape(*lead, max_obstacles, OBSTACLE)
-    k += max_obstacles * OBSTACLE
-    obstacle_mask = obs[..., k : k + max_obstacles]
+    own, agents, agent_mask, obstacles, obstacle_mask = split_rows(obs, layout.max_agents, layout.max_obstacles)
     r, v = scales.radius, scales.speed
     cx, cy = scales.center
     position = own[..., 0:2]

@@ -35,6 +35,20 @@ META = "__meta__"
 OWN, AGENT, OBSTACLE, NEIGHBOUR = 6, 8, 6, 9
 
 
+def split_rows(obs, max_agents: int, max_obstacles: int):
+    """The parts of flat observation rows [..., D], numpy arrays and torch tensors alike (slices
+    and reshapes only): own [..., 6], agents [..., A, 8], agent mask [..., A], obstacles
+    [..., O, 6], obstacle mask [..., O]. The one place that knows the daemon's row layout."""
+    lead, k = obs.shape[:-1], OWN
+    agents = obs[..., k : k + max_agents * AGENT].reshape(*lead, max_agents, AGENT)
+    k += max_agents * AGENT
+    agent_mask = obs[..., k : k + max_agents]
+    k += max_agents
+    obstacles = obs[..., k : k + max_obstacles * OBSTACLE].reshape(*lead, max_obstacles, OBSTACLE)
+    k += max_obstacles * OBSTACLE
+    return obs[..., :OWN], agents, agent_mask, obstacles, obs[..., k : k + max_obstacles]
+
+
 def load_checkpoint(path: str | os.PathLike) -> dict:
     """A training checkpoint (``envopt-checkpoint-1``) as a dict; FileNotFoundError or ValueError."""
     import torch
@@ -269,14 +283,7 @@ class PolicyFile:
             raise ValueError(f"observations have width {obs.shape[-1]}, the policy needs {self.width}")
         a, o, lead = self.max_agents, self.max_obstacles, obs.shape[:-1]
         r, v, e = self.radius, self.speed, self.extent
-        k = OWN
-        agents = obs[..., k : k + a * AGENT].reshape(*lead, a, AGENT)
-        k += a * AGENT
-        agent_mask = obs[..., k : k + a]
-        k += a
-        obstacles = obs[..., k : k + o * OBSTACLE].reshape(*lead, o, OBSTACLE)
-        k += o * OBSTACLE
-        obstacle_mask = obs[..., k : k + o]
+        _, agents, agent_mask, obstacles, obstacle_mask = split_rows(obs, a, o)
         own = np.concatenate([(obs[..., 0:2] - self.center) / e, obs[..., 2:4] / v, obs[..., 4:6] / r], -1)
         # agents: offset, velocity, goal offset, radius, arrived, is_agent = 1; obstacles: offset, velocity, half extents, 0, 0, 0
         na = np.concatenate(

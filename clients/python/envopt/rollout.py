@@ -38,6 +38,7 @@ import zenoh
 from . import protocol as P
 from .client import DEFAULT_ENDPOINT, Client
 from .errors import DaemonUnavailable, EnvOptError
+from .results import episode_row, summarize, table
 from .worker import run_in_process, worker_token
 
 EVALUATE_SEED = 1_000_000  # envopt.evaluate's default seed of trial 0
@@ -52,9 +53,7 @@ def _episode_row(summary: dict, late: int = 0) -> dict:
     """An ``envopt.evaluate`` episode row, with the steps the daemon stepped an obstacle without
     an action of its own (``defaulted``: in all, and ``defaulted_by_obstacle``) and the actions
     it refused as stale (``late``)."""
-    out = {k: float(summary[k]) for k in ("spl", "pct_speed", "success_rate", "obstacle_travel")}
-    out["collisions"] = float(summary["agent_collisions"] + summary["agent_obstacle_collisions"])
-    out["seed"] = int(summary["seed"])
+    out = episode_row(summary)
     out["steps"] = int(summary["steps"])
     by_obstacle = [int(d) for d in summary.get("defaulted", [])]
     out["defaulted"], out["defaulted_by_obstacle"], out["late"] = sum(by_obstacle), by_obstacle, int(late)
@@ -295,8 +294,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             launcher.close()
         if daemon:
             daemon.stop()
-    from .evaluate import summarize, table
-
     results = {a.obstacles: {"learned": summarize(rows)}}
     md = table(results)
     print(md)
