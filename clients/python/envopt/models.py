@@ -34,7 +34,7 @@ from torch import nn
 
 # The observation row's layout comes from the torch-free policy module, the one place that knows
 # it (NEIGHBOUR: dx, dy, vx, vy, 4 type-specific values, is_agent).
-from .policy import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows
+from .policy import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
 
 
 @dataclass(frozen=True)
@@ -155,11 +155,13 @@ class GNN(nn.Module):
         h = self.local(obs)
         if self.layers == 1:
             return h
-        # Obstacle graph from the absolute positions in the observations (rows of one world).
+        # Obstacle graph from the absolute positions in the observations (rows of one world): the
+        # obstacles each one's observation lists (within the radius, the nearest max_obstacles),
+        # so that the workers, which hear exactly those, run the same network.
         position = obs[..., 0:2]
         offset = (position.unsqueeze(-3) - position.unsqueeze(-2)) / self.scales.radius  # [..., i, j, 2] = p_j − p_i
         m = obs.shape[-2]
-        adjacency = ((offset.norm(dim=-1) <= 1.0) & ~torch.eye(m, dtype=torch.bool, device=obs.device)).to(h.dtype)
+        adjacency = within_graph(offset, self.layout.max_obstacles).to(h.dtype)
         for message, update in zip(self.messages, self.updates, strict=True):
             hj = h.unsqueeze(-3).expand(*h.shape[:-2], m, m, self.hidden)
             h = torch.tanh(update(torch.cat([h, message(h, torch.cat([hj, offset], -1), adjacency)], -1)))

@@ -49,6 +49,30 @@ def split_rows(obs, max_agents: int, max_obstacles: int):
     return obs[..., :OWN], agents, agent_mask, obstacles, obs[..., k : k + max_obstacles]
 
 
+def within_graph(scaled_offsets, keep: int):
+    """Who hears whom, numpy arrays and torch tensors alike: offsets [..., M, M, 2] = (p_j − p_i) /
+    radius → bool [..., M, M], j within the radius of i (|offset|² ≤ 1), not i itself, and among
+    the ``keep`` nearest (ties by index): the obstacles the daemon lists in i's observation."""
+    d2 = (scaled_offsets**2).sum(-1)
+    m = d2.shape[-1]
+    if hasattr(d2, "masked_fill"):  # torch
+        import torch
+
+        eye = torch.eye(m, dtype=torch.bool, device=d2.device)
+        within = (d2 <= 1.0) & ~eye
+        if m - 1 <= keep:
+            return within
+        order = torch.argsort(d2.masked_fill(~within, float("inf")), dim=-1, stable=True)
+        rank = torch.argsort(order, dim=-1, stable=True)
+    else:
+        within = (d2 <= 1.0) & ~np.eye(m, dtype=bool)
+        if m - 1 <= keep:
+            return within
+        order = np.argsort(np.where(within, d2, np.inf), axis=-1, kind="stable")
+        rank = np.argsort(order, axis=-1, kind="stable")
+    return within & (rank < keep)
+
+
 def load_checkpoint(path: str | os.PathLike) -> dict:
     """A training checkpoint (``envopt-checkpoint-1``) as a dict; FileNotFoundError or ValueError."""
     import torch
@@ -314,23 +338,34 @@ class PolicyFile:
         """Hidden states [..., hidden] → deterministic actions [..., 2] = high · tanh(loc)."""
         return self.high * np.tanh(self.head_linear(np.asarray(h, dtype=np.float64))[..., :2])
 
-    def graph(self, positions: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """The obstacle graph of one world as ``GNN.forward`` builds it: positions [..., M, 2] →
-        (offsets [..., M, M, 2] = p_j − p_i in metres, mask [..., M, M]: distance ≤ radius, no self loops)."""
+    def graph(self, positions: ArrayLike, neighbours: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The obstacle graph of one world: positions [..., M, 2] → (offsets [..., M, M, 2] =
+        p_j − p_i in metres, mask [..., M, M], row i the obstacles i hears).
+
+        Without ``neighbours`` the graph is the one ``GNN.forward`` builds, the daemon's rule for
+        an observation's obstacle slots: the others whose centre lies within the radius, the
+        nearest ``max_obstacles`` of them (ties by index), no self loops. With ``neighbours``, the
+        ids of each obstacle's slots [..., M, O] as its observation message lists them (``u32``
+        max in empty slots), exactly those: the graph the workers use."""
         p = np.asarray(positions, dtype=np.float64)
         offsets = p[..., None, :, :] - p[..., :, None, :]
-        mask = (np.linalg.norm(offsets / self.radius, axis=-1) <= 1.0) & ~np.eye(p.shape[-2], dtype=bool)
-        return offsets, mask.astype(np.float64)
+        m = p.shape[-2]
+        if neighbours is not None:
+            ids = np.asarray(neighbours, dtype=np.int64)
+            mask = (ids[..., :, :, None] == np.arange(m)).any(-2) & ~np.eye(m, dtype=bool)
+            return offsets, mask.astype(np.float64)
+        return offsets, within_graph(offsets / self.radius, self.max_obstacles).astype(np.float64)
 
-    def act(self, observations: ArrayLike) -> np.ndarray:
+    def act(self, observations: ArrayLike, neighbours: ArrayLike | None = None) -> np.ndarray:
         """One world's observation rows [M, D] (or [..., M, D]) → actions [M, 2] (float64): the
-        K-layer forward, the neighbours of layers 2..K from the positions in the observations."""
+        K-layer forward, layers 2..K over :meth:`graph` (from the positions in the observations,
+        or from the observation messages' ``neighbours`` ids if given)."""
         obs = np.asarray(observations, dtype=np.float64)
         if obs.ndim < 2:
             raise ValueError(f"act takes one world's rows [M, D], got shape {obs.shape}; use act_local for one obstacle")
         h = self.first_layer(obs)
         if self.layers > 1:
-            offsets, mask = self.graph(obs[..., 0:2])
+            offsets, mask = self.graph(obs[..., 0:2], neighbours)
             for index in range(1, self.layers):
                 h = self.layer(index, h, np.broadcast_to(h[..., None, :, :], offsets.shape[:-1] + h.shape[-1:]), offsets, mask)
         return self.head(h)

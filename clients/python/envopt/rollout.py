@@ -39,7 +39,7 @@ from . import protocol as P
 from .client import DEFAULT_ENDPOINT, Client
 from .errors import DaemonUnavailable, EnvOptError
 from .results import episode_row, summarize, table
-from .worker import run_in_process, worker_token
+from .worker import ROUND_MS, run_in_process, worker_token
 
 EVALUATE_SEED = 1_000_000  # envopt.evaluate's default seed of trial 0
 
@@ -60,6 +60,14 @@ def _episode_row(summary: dict, late: int = 0) -> dict:
     return out
 
 
+def round_deadline_ms(layers: int, mode: str, deadline_ms: int | None, period_ms: int | None) -> float:
+    """How long a worker waits for its neighbours in one communication round: the default
+    (``worker.ROUND_MS``), but in realtime all K − 1 rounds within half a period, and in lockstep
+    within half the step deadline (the daemon's defaults: 50 and 500 ms)."""
+    budget = (period_ms or 50) if mode == "realtime" else (deadline_ms or 500)
+    return min(float(ROUND_MS), budget / 2 / max(layers - 1, 1))
+
+
 class Launcher:
     """A world of ``obstacles`` obstacles and one worker process per obstacle."""
 
@@ -75,6 +83,7 @@ class Launcher:
         timeout: float = 10.0,
         start_timeout: float = 120.0,
         config: str = "",
+        worker_options: dict | None = None,
     ) -> None:
         from .policy import PolicyFile
 
@@ -86,6 +95,9 @@ class Launcher:
         self.obstacles, self.endpoint, self.namespace, self.mode = int(obstacles), endpoint, namespace, mode
         self.client = Client(endpoint, namespace, timeout=timeout)
         self.world = f"ro-{uuid.uuid4().hex[:10]}"
+        self.worker_options = dict(worker_options or {})
+        if self.policy.layers > 1 and "round_ms" not in self.worker_options:
+            self.worker_options["round_ms"] = round_deadline_ms(self.policy.layers, mode, deadline_ms, period_ms)
         self.workers: list = []
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         try:
@@ -151,7 +163,9 @@ class Launcher:
             time.sleep(0.05)
 
     def _spawn(self, j: int):
-        p = self._ctx.Process(target=run_in_process, args=(self.policy_path, self.world, j, self.endpoint, self.namespace, self.reports), daemon=True)
+        p = self._ctx.Process(
+            target=run_in_process, args=(self.policy_path, self.world, j, self.endpoint, self.namespace, self.reports, self.worker_options), daemon=True
+        )
         p.start()
         return p
 
@@ -218,8 +232,9 @@ class Launcher:
 
 
 def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default") -> list[dict]:
-    """The same policy in one process: each step, every obstacle's action from its own row
-    (``act_local``, as its worker computes it), decisions held for ``action_repeat`` steps."""
+    """The same policy in one process: every ``action_repeat`` steps the world's actions from its
+    observation rows (K = 1: each from its own row, ``act_local``, as its worker computes it;
+    K > 1: the K-layer forward over the graph of the rows' positions, ``act``), held in between."""
     client = Client(endpoint, namespace)
     world = f"rc-{uuid.uuid4().hex[:10]}"
     rows = []
@@ -231,7 +246,10 @@ def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, nam
             step, actions = 0, np.zeros((m, 2), np.float32)
             while True:
                 if step % policy.action_repeat == 0:
-                    actions = np.stack([np.asarray(policy.act_local(obs[j]), np.float32).reshape(2) for j in range(m)])
+                    if policy.layers == 1:
+                        actions = np.stack([np.asarray(policy.act_local(obs[j]), np.float32).reshape(2) for j in range(m)])
+                    else:
+                        actions = np.asarray(policy.act(obs), np.float32)
                 obs, _, outcome = client.step(world, episode, step, actions)
                 step = outcome["step"]
                 if outcome["terminated"] or outcome["truncated"]:

@@ -15,10 +15,27 @@ re-created world included). The daemon's coming and going is reported on stderr.
 SIGINT ends it within a second with exit status 0, after one JSON line on stdout with its
 counts (observations, decisions, actions sent, decision time).
 
+**K > 1: message passing.** Each layer after the first is one communication round. At a decision
+step the worker computes its layer-1 state from its observation, publishes it on
+``envopt/<ns>/<world>/msg/<j>/<l>`` (a ``message`` frame tagged with the episode and step: arrays
+``hidden`` f32 [hidden] and ``position`` f32 [2], its own centre), and waits for the same round's
+messages of the neighbours its observation lists (its ``neighbours`` ids) until the round
+deadline (``--round-ms``). Neighbours whose message has not come are masked out, as absent
+neighbours are in training, and counted (``missing_messages``). It then computes layer l + 1 and
+so on; the last layer's state gives the action. The worker hears every obstacle's messages of its
+world (one wildcard subscription) and keeps those its observation lists. Messages are exchanged
+only at the steps every worker decides at (multiples of ``action_repeat``): a worker that decides
+at another step (it joined mid-episode) decides from its own state alone, without waiting.
+
+**Injected faults** (for measuring what they do; off by default): ``--drop P`` withholds each
+action with probability P (seeded by ``--fault-seed``), ``--delay-ms D`` sends every action D ms
+late, without holding up the next decision.
+
 Exit status 2 for bad arguments or an unreadable policy file; 1 for anything else.
 """
 
 import argparse
+import collections
 import json
 import queue
 import signal
@@ -35,6 +52,15 @@ from .client import DEFAULT_ENDPOINT, check_endpoint, zenoh_config, zenoh_reason
 
 # How often the main loop looks at the stop flag while no observation arrives.
 _TICK = 0.05
+# Default wait for the neighbours' messages of one communication round.
+ROUND_MS = 100
+# Messages older than this (wall clock) are forgotten.
+_KEEP_S = 5.0
+_NO_NEIGHBOUR = 0xFFFFFFFF
+
+
+def message_key(ns: str, world: str, obstacle: int | str, layer: int | str) -> str:
+    return f"envopt/{ns}/{world}/msg/{obstacle}/{layer}"
 
 
 def worker_token(ns: str, world: str, obstacle: int) -> str:
@@ -68,23 +94,135 @@ class Hold:
         self.episode, self.decided_at, self.action = episode, step, action
 
 
+class Mailbox:
+    """The neighbours' messages, by (episode, step, layer) and sender, filled by the subscriber's
+    thread and waited on by the worker's."""
+
+    def __init__(self, me: int, hidden: int, layers: int) -> None:
+        self.me, self.hidden, self.layers = me, hidden, layers
+        self._cv = threading.Condition()
+        self._got: dict[tuple[int, int, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self._when: dict[tuple[int, int, int], float] = {}
+        self.refused = 0
+
+    def put(self, payload: bytes) -> None:
+        try:
+            f = P.decode(payload)
+            sender, layer = int(f.body["obstacle"]), int(f.body["layer"])
+            h, pos = f.arrays["hidden"], f.arrays["position"]
+            if f.kind != "message" or h.shape != (self.hidden,) or pos.shape != (2,) or not 1 <= layer < self.layers:
+                raise ValueError(f"{f.kind} {f.body} hidden {h.shape} position {pos.shape}")
+            if not (np.isfinite(h).all() and np.isfinite(pos).all()):
+                raise ValueError("non-finite values")
+        except (P.DecodeError, KeyError, TypeError, ValueError):
+            self.refused += 1
+            return
+        if sender == self.me:
+            return
+        key = (f.episode, f.step, layer)
+        with self._cv:
+            self._got.setdefault(key, {})[sender] = (h, pos)
+            self._when.setdefault(key, time.monotonic())
+            self._cv.notify_all()
+
+    def wait(self, key: tuple[int, int, int], senders: set[int], deadline: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """The messages of ``senders`` for ``key`` that came before ``deadline`` (monotonic)."""
+        with self._cv:
+            while not senders <= self._got.get(key, {}).keys():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cv.wait(left)
+            got = self._got.get(key, {})
+            return {k: got[k] for k in senders if k in got}
+
+    def forget_old(self) -> None:
+        cut = time.monotonic() - _KEEP_S
+        with self._cv:
+            for key in [k for k, t in self._when.items() if t < cut]:
+                del self._got[key], self._when[key]
+
+
+class DelayedSender:
+    """Puts payloads on a publisher ``delay`` seconds after they were handed over, in order, from
+    its own thread (so that the delay holds up no decision)."""
+
+    def __init__(self, publisher, delay: float) -> None:
+        self.publisher, self.delay = publisher, delay
+        self._queue: collections.deque = collections.deque()
+        self._cv = threading.Condition()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def put(self, payload: bytes) -> None:
+        with self._cv:
+            self._queue.append((time.monotonic() + self.delay, payload))
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue and not self._closed:
+                    self._cv.wait()
+                if self._closed:
+                    return
+                due, payload = self._queue[0]
+                left = due - time.monotonic()
+                if left > 0:
+                    self._cv.wait(left)
+                    continue
+                self._queue.popleft()
+            try:
+                self.publisher.put(payload)
+            except zenoh.ZError:
+                pass
+
+    def close(self) -> None:
+        with self._cv:
+            self._closed = True
+            self._cv.notify()
+        self._thread.join(1.0)
+
+
 class Worker:
     """Runs ``policy`` for obstacle ``obstacle`` of ``world`` until :meth:`stop`."""
 
-    def __init__(self, policy, world: str, obstacle: int, endpoint: str = DEFAULT_ENDPOINT, namespace: str = "default", log=sys.stderr) -> None:
-        if policy.layers != 1:
-            raise ValueError(f"the policy has {policy.layers} GNN layers; this worker runs 1-layer policies (an obstacle decides from its own observation)")
+    def __init__(
+        self,
+        policy,
+        world: str,
+        obstacle: int,
+        endpoint: str = DEFAULT_ENDPOINT,
+        namespace: str = "default",
+        log=sys.stderr,
+        round_ms: float = ROUND_MS,
+        drop: float = 0.0,
+        delay_ms: float = 0.0,
+        fault_seed: int = 0,
+    ) -> None:
         self.policy, self.world, self.obstacle = policy, _check_id("world", world), int(obstacle)
         self.namespace = _check_id("namespace", namespace)
         self.endpoint = check_endpoint(endpoint)
         if self.obstacle < 0:
             raise ValueError(f"obstacle {obstacle}: must be ≥ 0")
+        if not (np.isfinite(round_ms) and round_ms >= 0):
+            raise ValueError(f"round_ms {round_ms}: must be ≥ 0")
+        if not 0.0 <= drop <= 1.0:
+            raise ValueError(f"drop {drop}: a probability in [0, 1]")
+        if not (np.isfinite(delay_ms) and delay_ms >= 0):
+            raise ValueError(f"delay_ms {delay_ms}: must be ≥ 0")
+        self.round_s, self.drop, self.delay_s = float(round_ms) / 1000, float(drop), float(delay_ms) / 1000
+        self._rng = np.random.default_rng([int(fault_seed), self.obstacle])
         self.log = log
         self.hold = Hold(policy.action_repeat)
+        self.mailbox = Mailbox(self.obstacle, policy.hidden, policy.layers)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._stop = threading.Event()
-        self.counts = {"observations": 0, "decisions": 0, "actions": 0, "refused": 0}
+        self.counts = {"observations": 0, "decisions": 0, "actions": 0, "refused": 0, "dropped": 0, "missing_messages": 0, "expected_messages": 0}
         self.decision_s: list[float] = []
+        # Per communication round: the wait from publishing to the last neighbour's message.
+        self.round_s_seen: list[list[float]] = [[] for _ in range(policy.layers - 1)]
 
     def stop(self) -> None:
         self._stop.set()
@@ -122,6 +260,7 @@ class Worker:
             return 0
         ns, world, j = self.namespace, self.world, self.obstacle
         act_key = P.action_key(ns, world, j)
+        sender = None
         try:
             # Kept referenced: a declaration lives as long as its object.
             self._declared = [
@@ -129,7 +268,14 @@ class Worker:
                 session.liveliness().declare_token(worker_token(ns, world, j)),
                 session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True),
             ]
+            if self.policy.layers > 1:
+                self._declared.append(session.declare_subscriber(message_key(ns, world, "*", "*"), lambda s: self.mailbox.put(s.payload.to_bytes())))
+            self._messages = [
+                session.declare_publisher(message_key(ns, world, j, layer), congestion_control=zenoh.CongestionControl.BLOCK)
+                for layer in range(1, self.policy.layers)
+            ]
             publisher = session.declare_publisher(act_key, congestion_control=zenoh.CongestionControl.BLOCK)
+            sender = DelayedSender(publisher, self.delay_s) if self.delay_s > 0 else publisher
             while not self._stop.is_set():
                 try:
                     payload = self._inbox.get(timeout=_TICK)
@@ -142,12 +288,18 @@ class Worker:
                     except queue.Empty:
                         break
                 frame = self._answer(payload)
-                if frame is not None:
-                    publisher.put(P.encode(frame))
-                    self.counts["actions"] += 1
+                if frame is None:
+                    continue
+                if self.drop > 0 and self._rng.random() < self.drop:
+                    self.counts["dropped"] += 1
+                    continue
+                sender.put(P.encode(frame))
+                self.counts["actions"] += 1
         finally:
             try:
-                self._declared = []
+                if isinstance(sender, DelayedSender):
+                    sender.close()
+                self._declared, self._messages = [], []
                 session.close()
             except zenoh.ZError:
                 pass
@@ -160,6 +312,7 @@ class Worker:
             obs = f.arrays["observation"]
             if f.kind != "observation" or f.body.get("obstacle") != self.obstacle or obs.shape != (self.policy.width,):
                 raise P.DecodeError(f"expected obstacle {self.obstacle}'s observation of width {self.policy.width}, got {f.kind} {f.body} {obs.shape}")
+            ids = f.arrays.get("neighbours", np.zeros(0, np.uint32))
         except (P.DecodeError, KeyError) as e:
             self.counts["refused"] += 1
             self._say(f"refused a message: {e}")
@@ -167,16 +320,54 @@ class Worker:
         self.counts["observations"] += 1
         if self.hold.needs_decision(f.episode, f.step):
             t = time.perf_counter()
-            action = np.asarray(self.policy.act_local(obs), dtype=np.float32).reshape(2)
+            action = np.asarray(self._decide(f.episode, f.step, obs, ids), dtype=np.float32).reshape(2)
             self.decision_s.append(time.perf_counter() - t)
             self.hold.keep(f.episode, f.step, action)
             self.counts["decisions"] += 1
         return P.Frame(self.world, f.episode, f.step, {"kind": "action", "obstacle": self.obstacle}, {"action": self.hold.action})
 
+    def _decide(self, episode: int, step: int, obs: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """The action from the observation, after K − 1 rounds with the listed neighbours."""
+        policy = self.policy
+        if policy.layers == 1:
+            return policy.act_local(obs)
+        h = policy.first_layer(obs)
+        own = np.asarray(obs[0:2], dtype=np.float64)
+        # Everyone decides at multiples of action_repeat; at any other step nobody else sends.
+        listed = {int(k) for k in ids if k != _NO_NEIGHBOUR and k != self.obstacle} if step % policy.action_repeat == 0 else set()
+        self.mailbox.forget_old()
+        for layer in range(1, policy.layers):
+            body = {"kind": "message", "obstacle": self.obstacle, "layer": layer}
+            self._messages[layer - 1].put(
+                P.encode(P.Frame(self.world, episode, step, body, {"hidden": h.astype(np.float32), "position": np.asarray(obs[0:2], np.float32)}))
+            )
+            start = time.monotonic()
+            got = self.mailbox.wait((episode, step, layer), listed, start + self.round_s)
+            self.round_s_seen[layer - 1].append(time.monotonic() - start)
+            self.counts["expected_messages"] += len(listed)
+            self.counts["missing_messages"] += len(listed) - len(got)
+            if got:
+                senders = sorted(got)
+                hj = np.stack([got[k][0] for k in senders]).astype(np.float64)
+                offsets = np.stack([got[k][1] for k in senders]).astype(np.float64) - own
+                h = policy.layer(layer, h, hj, offsets, np.ones(len(senders)))
+            else:
+                h = policy.layer(layer, h, np.zeros((1, policy.hidden)), np.zeros((1, 2)), np.zeros(1))
+        return policy.head(h)
+
     def report(self) -> dict:
-        d = sorted(self.decision_s)
-        p50 = d[len(d) // 2] * 1e6 if d else None
-        return {"worker": self.obstacle, "world": self.world, **self.counts, "decision_us_p50": p50}
+        def p50_us(xs):
+            xs = sorted(xs)
+            return xs[len(xs) // 2] * 1e6 if xs else None
+
+        return {
+            "worker": self.obstacle,
+            "world": self.world,
+            **self.counts,
+            "refused_messages": self.mailbox.refused,
+            "decision_us_p50": p50_us(self.decision_s),
+            "round_us_p50": [p50_us(r) for r in self.round_s_seen],
+        }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -186,11 +377,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--obstacle", type=int, required=True)
     p.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
     p.add_argument("--namespace", default="default")
+    p.add_argument("--round-ms", type=float, default=ROUND_MS, help=f"K > 1: wait this long for the neighbours' messages of a round (default {ROUND_MS})")
+    p.add_argument("--drop", type=float, default=0.0, help="fault injection: withhold each action with this probability")
+    p.add_argument("--delay-ms", type=float, default=0.0, help="fault injection: send every action this much later")
+    p.add_argument("--fault-seed", type=int, default=0, help="seed of the --drop draws")
     a = p.parse_args(argv)
     from .policy import PolicyFile
 
     try:
-        worker = Worker(PolicyFile.load(a.policy), a.world, a.obstacle, a.endpoint, a.namespace)
+        worker = Worker(
+            PolicyFile.load(a.policy),
+            a.world,
+            a.obstacle,
+            a.endpoint,
+            a.namespace,
+            round_ms=a.round_ms,
+            drop=a.drop,
+            delay_ms=a.delay_ms,
+            fault_seed=a.fault_seed,
+        )
     except (ValueError, FileNotFoundError, OSError) as e:
         print(f"envopt.worker: {e}", file=sys.stderr)
         return 2
@@ -205,13 +410,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     return status
 
 
-def run_in_process(policy_path: str, world: str, obstacle: int, endpoint: str, namespace: str, reports=None) -> None:
+def run_in_process(policy_path: str, world: str, obstacle: int, endpoint: str, namespace: str, reports=None, options: dict | None = None) -> None:
     """Entry point of a worker started by ``multiprocessing`` (the launcher's spawn context):
     the command line's behaviour, SIGTERM included, with the closing report put on ``reports``
-    (a multiprocessing queue) instead of stdout."""
+    (a multiprocessing queue) instead of stdout. ``options``: the :class:`Worker` keywords
+    ``round_ms``, ``drop``, ``delay_ms``, ``fault_seed``."""
     from .policy import PolicyFile
 
-    worker = Worker(PolicyFile.load(policy_path), world, obstacle, endpoint, namespace)
+    worker = Worker(PolicyFile.load(policy_path), world, obstacle, endpoint, namespace, **(options or {}))
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, lambda *_: worker.stop())
     status = worker.run()

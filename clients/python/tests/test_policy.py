@@ -134,8 +134,8 @@ def test_exported_policy_acts_as_the_torch_actor_on_daemon_observations(daemon, 
 
 
 def test_one_obstacle_per_round_gets_the_world_forward():
-    """What a worker runs: its first layer, then per round its neighbours' states (only those
-    within the radius, a list of any length) through layer(), then the head."""
+    """What a worker runs: its first layer, then per round its neighbours' states (those its
+    observation lists: within the radius, the nearest max_obstacles) through layer(), then the head."""
     for layers in (1, 2, 3):
         policy = random_policy(layers, seed=layers)
         obs = random_rows(12, seed=layers)
@@ -146,7 +146,8 @@ def test_one_obstacle_per_round_gets_the_world_forward():
         for index in range(1, layers):
             new = []
             for i in range(len(obs)):
-                js = [j for j in range(len(obs)) if j != i and np.linalg.norm((pos[j] - pos[i]) / 2.0) <= 1.0]
+                near = sorted((np.sum(((pos[j] - pos[i]) / 2.0) ** 2), j) for j in range(len(obs)) if j != i)
+                js = [j for d2, j in near if d2 <= 1.0][: policy.max_obstacles]
                 new.append(policy.layer(index, h[i], h[js], pos[js] - pos[i], np.ones(len(js))))
             h = np.stack(new)
         np.testing.assert_allclose(policy.head(h), want, rtol=0, atol=1e-12)
@@ -154,6 +155,40 @@ def test_one_obstacle_per_round_gets_the_world_forward():
             assert not np.allclose(policy.head(policy.first_layer(obs)), want), "the rounds must matter"
         else:
             np.testing.assert_allclose(np.stack([policy.act_local(row) for row in obs]), want, rtol=0, atol=1e-12)
+
+
+def test_the_graph_is_the_observations_neighbour_lists():
+    """Row i hears the obstacles i's observation lists: within the radius, the nearest
+    max_obstacles (ties by index). From positions, and from the ids an observation message
+    carries, the same graph; torch's training graph is the same too."""
+    policy = random_policy(2, seed=7)
+    pos = random_rows(14, seed=7)[:, 0:2].astype(np.float64) / 2  # crowded: 14 obstacles in 3 m × 3 m
+    pos[3] = pos[4]  # a tie: equal distances from everyone, the lower index first
+    ids = np.full((14, policy.max_obstacles), np.iinfo(np.uint32).max, dtype=np.uint32)
+    crowded = 0
+    for i in range(14):
+        near = sorted((np.sum(((pos[j] - pos[i]) / 2.0) ** 2), j) for j in range(14) if j != i)
+        inside = [j for d2, j in near if d2 <= 1.0]
+        crowded += len(inside) > policy.max_obstacles
+        listed = inside[: policy.max_obstacles]
+        ids[i, : len(listed)] = listed
+    assert crowded > 0, "some obstacle must have more neighbours within the radius than slots"
+    offsets, from_positions = policy.graph(pos)
+    _, from_ids = policy.graph(pos, ids)
+    np.testing.assert_array_equal(from_positions, from_ids)
+    assert from_ids.sum(1).max() == policy.max_obstacles
+    torch = pytest.importorskip("torch")
+    from envopt.policy import within_graph
+
+    np.testing.assert_array_equal(within_graph(torch.as_tensor(offsets / 2.0), policy.max_obstacles).numpy(), from_ids.astype(bool))
+    # The torch actor trained on that graph acts as the numpy policy on crowded rows.
+    from envopt.models import GNNActor, Layout, Scales
+
+    actor = GNNActor(Layout(4, 8), Scales(2.0, 0.1, (5.0, 5.0), 5.0), hidden=policy.hidden, layers=2)
+    actor.load_state_dict({k: torch.as_tensor(v) for k, v in policy.weights.items()})
+    rows = random_rows(14, seed=7)
+    rows[:, 0:2] = pos
+    np.testing.assert_allclose(torch_actions(actor, rows, policy.high), policy.act(rows), rtol=0, atol=1e-6)
 
 
 def test_act_local_needs_one_layer_and_one_row():

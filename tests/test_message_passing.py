@@ -1,0 +1,135 @@
+"""The K-layer GNN with no central process: workers exchange their hidden states over zenoh, one
+round per layer, and act as the centralized K-layer forward pass would; a dead neighbour is
+masked out after the round deadline."""
+
+import collections
+import threading
+
+import numpy as np
+from envopt import Client
+from envopt import protocol as P
+from envopt.policy import PolicyFile
+from envopt.rollout import Launcher
+
+from conftest import online_spec, random_policy_file, wait_for
+
+
+class Monitor:
+    """Every observation message (rows, neighbour ids) and every action a world's workers send,
+    by (episode, step) and obstacle: what the centralized forward pass is checked against."""
+
+    def __init__(self, endpoint: str, world: str) -> None:
+        self.client = Client(endpoint)
+        self.obs: dict = collections.defaultdict(dict)
+        self.act: dict = collections.defaultdict(dict)
+        self._lock = threading.Lock()
+        s = self.client.session
+        self._subs = [
+            s.declare_subscriber(f"envopt/default/{world}/obs/*", lambda x: self._put(self.obs, x, "observation")),
+            s.declare_subscriber(f"envopt/default/{world}/act/*", lambda x: self._put(self.act, x, "action")),
+        ]
+
+    def _put(self, into, sample, kind) -> None:
+        f = P.decode(sample.payload.to_bytes())
+        assert f.kind == kind, f.kind
+        j = int(f.body["obstacle"])
+        with self._lock:
+            into[(f.episode, f.step)][j] = (f.arrays[kind].copy(), f.arrays["neighbours"].copy()) if kind == "observation" else f.arrays["action"].copy()
+
+    def close(self) -> None:
+        self._subs = []
+        self.client.close()
+
+
+def compare(policy, monitor, m, absent=frozenset(), from_step=0):
+    """For every decision step seen whole: the max |worker action − centralized action| over the
+    obstacles alive, with the absent ones (whose observations the daemon still sends) masked out
+    of everyone's graph; and how many steps the
+    graph of the positions differed from the graph of the ids."""
+    worst, steps, graph_differs = 0.0, 0, 0
+    for (episode, step), rows in sorted(monitor.obs.items()):
+        acts = monitor.act.get((episode, step), {})
+        alive = [j for j in range(m) if j not in absent]
+        if step < from_step or step % policy.action_repeat or len(rows) < len(alive) or any(j not in acts for j in alive):
+            continue
+        obs = np.stack([rows[j][0] if j in rows else np.zeros(policy.width, np.float32) for j in range(m)])
+        ids = np.stack([rows[j][1] if j in rows else np.full(policy.max_obstacles, 0xFFFFFFFF, np.uint32) for j in range(m)])
+        for j in absent:
+            ids[ids == j] = 0xFFFFFFFF
+        if not absent:
+            graph_differs += not np.array_equal(policy.graph(obs[:, 0:2])[1], policy.graph(obs[:, 0:2], ids)[1])
+        want = policy.act(obs, ids)
+        got = np.stack([acts[j] for j in alive])
+        worst = max(worst, float(np.abs(got - want[alive]).max()))
+        steps += 1
+    return worst, steps, graph_differs
+
+
+def reports(launcher, n):
+    out = [launcher.reports.get(timeout=10) for _ in range(n)]
+    return {r["worker"]: r for r in out}
+
+
+def test_two_layer_workers_act_as_the_centralized_forward_pass(daemon, tmp_path):
+    """K = 2, ten workers in lockstep: every decision equals PolicyFile.act over the world's rows
+    within 1e-5, with every listed neighbour's message in (none missing), and the graph the ids
+    give is the graph of the positions (so training's graph is the deployed one)."""
+    m = 10
+    spec = online_spec(daemon.endpoint, m)
+    path = random_policy_file(tmp_path / "p.npz", spec, seed=2, layers=2)
+    policy = PolicyFile.load(path)
+    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=5_000, config="max_steps = 60\n")
+    monitor = Monitor(daemon.endpoint, launcher.world)
+    try:
+        row = launcher.episode(1_000_000, timeout=120.0)
+    finally:
+        monitor.close()
+        launcher.close()
+    assert row["defaulted"] == 0, row
+    worst, steps, graph_differs = compare(policy, monitor, m)
+    assert steps >= 60 // policy.action_repeat - 1, steps
+    assert worst <= 1e-5, worst
+    assert graph_differs == 0
+    seen = reports(launcher, m)
+    assert sum(r["expected_messages"] for r in seen.values()) > 0, "obstacles must have had neighbours"
+    assert sum(r["missing_messages"] for r in seen.values()) == 0, seen
+    assert all(len(r["round_us_p50"]) == 1 for r in seen.values())
+    # Without the rounds the actions differ: the messages mattered.
+    layer1 = max(
+        float(np.abs(policy.head(policy.first_layer(np.stack([rows[j][0] for j in range(m)]))) - policy.act(np.stack([rows[j][0] for j in range(m)]))).max())
+        for rows in monitor.obs.values()
+        if len(rows) == m
+    )
+    assert layer1 > 1e-3, layer1
+
+
+def test_a_dead_neighbour_is_masked_after_the_round_deadline(daemon, tmp_path):
+    """K = 3 (two rounds): worker 0 SIGKILLed mid-episode. The others wait for its messages until
+    the round deadline, then act as the centralized forward pass with obstacle 0 absent from the
+    graph; the daemon defaults obstacle 0 only, and the episode ends."""
+    m = 6
+    spec = online_spec(daemon.endpoint, m)
+    path = random_policy_file(tmp_path / "p.npz", spec, seed=3, layers=3)
+    policy = PolicyFile.load(path)
+    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=400, config="max_steps = 60\n", worker_options={"round_ms": 40})
+    monitor = Monitor(daemon.endpoint, launcher.world)
+    result = {}
+    try:
+        t = threading.Thread(target=lambda: result.update(row=launcher.episode(7, timeout=120.0)))
+        t.start()
+        with Client(daemon.endpoint) as c:
+            wait_for(lambda: c.state(launcher.world).step >= 15, 60.0, "step 15")
+            launcher.workers[0].kill()
+            killed_at = c.state(launcher.world).step
+        t.join(150)
+        assert not t.is_alive(), "the episode ended"
+    finally:
+        monitor.close()
+        launcher.close()
+    row = result["row"]
+    assert row["defaulted_by_obstacle"][0] > 0 and sum(row["defaulted_by_obstacle"][1:]) == 0, row
+    worst, steps, _ = compare(policy, monitor, m, absent={0}, from_step=killed_at + policy.action_repeat)
+    assert steps >= 5, steps
+    assert worst <= 1e-5, worst
+    seen = reports(launcher, m - 1)
+    assert sum(r["missing_messages"] for r in seen.values()) > 0, seen
