@@ -74,6 +74,16 @@ pub fn all_actions(ns: &str) -> String {
     format!("{ROOT}/{ns}/*/act/*")
 }
 
+/// Where obstacle `obstacle`'s worker publishes its hidden state of round `layer` (K > 1).
+pub fn message(ns: &str, world: &str, obstacle: u32, layer: u32) -> String {
+    format!("{ROOT}/{ns}/{world}/msg/{obstacle}/{layer}")
+}
+
+/// Matches every round message of a world (what a worker subscribes to).
+pub fn all_messages(ns: &str, world: &str) -> String {
+    format!("{ROOT}/{ns}/{world}/msg/*/*")
+}
+
 pub fn state(ns: &str, world: &str) -> String {
     format!("{ROOT}/{ns}/{world}/state")
 }
@@ -124,6 +134,8 @@ mod tests {
     #[test]
     fn builds_and_parses_keys() {
         assert_eq!(observation("ns", "w", 3), "envopt/ns/w/obs/3");
+        assert_eq!(message("ns", "w", 3, 1), "envopt/ns/w/msg/3/1");
+        assert_eq!(all_messages("ns", "w"), "envopt/ns/w/msg/*/*");
         assert_eq!(parse("envopt/ns/w/act/7"), Some(("ns", "w", vec!["act", "7"])));
         assert_eq!(parse("other/ns/w"), None);
     }

@@ -264,6 +264,15 @@ pub enum Body {
     Action {
         obstacle: u32,
     },
+    /// One obstacle's hidden state for communication round `layer` (1..K−1) of the decision at
+    /// `header.step`, published by its worker on `…/msg/<obstacle>/<layer>` for the workers
+    /// whose observations list it (K-layer GNN without a central process; the daemon only routes
+    /// it). Arrays: `hidden` f32 [hidden width], `position` f32 [2] (the obstacle's centre, as
+    /// in its observation).
+    Message {
+        obstacle: u32,
+        layer: u32,
+    },
     /// A finished episode.
     Episode {
         summary: EpisodeSummary,
@@ -307,6 +316,7 @@ impl Body {
             Body::Error { .. } => "error",
             Body::Observation { .. } => "observation",
             Body::Action { .. } => "action",
+            Body::Message { .. } => "message",
             Body::Episode { .. } => "episode",
             Body::State {} => "state",
             Body::Event(_) => "event",

@@ -202,6 +202,12 @@ fn golden() -> Vec<(&'static str, Frame)> {
                 .with(Array::u32("neighbours", &[3], &[4, 0, u32::MAX])),
         ),
         (
+            "message.bin",
+            Frame::new("w0", 1, 6, Body::Message { obstacle: 2, layer: 1 })
+                .with(Array::f32("hidden", &[4], &[0.5, -0.25, 1.0, 0.0]))
+                .with(Array::f32("position", &[2], &[3.5, 4.25])),
+        ),
+        (
             "episode.bin",
             Frame::new(
                 "w0",

@@ -259,6 +259,11 @@ def action_key(ns, world, obstacle):
     return f"envopt/{ns}/{world}/act/{obstacle}"
 
 
+def message_key(ns, world, obstacle, layer):
+    """Obstacle ``obstacle``'s hidden state of round ``layer`` (K > 1); ``"*"`` for any."""
+    return f"envopt/{ns}/{world}/msg/{obstacle}/{layer}"
+
+
 def state_key(ns, world):
     return f"envopt/{ns}/{world}/state"
 

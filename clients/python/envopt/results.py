@@ -44,3 +44,21 @@ def table(results: Results) -> str:
                 f"| {m} | {name} | {_mean_std(s, 'spl')} | {_mean_std(s, 'pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |"
             )
     return "\n".join(lines)
+
+
+# Student's t, 97.5 % quantile, by degrees of freedom (1..30); the normal 1.96 beyond.
+_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131]
+_T975 += [2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
+
+
+def paired(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
+    """The mean of a − b over paired trials (the same seeds) with its 95 % confidence interval
+    (Student's t on the differences): {"mean", "low", "high", "n"}; the interval is NaN for n < 2."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    n = len(d)
+    mean = float(d.mean()) if n else float("nan")
+    if n < 2:
+        return {"mean": mean, "low": float("nan"), "high": float("nan"), "n": n}
+    t = _T975[n - 2] if n - 1 <= len(_T975) else 1.96
+    half = t * float(d.std(ddof=1)) / float(np.sqrt(n))
+    return {"mean": mean, "low": mean - half, "high": mean + half, "n": n}

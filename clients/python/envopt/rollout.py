@@ -2,6 +2,8 @@
 
     python -m envopt.rollout --policy FILE --obstacles M --episodes E [--mode lockstep|realtime]
         [--deadline-ms D] [--period-ms P] [--endpoint EP | --spawn-daemon] [--seed S] [--out DIR]
+    python -m envopt.rollout --sweep --policy FILE --obstacles M --episodes E --out DIR
+        [--periods 10,20,50,100] [--drops 0.1,0.3,0.5] [--delays 10,30,100] [--base-period-ms 50]
 
 The launcher creates the world, starts one :mod:`envopt.worker` per obstacle (``multiprocessing``
 with the spawn start method: a fresh interpreter and its own zenoh session each), waits until
@@ -231,7 +233,7 @@ class Launcher:
             self.client = None
 
 
-def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default") -> list[dict]:
+def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "") -> list[dict]:
     """The same policy in one process: every ``action_repeat`` steps the world's actions from its
     observation rows (K = 1: each from its own row, ``act_local``, as its worker computes it;
     K > 1: the K-layer forward over the graph of the rows' positions, ``act``), held in between."""
@@ -239,7 +241,7 @@ def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, nam
     world = f"rc-{uuid.uuid4().hex[:10]}"
     rows = []
     try:
-        spec = client.create(world, "online_continuous", online_config(obstacles))
+        spec = client.create(world, "online_continuous", online_config(obstacles) + config)
         m = int(spec["obstacles"])
         for seed in seeds:
             obs, episode = client.reset(world, seed)
@@ -261,6 +263,32 @@ def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, nam
     return rows
 
 
+def _numbers(flag: str, text: str, kind, low: float, high: float = float("inf")) -> list:
+    try:
+        values = [kind(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{flag} {text!r}: a comma-separated list of numbers") from None
+    bad = [v for v in values if not low <= v <= high]
+    if bad:
+        raise ValueError(f"{flag}: {bad} outside [{low}, {high}]")
+    return values
+
+
+def _sweep_plan(a) -> list[dict]:
+    from . import sweep
+
+    if not a.out:
+        raise ValueError("--sweep needs --out DIR (it writes sweep.json, sweep.md and sweep.png there)")
+    if a.centralized:
+        raise ValueError("--sweep runs workers; it cannot be --centralized")
+    periods = _numbers("--periods", a.periods, int, 1, 60_000)
+    drops = _numbers("--drops", a.drops, float, 0.0, 1.0)
+    delays = _numbers("--delays", a.delays, float, 0.0, 60_000)
+    if a.base_period_ms < 1:
+        raise ValueError(f"--base-period-ms {a.base_period_ms}: must be positive")
+    return sweep.points(periods, drops, delays, a.base_period_ms)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.rollout", description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", required=True, help="policy file from python -m envopt.export")
@@ -276,10 +304,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--spawn-daemon", action="store_true", help="start a private daemon from the built envopt binary")
     p.add_argument("--centralized", action="store_true", help="run the policy in this process (the reference), not in workers")
     p.add_argument("--recover-s", type=float, default=120.0, help="how long to wait for a daemon that went away (default: 120 s)")
+    p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the scenario's, 500)")
+    g = p.add_argument_group("sweep", "--sweep: the same trials under each realtime period and each injected fault (see envopt.sweep)")
+    g.add_argument("--sweep", action="store_true", help="run the sweep instead of one rollout; needs --out")
+    g.add_argument("--periods", default="10,20,50,100", help="realtime periods to run, ms (default 10,20,50,100)")
+    g.add_argument("--drops", default="0.1,0.3,0.5", help="fractions of actions dropped, at --base-period-ms (default 0.1,0.3,0.5)")
+    g.add_argument("--delays", default="10,30,100", help="action delays, ms, at --base-period-ms (default 10,30,100)")
+    g.add_argument("--base-period-ms", type=int, default=50, help="the realtime period of the drop and delay runs (default 50)")
+    g.add_argument("--fault-seed", type=int, default=0, help="seed of the dropped actions")
     a = p.parse_args(argv)
     if a.episodes < 1 or a.obstacles < 1:
         print("envopt.rollout: --episodes and --obstacles must be positive", file=sys.stderr)
         return 2
+    config = f"max_steps = {a.max_steps}\n" if a.max_steps is not None else ""
+    if a.max_steps is not None and a.max_steps < 1:
+        print(f"envopt.rollout: --max-steps {a.max_steps}: must be positive", file=sys.stderr)
+        return 2
+    if a.sweep:
+        try:
+            plan = _sweep_plan(a)
+        except ValueError as e:
+            print(f"envopt.rollout: {e}", file=sys.stderr)
+            return 2
     from .daemon import SpawnedDaemon
 
     daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
@@ -287,12 +333,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = [a.seed + k for k in range(a.episodes)]
     launcher = None
     try:
+        if a.sweep:
+            from . import sweep
+
+            records = sweep.run(a.policy, a.obstacles, seeds, endpoint, a.namespace, plan, a.fault_seed, config=config)
+            meta = {"policy": a.policy, "obstacles": a.obstacles, "seed": a.seed, "trials": a.episodes, "fault_seed": a.fault_seed}
+            written = sweep.write(records, a.out, meta)
+            print(sweep.table(records))
+            print(f"wrote {', '.join(os.path.join(a.out, w) for w in written)}")
+            return 0
         if a.centralized:
             from .policy import PolicyFile
 
-            rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace)
+            rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace, config)
         else:
-            launcher = Launcher(a.policy, a.obstacles, endpoint, a.namespace, a.mode, a.deadline_ms, a.period_ms)
+            launcher = Launcher(a.policy, a.obstacles, endpoint, a.namespace, a.mode, a.deadline_ms, a.period_ms, config=config)
             rows = []
             for s in seeds:
                 try:

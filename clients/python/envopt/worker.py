@@ -59,10 +59,6 @@ _KEEP_S = 5.0
 _NO_NEIGHBOUR = 0xFFFFFFFF
 
 
-def message_key(ns: str, world: str, obstacle: int | str, layer: int | str) -> str:
-    return f"envopt/{ns}/{world}/msg/{obstacle}/{layer}"
-
-
 def worker_token(ns: str, world: str, obstacle: int) -> str:
     return f"envopt/{ns}/{world}/worker/{obstacle}"
 
@@ -269,9 +265,9 @@ class Worker:
                 session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True),
             ]
             if self.policy.layers > 1:
-                self._declared.append(session.declare_subscriber(message_key(ns, world, "*", "*"), lambda s: self.mailbox.put(s.payload.to_bytes())))
+                self._declared.append(session.declare_subscriber(P.message_key(ns, world, "*", "*"), lambda s: self.mailbox.put(s.payload.to_bytes())))
             self._messages = [
-                session.declare_publisher(message_key(ns, world, j, layer), congestion_control=zenoh.CongestionControl.BLOCK)
+                session.declare_publisher(P.message_key(ns, world, j, layer), congestion_control=zenoh.CongestionControl.BLOCK)
                 for layer in range(1, self.policy.layers)
             ]
             publisher = session.declare_publisher(act_key, congestion_control=zenoh.CongestionControl.BLOCK)

@@ -72,6 +72,10 @@ def test_other_golden_messages():
     assert o.body == {"kind": "observation", "obstacle": 1}
     np.testing.assert_array_equal(o.arrays["observation"], [1.0, 2.0, 3.0])
     assert o.arrays["neighbours"].dtype == np.uint32 and o.arrays["neighbours"].tolist() == [4, 0, 2**32 - 1]
+    msg = P.decode(load("message.bin"))
+    assert (msg.body, msg.step) == ({"kind": "message", "obstacle": 2, "layer": 1}, 6)
+    np.testing.assert_array_equal(msg.arrays["hidden"], [0.5, -0.25, 1.0, 0.0])
+    np.testing.assert_array_equal(msg.arrays["position"], [3.5, 4.25])
     ep = P.decode(load("episode.bin")).body["summary"]
     assert (ep["seed"], ep["spl"], ep["pct_speed"], ep["steps"], ep["defaulted"]) == (7, 0.875, 0.75, 120, [0, 3])
 
