@@ -6,12 +6,12 @@ Every test that waits on a process or the network has a deadline. The daemon bin
 
 import os
 import pathlib
-import subprocess
 import sys
 import time
 
 import numpy as np
 import pytest
+from envopt.daemon import SpawnedDaemon
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 BIN = pathlib.Path(os.environ.get("ENVOPT_BIN") or REPO / "target" / "release" / "envopt")
@@ -20,37 +20,19 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")
 
 
-class Daemon:
-    """An ``envopt serve`` child on ``endpoint`` (stderr kept for the failure message)."""
+class Daemon(SpawnedDaemon):
+    """An ``envopt serve --no-state`` child of the tested binary on ``endpoint``, serving when the
+    constructor returns (stderr appended to ``log`` for the failure message)."""
 
     def __init__(self, endpoint: str, *args: str, log: pathlib.Path | None = None) -> None:
         if not BIN.exists():
             raise FileNotFoundError(f"no envopt binary at {BIN}: make build")
-        self.endpoint = endpoint
-        self.log = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115 (open for the child's life)
-        self.proc = subprocess.Popen(
-            [str(BIN), "serve", "--listen", endpoint, "--no-state", *args],
-            stdout=subprocess.DEVNULL,
-            stderr=self.log,
-        )
-        from envopt import Client
-
-        with Client(endpoint, connect_timeout=20.0):  # up and serving
-            pass
-
-    def kill(self) -> None:
-        self.proc.kill()
-        self.proc.wait(10)
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                return self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                return self.proc.wait(10)
-        return self.proc.returncode
+        super().__init__("--no-state", *args, binary=BIN, endpoint=endpoint, log=log)
+        try:
+            self.wait_ready()
+        except BaseException:
+            self.stop()
+            raise
 
 
 @pytest.fixture

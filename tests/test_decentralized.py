@@ -370,3 +370,61 @@ def test_a_stopped_worker_does_not_hold_up_a_realtime_world(daemon, tmp_path):
         assert max(missed[0], missed[2]) < missed[1] / 2, result["row"]
     finally:
         launcher.close()
+
+
+def test_the_launcher_drives_workers_started_elsewhere(daemon, tmp_path):
+    """``--external-workers``: the launcher starts none, prints each worker's command line, and
+    runs the episodes once the workers started from those lines (separate processes, as on other
+    machines) are up; they answer in lockstep, nothing is defaulted."""
+    import queue
+    import shlex
+
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 3), seed=5)
+    argv = [PY, "-m", "envopt.rollout", "--policy", str(policy), "--obstacles", "3", "--episodes", "2", "--max-steps", "40"]
+    argv += ["--endpoint", daemon.endpoint, "--world", "ext-1", "--external-workers", "--start-timeout-s", "60", "--out", str(tmp_path / "o")]
+    launcher = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.SimpleQueue = queue.SimpleQueue()
+    threading.Thread(target=lambda: [lines.put(x) for x in launcher.stderr], daemon=True).start()
+    commands, workers = [], []
+    try:
+        deadline = time.monotonic() + 60
+        while len(commands) < 3:
+            line = lines.get(timeout=max(deadline - time.monotonic(), 0.1))
+            if "envopt.worker" in line:
+                commands.append(shlex.split(line.strip()))
+        assert [c[c.index("--obstacle") + 1] for c in commands] == ["0", "1", "2"] and all(c[c.index("--world") + 1] == "ext-1" for c in commands)
+        workers = [subprocess.Popen([PY, *c[1:]], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for c in commands]
+        out, _ = launcher.communicate(timeout=180)
+        assert launcher.returncode == 0, out
+    finally:
+        for p in [launcher, *workers]:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(10)
+    record = json.loads((tmp_path / "o" / "results.json").read_text())
+    rows = record["episodes"]["3"]["learned"]
+    assert [r["seed"] for r in rows] == [1_000_000, 1_000_001] and all(r["defaulted"] == 0 for r in rows), rows
+    reports = [json.loads(p.stdout.read().strip().splitlines()[-1]) for p in workers]
+    assert all(r["actions"] >= 40 and r["world"] == "ext-1" for r in reports), reports
+
+
+def test_external_workers_that_never_come_are_a_timeout(daemon, tmp_path):
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 2))
+    argv = [
+        PY,
+        "-m",
+        "envopt.rollout",
+        "--policy",
+        str(policy),
+        "--obstacles",
+        "2",
+        "--endpoint",
+        daemon.endpoint,
+        "--external-workers",
+        "--start-timeout-s",
+        "1",
+    ]
+    out = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 1 and "TimeoutError: 0 of 2 workers" in out.stderr, out.stderr
+    bad = subprocess.run([*argv, "--world", "no/slash"], check=False, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "world 'no/slash'" in bad.stderr and "Traceback" not in bad.stderr, bad.stderr

@@ -1,14 +1,24 @@
-"""Decentralized lockstep step latency against the centralized single-world step, in one run.
+"""Decentralized rollouts in numbers, in one run: lockstep step latency against the centralized
+single-world step, the cost of a communication round, and the shortest realtime period.
 
-For each obstacle count (default 10, 14, 18): a lockstep world with one worker process per
-obstacle (``envopt.rollout.Launcher``), and the same policy stepping a centralized world
-through ``EnvOptEnv(num_worlds=1)``; the episodes alternate (same seeds), and the per-step
-wall time is the interval between obstacle 0's observation messages for the lockstep world
-(p50, p90; and the mean over the episodes) and timed around ``env.step`` for the centralized one. Also the workers' start-up time
-(spawn to liveliness token), their resident memory and their decision time. Prints one JSON
-line per count; ``ratio`` is lockstep p50 over centralized p50, ``target_met``: ≤ 2 at 10 obstacles.
+1. ``decentralized_lockstep``, per obstacle count (default 10, 14, 18) and GNN depth K (default
+   1 and 2): a lockstep world with one worker process per obstacle (``envopt.rollout.Launcher``),
+   and the same policy stepping a centralized world through ``EnvOptEnv(num_worlds=1)`` (K = 1:
+   each row alone; K > 1: the K-layer forward over the world's rows); the episodes alternate
+   (same seeds). The per-step wall time is the interval between obstacle 0's observation
+   messages for the lockstep world (p50, p90), timed around ``env.step`` plus the policy for the
+   centralized one. ``ratio`` is lockstep p50 over centralized p50 (``target_met``: ≤ 2 at 10
+   obstacles, K = 1); for K > 1, ``added_per_layer_us`` is the lockstep p50 over K = 1's, per
+   round, and ``round_wait_us_p50`` the workers' wait for their neighbours in a round. Also the
+   workers' start-up time (spawn to liveliness token), resident memory and decision time.
+2. ``decentralized_realtime``, per count (default 10 and 18): the shortest of the candidate
+   periods at which no worker missed a decision (an answer after its tick, or none) in 20
+   episodes of at most 100 steps; the periods tried on the way and their misses.
 
-ENVOPT_BIN=target/release/envopt python clients/python/bench/decentralized.py [--obstacles 10,14,18] [--episodes 3]
+One JSON line per row.
+
+ENVOPT_BIN=target/release/envopt python clients/python/bench/decentralized.py [--obstacles 10,14,18] [--layers 1,2] [--episodes 3]
+    [--realtime-obstacles 10,18] [--realtime-periods 5,10,20,50] [--realtime-episodes 20]
 """
 
 import argparse
@@ -38,7 +48,8 @@ def rss_mib(pid: int) -> float:
 
 
 def centralized_steps(policy: PolicyFile, endpoint: str, obstacles: int, seeds) -> list[float]:
-    """Per-step wall times of EnvOptEnv(num_worlds=1) with the same policy (numpy, per row)."""
+    """Per-step wall times of EnvOptEnv(num_worlds=1) with the same policy (numpy), the policy's
+    forward included at decision steps (as a worker's decision is in the lockstep step)."""
     import torch
 
     from envopt.torchrl import EnvOptEnv
@@ -51,11 +62,12 @@ def centralized_steps(policy: PolicyFile, endpoint: str, obstacles: int, seeds) 
             td = env.reset_worlds([seed])
             step = 0
             while not env._done.all():
+                t = time.perf_counter()
                 if step % policy.action_repeat == 0:
                     obs = td.get(("obstacles", "observation")).numpy()[0]
-                    act = torch.as_tensor(np.stack([policy.act_local(o) for o in obs]).astype(np.float32))[None]
+                    rows = np.stack([policy.act_local(o) for o in obs]) if policy.layers == 1 else policy.act(obs)
+                    act = torch.as_tensor(rows.astype(np.float32))[None]
                 td.set(("obstacles", "action"), act)
-                t = time.perf_counter()
                 td = env.step(td)["next"]
                 out.append(time.perf_counter() - t)
                 step += 1
@@ -64,66 +76,111 @@ def centralized_steps(policy: PolicyFile, endpoint: str, obstacles: int, seeds) 
     return out
 
 
+def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: dict) -> dict:
+    from conftest import online_spec
+
+    path = random_policy_file(pathlib.Path(tmp) / f"p{m}-{layers}.npz", online_spec(daemon.endpoint, m), seed=m, layers=layers)
+    policy = PolicyFile.load(path)
+    seeds = [1_000_000 + k for k in range(episodes)]
+    t = time.perf_counter()
+    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=2_000)
+    startup = time.perf_counter() - t
+    # Step latency: the intervals between obstacle 0's observation messages (one per step,
+    # published as the step ends), within each episode.
+    arrivals: list = []
+    sub = launcher.client.session.declare_subscriber(f"envopt/default/{launcher.world}/obs/0", lambda _s, box=arrivals: box.append(time.perf_counter()))
+    intervals = []
+    try:
+        rss = [rss_mib(w.pid) for w in launcher.workers]
+        steps, seconds, defaulted = 0, 0.0, 0
+        for s in seeds:
+            arrivals.clear()
+            t = time.perf_counter()
+            row = launcher.episode(s)
+            seconds += time.perf_counter() - t
+            steps += row["steps"]
+            defaulted += row["defaulted"]
+            intervals += list(np.diff(arrivals))
+    finally:
+        sub.undeclare()
+        launcher.close()
+    reports = [launcher.reports.get(timeout=10) for _ in range(m)]
+    central = centralized_steps(policy, daemon.endpoint, m, seeds)
+    c50, p50 = float(np.median(central)), float(np.median(intervals))
+    row = {
+        "bench": "decentralized_lockstep",
+        "obstacles": m,
+        "layers": layers,
+        "episodes": episodes,
+        "defaulted": defaulted,
+        "lockstep_step_mean_us": seconds / max(steps, 1) * 1e6,
+        "lockstep_step_p50_us": p50 * 1e6,
+        "lockstep_step_p90_us": float(np.percentile(intervals, 90)) * 1e6,
+        "centralized_step_p50_us": c50 * 1e6,
+        "centralized_step_p90_us": float(np.percentile(central, 90)) * 1e6,
+        "ratio": p50 / c50,
+        "workers_startup_s": startup,
+        "worker_rss_mib_median": float(np.median(rss)),
+        "worker_decision_us_p50": float(np.median([r["decision_us_p50"] for r in reports if r.get("decision_us_p50")])),
+    }
+    if layers == 1:
+        k1_p50[m] = p50
+        if m == 10:
+            row["target_met"] = bool(row["ratio"] <= 2.0)
+    else:
+        waits = [w for r in reports for w in r["round_us_p50"] if w is not None]
+        row["round_wait_us_p50"] = float(np.median(waits)) if waits else None
+        row["missing_messages"] = sum(r["missing_messages"] for r in reports)
+        row["expected_messages"] = sum(r["expected_messages"] for r in reports)
+        if m in k1_p50:
+            row["added_per_layer_us"] = (p50 - k1_p50[m]) / (layers - 1) * 1e6
+    return row
+
+
+def realtime_row(daemon, tmp: str, m: int, periods, episodes: int) -> dict:
+    """The shortest candidate period with no missed decision over ``episodes`` episodes."""
+    from conftest import online_spec
+
+    path = random_policy_file(pathlib.Path(tmp) / f"r{m}.npz", online_spec(daemon.endpoint, m), seed=m)
+    tried = []
+    shortest = None
+    for period in sorted(periods):
+        launcher = Launcher(str(path), m, daemon.endpoint, mode="realtime", period_ms=period, config="max_steps = 100\n")
+        try:
+            rows = [launcher.episode(1_000_000 + k) for k in range(episodes)]
+        finally:
+            launcher.close()
+        missed, late, steps = sum(r["defaulted"] for r in rows), sum(r["late"] for r in rows), sum(r["steps"] for r in rows)
+        tried.append({"period_ms": period, "missed": missed, "stale": late, "decisions": steps * m})
+        if missed == 0:
+            shortest = period
+            break
+    return {"bench": "decentralized_realtime", "obstacles": m, "episodes": episodes, "shortest_period_ms": shortest, "tried": tried}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--obstacles", default="10,14,18")
+    p.add_argument("--layers", default="1,2")
     p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--realtime-obstacles", default="10,18")
+    p.add_argument("--realtime-periods", default="5,10,20,50")
+    p.add_argument("--realtime-episodes", type=int, default=20)
     a = p.parse_args()
+
+    def ints(text):
+        return [int(x) for x in text.split(",") if x.strip()]
+
     daemon = SpawnedDaemon("--no-state")
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            for m in [int(x) for x in a.obstacles.split(",")]:
-                from conftest import online_spec
-
-                path = random_policy_file(pathlib.Path(tmp) / f"p{m}.npz", online_spec(daemon.endpoint, m), seed=m)
-                policy = PolicyFile.load(path)
-                seeds = [1_000_000 + k for k in range(a.episodes)]
-                t = time.perf_counter()
-                launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=2_000)
-                startup = time.perf_counter() - t
-                # Step latency: the intervals between obstacle 0's observation messages (one per
-                # step, published as the step ends), within each episode.
-                arrivals: list = []
-                sub = launcher.client.session.declare_subscriber(
-                    f"envopt/default/{launcher.world}/obs/0", lambda _s, box=arrivals: box.append(time.perf_counter())
-                )
-                intervals = []
-                try:
-                    rss = [rss_mib(w.pid) for w in launcher.workers]
-                    steps, seconds = 0, 0.0
-                    for s in seeds:
-                        arrivals.clear()
-                        t = time.perf_counter()
-                        row = launcher.episode(s)
-                        seconds += time.perf_counter() - t
-                        steps += row["steps"]
-                        intervals += list(np.diff(arrivals))
-                finally:
-                    sub.undeclare()
-                    launcher.close()
-                reports = []
-                while not launcher.reports.empty():
-                    reports.append(launcher.reports.get())
-                central = centralized_steps(policy, daemon.endpoint, m, seeds)
-                lock_step = seconds / max(steps, 1)
-                c50 = float(np.median(central))
-                row = {
-                    "bench": "decentralized_lockstep",
-                    "obstacles": m,
-                    "episodes": a.episodes,
-                    "lockstep_step_mean_us": lock_step * 1e6,
-                    "lockstep_step_p50_us": float(np.median(intervals)) * 1e6 if intervals else None,
-                    "lockstep_step_p90_us": float(np.percentile(intervals, 90)) * 1e6 if intervals else None,
-                    "centralized_step_p50_us": c50 * 1e6,
-                    "centralized_step_p90_us": float(np.percentile(central, 90)) * 1e6,
-                    "ratio": (float(np.median(intervals)) if intervals else lock_step) / c50,
-                    "workers_startup_s": startup,
-                    "worker_rss_mib_median": float(np.median(rss)),
-                    "worker_decision_us_p50": float(np.median([r["decision_us_p50"] for r in reports if r.get("decision_us_p50")])) if reports else None,
-                }
-                if m == 10:
-                    row["target_met"] = bool(row["ratio"] <= 2.0)
-                print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}), flush=True)
+            k1: dict = {}
+            for m in ints(a.obstacles):
+                for layers in ints(a.layers):
+                    row = lockstep_row(daemon, tmp, m, layers, a.episodes, k1)
+                    print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}), flush=True)
+            for m in ints(a.realtime_obstacles):
+                print(json.dumps(realtime_row(daemon, tmp, m, ints(a.realtime_periods), a.realtime_episodes)), flush=True)
     finally:
         daemon.stop()
 

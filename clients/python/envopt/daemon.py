@@ -44,16 +44,34 @@ def _die_with_parent():
 
 
 class SpawnedDaemon:
-    """An ``envopt serve`` child process on a free loopback port."""
+    """An ``envopt serve`` child process on a free loopback port (or on ``endpoint``), its stderr
+    appended to ``log`` if given; it dies with its parent."""
 
-    def __init__(self, *extra_args: str, binary: str | os.PathLike | None = None) -> None:
+    def __init__(self, *extra_args: str, binary: str | os.PathLike | None = None, endpoint: str | None = None, log: str | os.PathLike | None = None) -> None:
         binary = pathlib.Path(binary) if binary else find_binary()
         if not binary.exists():
             raise FileNotFoundError(f"no envopt binary at {binary}: build it (make build) or set ENVOPT_BIN")
-        self.endpoint = free_endpoint()
+        self.endpoint = endpoint or free_endpoint()
+        self._log = open(log, "ab") if log else None  # noqa: SIM115 (open for the child's life)
         self.proc = subprocess.Popen(
-            [str(binary), "serve", "--listen", self.endpoint, *extra_args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent
+            [str(binary), "serve", "--listen", self.endpoint, *extra_args],
+            stdout=subprocess.DEVNULL,
+            stderr=self._log or subprocess.DEVNULL,
+            preexec_fn=_die_with_parent,
         )
+
+    def wait_ready(self, timeout: float = 20.0) -> None:
+        """Returns once the daemon answers the hello handshake (``DaemonUnavailable`` after ``timeout``)."""
+        from .client import Client
+
+        with Client(self.endpoint, connect_timeout=timeout):
+            pass
+
+    def kill(self) -> None:
+        """SIGKILL, and reap it."""
+        self.proc.kill()
+        self.proc.wait(10)
+        self._close_log()
 
     def stop(self, timeout: float = 5.0) -> int:
         """SIGTERM, then SIGKILL after ``timeout``; returns the exit code."""
@@ -64,7 +82,13 @@ class SpawnedDaemon:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout)
+        self._close_log()
         return self.proc.returncode
+
+    def _close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
 
 
 def connect(endpoint: str, namespace: str, spawn_daemon: bool, timeout: float) -> tuple["Client", SpawnedDaemon | None]:

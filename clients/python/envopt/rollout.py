@@ -71,7 +71,9 @@ def round_deadline_ms(layers: int, mode: str, deadline_ms: int | None, period_ms
 
 
 class Launcher:
-    """A world of ``obstacles`` obstacles and one worker process per obstacle."""
+    """A world of ``obstacles`` obstacles and one worker process per obstacle: spawned here, or,
+    with ``spawn_workers=False``, started by the user anywhere that reaches the router (the
+    launcher waits ``start_timeout`` for their liveliness tokens)."""
 
     def __init__(
         self,
@@ -86,8 +88,12 @@ class Launcher:
         start_timeout: float = 120.0,
         config: str = "",
         worker_options: dict | None = None,
+        world: str | None = None,
+        spawn_workers: bool = True,
+        log=None,
     ) -> None:
         from .policy import PolicyFile
+        from .worker import _check_id
 
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
@@ -96,7 +102,9 @@ class Launcher:
         self.policy_path, self.policy = str(policy_path), PolicyFile.load(policy_path)
         self.obstacles, self.endpoint, self.namespace, self.mode = int(obstacles), endpoint, namespace, mode
         self.client = Client(endpoint, namespace, timeout=timeout)
-        self.world = f"ro-{uuid.uuid4().hex[:10]}"
+        self.world = _check_id("world", world) if world is not None else f"ro-{uuid.uuid4().hex[:10]}"
+        self.spawn_workers, self.log = bool(spawn_workers), log
+        self.reports = None
         self.worker_options = dict(worker_options or {})
         if self.policy.layers > 1 and "round_ms" not in self.worker_options:
             self.worker_options["round_ms"] = round_deadline_ms(self.policy.layers, mode, deadline_ms, period_ms)
@@ -117,7 +125,10 @@ class Launcher:
                 # it is told when it goes.
                 s.liveliness().declare_subscriber(P.daemon_token(namespace), self._on_daemon, history=True),
             ]
-            self._start_workers(start_timeout)
+            if self.spawn_workers:
+                self._start_workers(start_timeout)
+            else:
+                self._await_workers(start_timeout)
         except BaseException:
             self.close()
             raise
@@ -141,6 +152,22 @@ class Launcher:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{present} of {self.obstacles} workers were up after {timeout} s")
             time.sleep(0.05)
+
+    def worker_command(self, j: int) -> str:
+        """The command line that starts obstacle ``j``'s worker on another machine."""
+        extra = "".join(f" --{k.replace('_', '-')} {v}" for k, v in self.worker_options.items())
+        return f"python -m envopt.worker --policy {self.policy_path} --world {self.world} --obstacle {j} --endpoint {self.endpoint} --namespace {self.namespace}{extra}"
+
+    def _await_workers(self, timeout: float) -> None:
+        if self.log is not None:
+            print(f"envopt.rollout: world {self.world} is up; waiting {timeout:.0f} s for its {self.obstacles} workers:", file=self.log, flush=True)
+            for j in range(self.obstacles):
+                print(f"  {self.worker_command(j)}", file=self.log, flush=True)
+        deadline = time.monotonic() + timeout
+        while (present := self.present()) < self.obstacles:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{present} of {self.obstacles} workers of world {self.world} were up after {timeout} s")
+            time.sleep(0.1)
 
     def recover(self, timeout: float = 60.0) -> None:
         """After the daemon went away: waits for it (or its successor on the same endpoint) and
@@ -173,6 +200,8 @@ class Launcher:
 
     def restart_worker(self, j: int) -> None:
         """Starts obstacle ``j``'s worker again (after it died or was killed)."""
+        if not self.spawn_workers:
+            raise RuntimeError("this launcher does not run the workers: restart it where it runs")
         old = self.workers[j]
         if old.is_alive():
             old.terminate()
@@ -304,6 +333,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--spawn-daemon", action="store_true", help="start a private daemon from the built envopt binary")
     p.add_argument("--centralized", action="store_true", help="run the policy in this process (the reference), not in workers")
     p.add_argument("--recover-s", type=float, default=120.0, help="how long to wait for a daemon that went away (default: 120 s)")
+    p.add_argument("--world", default=None, help="the world's name (default: a fresh ro-<random>)")
+    p.add_argument(
+        "--external-workers",
+        action="store_true",
+        help="start no workers: print their command lines and wait for them (on any host that reaches the router)",
+    )
+    p.add_argument("--start-timeout-s", type=float, default=120.0, help="how long to wait for the workers to come up (default: 120 s)")
     p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the scenario's, 500)")
     g = p.add_argument_group("sweep", "--sweep: the same trials under each realtime period and each injected fault (see envopt.sweep)")
     g.add_argument("--sweep", action="store_true", help="run the sweep instead of one rollout; needs --out")
@@ -347,7 +383,20 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace, config)
         else:
-            launcher = Launcher(a.policy, a.obstacles, endpoint, a.namespace, a.mode, a.deadline_ms, a.period_ms, config=config)
+            launcher = Launcher(
+                a.policy,
+                a.obstacles,
+                endpoint,
+                a.namespace,
+                a.mode,
+                a.deadline_ms,
+                a.period_ms,
+                config=config,
+                start_timeout=a.start_timeout_s,
+                world=a.world,
+                spawn_workers=not a.external_workers,
+                log=sys.stderr,
+            )
             rows = []
             for s in seeds:
                 try:
