@@ -89,6 +89,24 @@ def random_policy_file(
     return path
 
 
+def random_checkpoint(path: pathlib.Path, spec: dict, seed: int = 0, layers: int = 1, hidden: int = 16) -> pathlib.Path:
+    """A training checkpoint as ``envopt.train`` writes it (needs torch), with random weights,
+    the actor's head included (it starts at zero), decisions held for 3 steps."""
+    import torch
+    from envopt import config as C
+    from envopt.policy import CHECKPOINT_FORMAT, build_networks
+
+    config = C.defaults("online").update({"layers": layers, "hidden": hidden, "action_repeat": 3}, "test").validate()
+    torch.manual_seed(seed)
+    actor, critic = build_networks(config, spec)
+    with torch.no_grad():
+        actor.head.weight.normal_(0.0, 0.5)
+        actor.head.bias[:2].normal_(0.0, 0.2)
+    state = {"format": CHECKPOINT_FORMAT, "config": config.as_dict(), "world_spec": spec, "policy": actor.state_dict(), "critic": critic.state_dict()}
+    torch.save(state | {"frames": 0, "iteration": 0}, path)
+    return path
+
+
 def online_spec(endpoint: str, obstacles: int) -> dict:
     from envopt import Client
 

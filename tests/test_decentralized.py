@@ -14,7 +14,7 @@ from envopt.policy import PolicyFile
 from envopt.rollout import Launcher, centralized
 from envopt.worker import worker_token
 
-from conftest import BIN, PY, Daemon, online_spec, random_policy_file, wait_for
+from conftest import BIN, PY, Daemon, online_spec, random_checkpoint, random_policy_file, wait_for
 
 SHORT = "max_steps = 80\n"  # short episodes keep faulty runs (deadline waits) short
 
@@ -45,6 +45,30 @@ def test_lockstep_rollout_equals_the_centralized_run(daemon, tmp_path):
         ):
             assert a[key] == b[key], (key, a, b)
     assert ours[0]["steps"] > 3 * PolicyFile.load(policy).action_repeat, "long enough for several held decisions"
+
+
+def test_lockstep_rollout_of_an_export_equals_envopt_evaluate(daemon, tmp_path):
+    """The proof that the decentralized path is the trained policy: a torch checkpoint evaluated
+    by ``envopt.evaluate`` and its export run by ten worker processes in lockstep give identical
+    episodes on the same trial seeds."""
+    from envopt.evaluate import LearnedPolicy
+
+    spec = online_spec(daemon.endpoint, 10)
+    checkpoint = random_checkpoint(tmp_path / "c.pt", spec, seed=3)
+    PolicyFile.from_checkpoint(checkpoint).save(tmp_path / "p.npz")
+    seeds = [1_000_000, 1_000_001]
+    launcher = Launcher(str(tmp_path / "p.npz"), 10, daemon.endpoint, deadline_ms=5_000)
+    try:
+        ours = [launcher.episode(s, timeout=120.0) for s in seeds]
+    finally:
+        launcher.close()
+    evaluated, _ = LearnedPolicy(checkpoint).rollout(10, seeds, daemon.endpoint)
+    assert len(evaluated) == 2
+    for a, b in zip(ours, evaluated, strict=True):
+        assert a["defaulted"] == 0, a
+        for key in ("spl", "pct_speed", "success_rate", "collisions", "obstacle_travel", "seed"):
+            assert a[key] == b[key], (key, a, b)
+    assert ours[0]["obstacle_travel"] > 1.0, "the policy must move the obstacles"
 
 
 def test_rollout_command_writes_the_evaluate_table(tmp_path):

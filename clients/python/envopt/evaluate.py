@@ -5,7 +5,11 @@
 
 For every obstacle count, trial t uses seed ``--seed + t`` for every method, so all methods see
 the same starts, goals and layouts. The learned policy acts deterministically (the tanh-normal's
-location) through the batched env; the baselines are the daemon's own controllers (``none``,
+location) through the batched env, computed by its exported numpy form
+(:class:`envopt.policy.PolicyFile`, the file the workers deploy; equal to the torch actor within
+1e-6): with K = 1 each obstacle's action from its own row, as its worker computes it, so that a
+lockstep rollout of the exported file (``envopt.rollout``) reproduces every evaluation episode
+bit for bit; the baselines are the daemon's own controllers (``none``,
 ``random``, ``heuristic``, ``constructive``) run by ``envopt simulate``. Prints a table of mean ±
 std of SPL and PCTSpeed with success rate, collisions and obstacle travel; writes
 ``results.json``, ``results.md`` and the figures (PNG):
@@ -34,6 +38,7 @@ warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
 from .daemon import SpawnedDaemon, find_binary  # noqa: E402
+from .policy import PolicyFile  # noqa: E402
 from .results import KEYS, Episode, Results, Summary, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
 from .results import episode_row as _episode  # noqa: E402
 
@@ -96,17 +101,28 @@ class LearnedPolicy:
         self.policy.load_state_dict(state["policy"])
         self.policy.eval()
         self.frames = state["frames"]
+        # Online: the deployed form acts (see the module); the torch actor is kept for callers.
+        self.deployed = PolicyFile.from_checkpoint(path) if self.config.scenario == "online" else None
+
+    def act(self, observations: np.ndarray) -> np.ndarray:
+        """Deterministic actions [B, M, 2] (float32) for the observation rows [B, M, D] of B worlds:
+        K = 1, row by row (``act_local``, the worker's computation); K > 1, each world's K-layer
+        forward (``act``)."""
+        p = self.deployed
+        if p.layers == 1:
+            flat = observations.reshape(-1, observations.shape[-1])
+            out = np.stack([np.asarray(p.act_local(row), np.float32).reshape(2) for row in flat])
+            return out.reshape(*observations.shape[:-1], 2)
+        return np.stack([np.asarray(p.act(world), np.float32) for world in observations])
 
     def rollout(self, obstacles: int, seeds: Sequence[int], endpoint: str, record_state: bool = False) -> tuple[list[Episode], list[AgentsAndObstacles]]:
         """Runs one episode per seed (all in one batched env); per-episode metrics in seed order,
         and the states of the first world per step when ``record_state``."""
         if self.config.scenario == "offline":
             return self._rollout_offline(obstacles, seeds, endpoint), []
-        from .models import distribution
         from .torchrl import EnvOptEnv
 
         env = EnvOptEnv(num_worlds=len(seeds), obstacles=obstacles, endpoint=endpoint, config=self.config.rewards_toml())
-        high = float(env.world_spec["action"]["high"])
         states = []
         try:
             td = env.reset_worlds(seeds)
@@ -114,8 +130,7 @@ class LearnedPolicy:
                 states.append(_state(env, 0))
             with torch.no_grad():
                 while not env._done.all():
-                    loc, scale = self.policy(td.get(("obstacles", "observation")))
-                    td.set(("obstacles", "action"), distribution(loc, scale, high).deterministic_sample)
+                    td.set(("obstacles", "action"), torch.as_tensor(self.act(td.get(("obstacles", "observation")).numpy())))
                     for _ in range(self.config.action_repeat):  # the decision is held, as in training
                         first_live = not env._done[0]
                         td = env.step(td)["next"].set(("obstacles", "action"), td.get(("obstacles", "action")))
