@@ -8,8 +8,10 @@ single-world step, the cost of a communication round, and the shortest realtime 
    (same seeds). The per-step wall time is the interval between obstacle 0's observation
    messages for the lockstep world (p50, p90), timed around ``env.step`` plus the policy for the
    centralized one. ``ratio`` is lockstep p50 over centralized p50 (``target_met``: ≤ 2 at 10
-   obstacles, K = 1); for K > 1, ``added_per_layer_us`` is the lockstep p50 over K = 1's, per
-   round, and ``round_wait_us_p50`` the workers' wait for their neighbours in a round. Also the
+   obstacles, K = 1). The workers decide every ``action_repeat`` steps and hold in between, so
+   the steps at which they decide are reported apart (``lockstep_decision_step_p50_us``); for
+   K > 1, ``added_per_round_us`` is that p50 over K = 1's, per communication round, and
+   ``round_wait_us_p50`` the workers' own wait for their neighbours in a round. Also the
    workers' start-up time (spawn to liveliness token), resident memory and decision time.
 2. ``decentralized_realtime``, per count (default 10 and 18): the shortest of the candidate
    periods at which no worker missed a decision (an answer after its tick, or none) in 20
@@ -89,7 +91,7 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
     # published as the step ends), within each episode.
     arrivals: list = []
     sub = launcher.client.session.declare_subscriber(f"envopt/default/{launcher.world}/obs/0", lambda _s, box=arrivals: box.append(time.perf_counter()))
-    intervals = []
+    intervals, decision_steps = [], []
     try:
         rss = [rss_mib(w.pid) for w in launcher.workers]
         steps, seconds, defaulted = 0, 0.0, 0
@@ -100,7 +102,9 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
             seconds += time.perf_counter() - t
             steps += row["steps"]
             defaulted += row["defaulted"]
-            intervals += list(np.diff(arrivals))
+            gaps = list(np.diff(arrivals))  # gap k: from observation k to k + 1, i.e. step k
+            intervals += gaps
+            decision_steps += gaps[:: policy.action_repeat]
     finally:
         sub.undeclare()
         launcher.close()
@@ -116,6 +120,7 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
         "lockstep_step_mean_us": seconds / max(steps, 1) * 1e6,
         "lockstep_step_p50_us": p50 * 1e6,
         "lockstep_step_p90_us": float(np.percentile(intervals, 90)) * 1e6,
+        "lockstep_decision_step_p50_us": float(np.median(decision_steps)) * 1e6,
         "centralized_step_p50_us": c50 * 1e6,
         "centralized_step_p90_us": float(np.percentile(central, 90)) * 1e6,
         "ratio": p50 / c50,
@@ -124,7 +129,7 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
         "worker_decision_us_p50": float(np.median([r["decision_us_p50"] for r in reports if r.get("decision_us_p50")])),
     }
     if layers == 1:
-        k1_p50[m] = p50
+        k1_p50[m] = float(np.median(decision_steps))
         if m == 10:
             row["target_met"] = bool(row["ratio"] <= 2.0)
     else:
@@ -133,7 +138,7 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
         row["missing_messages"] = sum(r["missing_messages"] for r in reports)
         row["expected_messages"] = sum(r["expected_messages"] for r in reports)
         if m in k1_p50:
-            row["added_per_layer_us"] = (p50 - k1_p50[m]) / (layers - 1) * 1e6
+            row["added_per_round_us"] = (float(np.median(decision_steps)) - k1_p50[m]) / (layers - 1) * 1e6
     return row
 
 

@@ -99,6 +99,7 @@ class Mailbox:
         self._cv = threading.Condition()
         self._got: dict[tuple[int, int, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
         self._when: dict[tuple[int, int, int], float] = {}
+        self._awaited: tuple[tuple[int, int, int], set[int]] | None = None
         self.refused = 0
 
     def put(self, payload: bytes) -> None:
@@ -117,18 +118,24 @@ class Mailbox:
             return
         key = (f.episode, f.step, layer)
         with self._cv:
-            self._got.setdefault(key, {})[sender] = (h, pos)
+            got = self._got.setdefault(key, {})
+            got[sender] = (h, pos)
             self._when.setdefault(key, time.monotonic())
-            self._cv.notify_all()
+            # Wake the waiter once, when what it waits for is complete (each wake-up costs a
+            # context switch and the GIL's hand-over; on 2 cores with many workers that adds up).
+            if self._awaited is not None and self._awaited[0] == key and self._awaited[1] <= got.keys():
+                self._cv.notify_all()
 
     def wait(self, key: tuple[int, int, int], senders: set[int], deadline: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """The messages of ``senders`` for ``key`` that came before ``deadline`` (monotonic)."""
         with self._cv:
+            self._awaited = (key, senders)
             while not senders <= self._got.get(key, {}).keys():
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
                 self._cv.wait(left)
+            self._awaited = None
             got = self._got.get(key, {})
             return {k: got[k] for k in senders if k in got}
 
