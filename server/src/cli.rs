@@ -189,7 +189,7 @@ pub struct SimulateArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 1)]
     pub episodes: u32,
-    /// none, random, heuristic or constructive.
+    /// none, random, heuristic, heuristic_paper or constructive.
     #[arg(long, default_value = "none")]
     pub controller: ControllerKind,
     /// Print one JSON object per episode, then one summary object.
@@ -405,7 +405,7 @@ fn simulate(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
 
 fn table_header() -> String {
     format!(
-        "{:<18} {:<13} {:>8} {:>15} {:>15} {:>8} {:>9} {:>9}",
+        "{:<18} {:<15} {:>8} {:>15} {:>15} {:>8} {:>9} {:>9}",
         "scenario", "controller", "episodes", "SPL", "PCTSpeed", "success", "blocked", "travel m"
     )
 }
@@ -413,7 +413,7 @@ fn table_header() -> String {
 fn table_row(s: &serde_json::Value) -> String {
     let f = |k: &str| s[k].as_f64().unwrap_or(f64::NAN);
     format!(
-        "{:<18} {:<13} {:>8} {:>15} {:>15} {:>8.2} {:>9.1} {:>9.2}",
+        "{:<18} {:<15} {:>8} {:>15} {:>15} {:>8.2} {:>9.1} {:>9.2}",
         s["scenario"].as_str().unwrap_or(""),
         s["controller"].as_str().unwrap_or(""),
         s["episodes"],

@@ -4,7 +4,7 @@
 //! - [`sim`]: the world — geometry, agents, obstacles, ORCA, spatial index, the two-phase step.
 //!   No I/O, no async.
 //! - [`scenarios`]: the paper's offline grid and online continuous scenarios behind one trait.
-//! - [`controllers`]: non-learned obstacle controllers: none, random, heuristic, constructive.
+//! - [`controllers`]: non-learned obstacle controllers: none, random, heuristic, heuristic_paper, constructive.
 //! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
 //! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
 //! - [`record`]: recorded daemon episodes (`serve --record`) and their bit-exact replay.

@@ -10,7 +10,7 @@ location) through the batched env, computed by its exported numpy form
 1e-6): with K = 1 each obstacle's action from its own row, as its worker computes it, so that a
 lockstep rollout of the exported file (``envopt.rollout``) reproduces every evaluation episode
 bit for bit; the baselines are the daemon's own controllers (``none``,
-``random``, ``heuristic``, ``constructive``) run by ``envopt simulate``. Prints a table of mean ±
+``random``, ``heuristic``, ``heuristic_paper``, ``constructive``) run by ``envopt simulate``. Prints a table of mean ±
 std of SPL and PCTSpeed with success rate, collisions and obstacle travel; writes
 ``results.json``, ``results.md`` and the figures (PNG):
 
@@ -42,7 +42,7 @@ from .policy import PolicyFile  # noqa: E402
 from .results import KEYS, Episode, Results, Summary, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
 from .results import episode_row as _episode  # noqa: E402
 
-CONTROLLERS = ["none", "random", "heuristic", "constructive"]
+CONTROLLERS = ["none", "random", "heuristic", "heuristic_paper", "constructive"]
 SCENARIO = {"online": "online_continuous", "offline": "offline_grid"}
 
 # One step's agent positions [n, 2] and obstacles [m, 6].
@@ -323,7 +323,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--obstacles", default="10-18", help="counts to test: N, N-M or N,M,... (default: 10-18)")
     p.add_argument("--trials", type=int, default=20, help="trials per count (default: 20)")
     p.add_argument("--seed", type=int, default=1_000_000, help="seed of trial 0 (default: 1000000, away from the demo's training seeds)")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="baselines (default: all four)")
+    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="baselines (default: all five)")
     p.add_argument("--out", default="eval", help="folder for results and figures (default: eval)")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--endpoint", default=DEFAULT_ENDPOINT)

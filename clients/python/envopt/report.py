@@ -69,19 +69,29 @@ def simulation_speed(binary=None, episodes=20):
     return seconds / max(steps, 1)
 
 
+BASELINES = ("none", "random", "heuristic", "heuristic_paper", "constructive")
+
+
 def verdict(results, counts):
-    """One line per count: does the learned policy beat none and heuristic on mean SPL?"""
+    """One line per count: the learned policy's mean SPL and PCTSpeed against each baseline's,
+    and which baselines it is above on both, and which not (naming the metric it is not above on)."""
     lines = []
     for m in counts:
         r = results.get(str(m)) or results.get(m)
         if not r or "learned" not in r:
             continue
-        spl = {k: v["spl"]["mean"] for k, v in r.items()}
-        beats = [b for b in ("none", "heuristic") if b in spl and spl["learned"] > spl[b]]
-        loses = [b for b in ("none", "heuristic") if b in spl and spl["learned"] <= spl[b]]
-        text = f"- {m} obstacles: learned SPL {spl['learned']:.3f}"
-        text += "".join(f"; {b} {spl[b]:.3f}" for b in ("none", "heuristic", "random", "constructive") if b in spl)
-        text += f" → beats {', '.join(beats) or 'neither'}" + (f"; does not beat {', '.join(loses)}" if loses else "")
+        mean = {k: (v["spl"]["mean"], v["pct_speed"]["mean"]) for k, v in r.items()}
+        spl, pct = mean["learned"]
+        present = [b for b in BASELINES if b in mean]
+        above = [b for b in present if spl > mean[b][0] and pct > mean[b][1]]
+        below = []
+        for b in present:
+            if b not in above:
+                worse = [name for name, ours, theirs in (("SPL", spl, mean[b][0]), ("PCTSpeed", pct, mean[b][1])) if ours <= theirs]
+                below.append(f"{b} ({', '.join(worse)})")
+        text = f"- {m} obstacles: learned SPL {spl:.3f}, PCTSpeed {pct:.3f}"
+        text += "".join(f"; {b} {mean[b][0]:.3f}, {mean[b][1]:.3f}" for b in present)
+        text += f" → above on both: {', '.join(above) or 'none of them'}" + (f"; not above: {', '.join(below)}" if below else "")
         lines.append(text)
     return lines
 
@@ -122,7 +132,7 @@ def write(run, evaluation, out, command="", figures=None):
         f"- {tr['frames']} frames (TorchRL's unit: one decision of one world, held for {cfg['action_repeat']} simulation steps, {cfg['obstacles']} obstacle transitions) = {tr['sim_steps']} simulated world-steps, in {tr['iterations']} iterations; {tr['episodes']} episodes finished.",
         f"- {tr['seconds']:.0f} s of collection and updates: {tr['fps']:.0f} frames/s overall ({tr['sim_steps'] / max(tr['seconds'], 1e-9):.0f} simulated world-steps/s; each decision is held for {cfg['action_repeat']} steps).",
         *_where(tr, cfg),
-        f"- First fifth of training: mean reward per decision (as the learner saw it: × {cfg['reward_scale']}, summed over the held steps) {tr['first']['reward']:.3f}, SPL {tr['first']['spl']:.3f} (stochastic policy). Last fifth: reward {tr['last']['reward']:.3f}, SPL {tr['last']['spl']:.3f}.",
+        f"- First fifth of training: mean reward per decision (as the learner saw it: × {cfg['reward_scale']}, summed over the held steps) {tr['first']['reward']:.3f}, SPL {tr['first']['spl']:.3f} (stochastic policy, over the episodes that finished in that fifth, which favours short, successful ones). Last fifth: reward {tr['last']['reward']:.3f}, SPL {tr['last']['spl']:.3f}.",
         "",
         f"## Evaluation ({data['trials']} trials per count, seeds {data['seed']}..{data['seed'] + data['trials'] - 1}, deterministic policy)",
         "",

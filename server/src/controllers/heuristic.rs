@@ -11,6 +11,15 @@
 //!   around that line (agent radius plus a 0.1 m margin) moves away from the line at full speed,
 //!   to the side its centre lies on (a random side when it is centred within 5 cm); otherwise it
 //!   stops. It is centralised, as in the paper, and only a reference.
+//!
+//! Both are stronger than the paper's words: they move *off* the paths (offline, to a cell on no
+//! path when there is one; online, perpendicular to the line). [`PaperHeuristicController`]
+//! (`heuristic_paper`) is the literal reading, "moves away randomly":
+//! - offline, an obstacle on a path moves to a random free neighbouring cell, on a path or not;
+//! - online, an obstacle that starts blocking a corridor draws a random direction (uniform on
+//!   the circle) and moves that way at full speed for as long as it blocks one, then stops; it
+//!   draws again when its last move was stopped by contact (it did not move), and a new blocking
+//!   episode draws a new direction.
 
 use rand::seq::IndexedRandom;
 use rand::Rng;
@@ -104,6 +113,85 @@ impl HeuristicController {
             out.push(if away.norm() > 1e-9 { away.normalize() * o.max_speed } else { Vec2::zeros() });
         }
         Action::Velocities(out)
+    }
+}
+
+/// Whether obstacle rectangle `rect` meets some travelling agent's straight-line corridor.
+fn blocks_a_corridor(world: &crate::sim::World, rect: &crate::sim::geometry::Rect) -> bool {
+    world.agents.iter().filter(|a| !a.arrived()).any(|a| {
+        (a.goal - a.position).norm() >= 1e-9 && capsule_hits_rect(a.position, a.goal, a.radius + CORRIDOR_MARGIN, rect)
+    })
+}
+
+/// The paper's heuristic read literally (see the module): a blocking obstacle moves away in a
+/// random direction.
+pub struct PaperHeuristicController {
+    rng: ChaCha8Rng,
+    /// Online: each obstacle's direction while it blocks (`None`: not blocking).
+    heading: Vec<Option<Vec2>>,
+    /// Online: each obstacle's centre when it was last asked (a blocked move leaves it there).
+    last_center: Vec<Option<Vec2>>,
+}
+
+impl Default for PaperHeuristicController {
+    fn default() -> Self {
+        Self { rng: controller_rng(0), heading: Vec::new(), last_center: Vec::new() }
+    }
+}
+
+impl PaperHeuristicController {
+    fn act_offline(&mut self, s: &OfflineGrid) -> Action {
+        let Some(j) = s.current_obstacle() else { return Action::Move(GridMove::Stay) };
+        if !cells_on_paths(s).contains(&s.obstacle_cells()[j]) {
+            return Action::Move(GridMove::Stay);
+        }
+        let allowed: Vec<GridMove> = GridMove::ALL[1..].iter().copied().filter(|&m| s.move_allowed(j, m)).collect();
+        Action::Move(allowed.choose(&mut self.rng).copied().unwrap_or(GridMove::Stay))
+    }
+
+    fn act_online(&mut self, s: &OnlineContinuous) -> Action {
+        let world = s.world();
+        self.heading.resize(world.obstacles.len(), None);
+        self.last_center.resize(world.obstacles.len(), None);
+        let mut out = Vec::with_capacity(world.obstacles.len());
+        for ((o, heading), last) in world.obstacles.iter().zip(self.heading.iter_mut()).zip(self.last_center.iter_mut()) {
+            let stuck = last.is_some_and(|c| (c - o.rect.center).norm() < 1e-12);
+            *last = Some(o.rect.center);
+            if !blocks_a_corridor(world, &o.rect) {
+                *heading = None;
+                out.push(Vec2::zeros());
+                continue;
+            }
+            if stuck {
+                *heading = None;
+            }
+            let rng = &mut self.rng;
+            let d = *heading.get_or_insert_with(|| {
+                let angle = rng.random::<f64>() * std::f64::consts::TAU;
+                Vec2::new(angle.cos(), angle.sin())
+            });
+            out.push(d * o.max_speed);
+        }
+        Action::Velocities(out)
+    }
+}
+
+impl Controller for PaperHeuristicController {
+    fn kind(&self) -> ControllerKind {
+        ControllerKind::HeuristicPaper
+    }
+
+    fn reset(&mut self, _: &AnyScenario, seed: u64) {
+        self.rng = controller_rng(seed);
+        self.heading.clear();
+        self.last_center.clear();
+    }
+
+    fn act(&mut self, scenario: &AnyScenario) -> Action {
+        match scenario {
+            AnyScenario::Offline(s) => self.act_offline(s),
+            AnyScenario::Online(s) => self.act_online(s),
+        }
     }
 }
 

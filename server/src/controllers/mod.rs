@@ -1,7 +1,8 @@
 //! Non-learned obstacle controllers, one file each:
 //! - [`none`]: the unmodified environment (obstacles stay).
 //! - [`random`]: uniformly random actions.
-//! - [`heuristic`]: the paper's shortest-path baseline (§V-A "Baseline").
+//! - [`heuristic`]: the paper's shortest-path baseline (§V-A "Baseline"), moving off the paths;
+//!   `heuristic_paper` is its literal reading, moving away in a random direction.
 //! - [`constructive`]: the construction in the proof of Theorem 1 (clear a corridor per agent,
 //!   keeping the obstacle area).
 //!
@@ -26,18 +27,25 @@ pub enum ControllerKind {
     None,
     Random,
     Heuristic,
+    HeuristicPaper,
     Constructive,
 }
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 4] =
-        [ControllerKind::None, ControllerKind::Random, ControllerKind::Heuristic, ControllerKind::Constructive];
+    pub const ALL: [ControllerKind; 5] = [
+        ControllerKind::None,
+        ControllerKind::Random,
+        ControllerKind::Heuristic,
+        ControllerKind::HeuristicPaper,
+        ControllerKind::Constructive,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             ControllerKind::None => "none",
             ControllerKind::Random => "random",
             ControllerKind::Heuristic => "heuristic",
+            ControllerKind::HeuristicPaper => "heuristic_paper",
             ControllerKind::Constructive => "constructive",
         }
     }
@@ -47,6 +55,7 @@ impl ControllerKind {
             ControllerKind::None => Box::new(none::NoneController),
             ControllerKind::Random => Box::new(random::RandomController::default()),
             ControllerKind::Heuristic => Box::new(heuristic::HeuristicController::default()),
+            ControllerKind::HeuristicPaper => Box::new(heuristic::PaperHeuristicController::default()),
             ControllerKind::Constructive => Box::new(constructive::ConstructiveController::default()),
         }
     }
@@ -58,7 +67,7 @@ impl std::str::FromStr for ControllerKind {
         Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
             SimError::config(
                 "controller",
-                format!("unknown controller {s:?} (expected none, random, heuristic or constructive)"),
+                format!("unknown controller {s:?} (expected none, random, heuristic, heuristic_paper or constructive)"),
             )
         })
     }
