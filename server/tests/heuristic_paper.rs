@@ -92,7 +92,8 @@ fn offline_a_blocking_obstacle_moves_to_any_free_cell() {
                     ((here.0 as i64 + dx) as usize, (here.1 as i64 + dy) as usize)
                 };
                 // Onto a path although a free cell on no path was next to it: ours never does that.
-                let could_leave = GridMove::ALL[1..].iter().any(|&k| o.move_allowed(j, k) && !paths.contains(&target(k)));
+                let could_leave =
+                    GridMove::ALL[1..].iter().any(|&k| o.move_allowed(j, k) && !paths.contains(&target(k)));
                 onto_path += (paths.contains(&target(m)) && could_leave) as u32;
             }
             s.as_dyn_mut().step(&action).unwrap();

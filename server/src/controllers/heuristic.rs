@@ -154,7 +154,8 @@ impl PaperHeuristicController {
         self.heading.resize(world.obstacles.len(), None);
         self.last_center.resize(world.obstacles.len(), None);
         let mut out = Vec::with_capacity(world.obstacles.len());
-        for ((o, heading), last) in world.obstacles.iter().zip(self.heading.iter_mut()).zip(self.last_center.iter_mut()) {
+        for ((o, heading), last) in world.obstacles.iter().zip(self.heading.iter_mut()).zip(self.last_center.iter_mut())
+        {
             let stuck = last.is_some_and(|c| (c - o.rect.center).norm() < 1e-12);
             *last = Some(o.rect.center);
             if !blocks_a_corridor(world, &o.rect) {
