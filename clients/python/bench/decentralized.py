@@ -1,6 +1,8 @@
 """Decentralized rollouts in numbers, in one run: lockstep step latency against the centralized
 single-world step, the cost of a communication round, and the shortest realtime period.
 
+0. ``worker_cli``: one bare ``python -m envopt.worker`` (no launcher): exec to its token, and
+   its resident memory (medians of 5 starts).
 1. ``decentralized_lockstep``, per obstacle count (default 10, 14, 18) and GNN depth K (default
    1 and 2): a lockstep world with one worker process per obstacle (``envopt.rollout.Launcher``),
    and the same policy stepping a centralized world through ``EnvOptEnv(num_worlds=1)`` (K = 1:
@@ -163,6 +165,35 @@ def realtime_row(daemon, tmp: str, m: int, periods, episodes: int) -> dict:
     return {"bench": "decentralized_realtime", "obstacles": m, "episodes": episodes, "shortest_period_ms": shortest, "tried": tried}
 
 
+def worker_cli_row(daemon, tmp: str, runs: int = 5) -> dict:
+    """One bare ``python -m envopt.worker`` (no launcher): the time from exec to its liveliness
+    token at the router, and its resident memory once up; medians over ``runs`` starts."""
+    import subprocess
+
+    from conftest import online_spec
+    from envopt import Client
+    from envopt.worker import worker_token
+
+    path = random_policy_file(pathlib.Path(tmp) / "w.npz", online_spec(daemon.endpoint, 4), seed=1)
+    times, rss = [], []
+    with Client(daemon.endpoint) as c:
+        for k in range(runs):
+            t = time.perf_counter()
+            argv = [sys.executable, "-m", "envopt.worker", "--policy", str(path), "--world", f"bare-{k}", "--obstacle", "0", "--endpoint", daemon.endpoint]
+            p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            try:
+                while not any(r.ok is not None for r in c.session.liveliness().get(worker_token("default", f"bare-{k}", 0), timeout=1.0)):
+                    if time.perf_counter() - t > 60:
+                        raise TimeoutError("the worker did not come up within 60 s")
+                    time.sleep(0.01)
+                times.append(time.perf_counter() - t)
+                rss.append(rss_mib(p.pid))
+            finally:
+                p.terminate()
+                p.wait(10)
+    return {"bench": "worker_cli", "runs": runs, "startup_s_median": float(np.median(times)), "rss_mib_median": float(np.median(rss))}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--obstacles", default="10,14,18")
@@ -179,6 +210,7 @@ def main() -> None:
     daemon = SpawnedDaemon("--no-state")
     try:
         with tempfile.TemporaryDirectory() as tmp:
+            print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in worker_cli_row(daemon, tmp).items()}), flush=True)
             k1: dict = {}
             for m in ints(a.obstacles):
                 for layers in ints(a.layers):
