@@ -116,6 +116,11 @@ def online_spec(endpoint: str, obstacles: int) -> dict:
     return spec
 
 
+def rollout_argv(policy, obstacles: int, *options: str) -> list[str]:
+    """The command line ``python -m envopt.rollout --policy P --obstacles M <options…>``."""
+    return [PY, "-m", "envopt.rollout", "--policy", str(policy), "--obstacles", str(obstacles), *options]
+
+
 def wait_for(predicate, timeout: float, what: str, every: float = 0.05):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -14,7 +14,7 @@ from envopt.policy import PolicyFile
 from envopt.rollout import Launcher, centralized
 from envopt.worker import worker_token
 
-from conftest import BIN, PY, Daemon, online_spec, random_checkpoint, random_policy_file, wait_for
+from conftest import BIN, PY, Daemon, online_spec, random_checkpoint, random_policy_file, rollout_argv, wait_for
 
 SHORT = "max_steps = 80\n"  # short episodes keep faulty runs (deadline waits) short
 
@@ -83,20 +83,7 @@ def test_rollout_command_writes_the_evaluate_table(tmp_path):
         d.stop()
     env = {**os.environ, "ENVOPT_BIN": str(BIN)}
     out = subprocess.run(
-        [
-            PY,
-            "-m",
-            "envopt.rollout",
-            "--policy",
-            str(policy),
-            "--obstacles",
-            "6",
-            "--episodes",
-            "2",
-            "--spawn-daemon",
-            "--out",
-            str(tmp_path / "o"),
-        ],
+        rollout_argv(policy, 6, "--episodes", "2", "--spawn-daemon", "--out", str(tmp_path / "o")),
         check=False,
         capture_output=True,
         text=True,
@@ -404,7 +391,7 @@ def test_the_launcher_drives_workers_started_elsewhere(daemon, tmp_path):
     import shlex
 
     policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 3), seed=5)
-    argv = [PY, "-m", "envopt.rollout", "--policy", str(policy), "--obstacles", "3", "--episodes", "2", "--max-steps", "40"]
+    argv = rollout_argv(policy, 3, "--episodes", "2", "--max-steps", "40")
     argv += ["--endpoint", daemon.endpoint, "--world", "ext-1", "--external-workers", "--start-timeout-s", "60", "--out", str(tmp_path / "o")]
     launcher = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.SimpleQueue = queue.SimpleQueue()
@@ -434,20 +421,7 @@ def test_the_launcher_drives_workers_started_elsewhere(daemon, tmp_path):
 
 def test_external_workers_that_never_come_are_a_timeout(daemon, tmp_path):
     policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 2))
-    argv = [
-        PY,
-        "-m",
-        "envopt.rollout",
-        "--policy",
-        str(policy),
-        "--obstacles",
-        "2",
-        "--endpoint",
-        daemon.endpoint,
-        "--external-workers",
-        "--start-timeout-s",
-        "1",
-    ]
+    argv = rollout_argv(policy, 2, "--endpoint", daemon.endpoint, "--external-workers", "--start-timeout-s", "1")
     out = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=60)
     assert out.returncode == 1 and "TimeoutError: 0 of 2 workers" in out.stderr, out.stderr
     bad = subprocess.run([*argv, "--world", "no/slash"], check=False, capture_output=True, text=True, timeout=60)

@@ -53,9 +53,9 @@ def compare(policy, monitor, m, absent=frozenset(), from_step=0):
         if step < from_step or step % policy.action_repeat or len(rows) < len(alive) or any(j not in acts for j in alive):
             continue
         obs = np.stack([rows[j][0] if j in rows else np.zeros(policy.width, np.float32) for j in range(m)])
-        ids = np.stack([rows[j][1] if j in rows else np.full(policy.max_obstacles, 0xFFFFFFFF, np.uint32) for j in range(m)])
+        ids = np.stack([rows[j][1] if j in rows else np.full(policy.max_obstacles, P.NO_NEIGHBOUR, np.uint32) for j in range(m)])
         for j in absent:
-            ids[ids == j] = 0xFFFFFFFF
+            ids[ids == j] = P.NO_NEIGHBOUR
         if not absent:
             graph_differs += not np.array_equal(policy.graph(obs[:, 0:2])[1], policy.graph(obs[:, 0:2], ids)[1])
         want = policy.act(obs, ids)

@@ -6,14 +6,14 @@ import subprocess
 
 from envopt.daemon import SpawnedDaemon
 
-from conftest import BIN, PY, online_spec, random_policy_file
+from conftest import BIN, online_spec, random_policy_file, rollout_argv
 
 
 def test_sweep_runs_every_point_on_the_same_trials(tmp_path):
     d = SpawnedDaemon("--no-state", binary=BIN)
     try:
         policy = random_policy_file(tmp_path / "p.npz", online_spec(d.endpoint, 4), seed=4)
-        argv = [PY, "-m", "envopt.rollout", "--sweep", "--policy", str(policy), "--obstacles", "4", "--episodes", "2", "--max-steps", "40"]
+        argv = rollout_argv(policy, 4, "--sweep", "--episodes", "2", "--max-steps", "40")
         argv += ["--periods", "20", "--drops", "0.5", "--delays", "60", "--base-period-ms", "30", "--endpoint", d.endpoint, "--out", str(tmp_path / "o")]
         out = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=300)
     finally:
@@ -43,7 +43,7 @@ def test_sweep_refuses_bad_knobs_with_usage_errors(tmp_path):
         (["--periods", "ten"], "--periods 'ten'"),
         ([], "--sweep needs --out"),
     ):
-        argv = [PY, "-m", "envopt.rollout", "--sweep", "--policy", "x.npz", "--obstacles", "2", *extra]
+        argv = rollout_argv("x.npz", 2, "--sweep", *extra)
         if extra:
             argv += ["--out", str(tmp_path)]
         out = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=60)

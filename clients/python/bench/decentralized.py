@@ -69,8 +69,7 @@ def centralized_steps(policy: PolicyFile, endpoint: str, obstacles: int, seeds) 
                 t = time.perf_counter()
                 if step % policy.action_repeat == 0:
                     obs = td.get(("obstacles", "observation")).numpy()[0]
-                    rows = np.stack([policy.act_local(o) for o in obs]) if policy.layers == 1 else policy.act(obs)
-                    act = torch.as_tensor(rows.astype(np.float32))[None]
+                    act = torch.as_tensor(policy.deployed_actions(obs))[None]
                 td.set(("obstacles", "action"), act)
                 td = env.step(td)["next"]
                 out.append(time.perf_counter() - t)

@@ -104,17 +104,6 @@ class LearnedPolicy:
         # Online: the deployed form acts (see the module); the torch actor is kept for callers.
         self.deployed = PolicyFile.from_checkpoint(path) if self.config.scenario == "online" else None
 
-    def act(self, observations: np.ndarray) -> np.ndarray:
-        """Deterministic actions [B, M, 2] (float32) for the observation rows [B, M, D] of B worlds:
-        K = 1, row by row (``act_local``, the worker's computation); K > 1, each world's K-layer
-        forward (``act``)."""
-        p = self.deployed
-        if p.layers == 1:
-            flat = observations.reshape(-1, observations.shape[-1])
-            out = np.stack([np.asarray(p.act_local(row), np.float32).reshape(2) for row in flat])
-            return out.reshape(*observations.shape[:-1], 2)
-        return np.stack([np.asarray(p.act(world), np.float32) for world in observations])
-
     def rollout(self, obstacles: int, seeds: Sequence[int], endpoint: str, record_state: bool = False) -> tuple[list[Episode], list[AgentsAndObstacles]]:
         """Runs one episode per seed (all in one batched env); per-episode metrics in seed order,
         and the states of the first world per step when ``record_state``."""
@@ -130,7 +119,7 @@ class LearnedPolicy:
                 states.append(_state(env, 0))
             with torch.no_grad():
                 while not env._done.all():
-                    td.set(("obstacles", "action"), torch.as_tensor(self.act(td.get(("obstacles", "observation")).numpy())))
+                    td.set(("obstacles", "action"), torch.as_tensor(self.deployed.deployed_actions(td.get(("obstacles", "observation")).numpy())))
                     for _ in range(self.config.action_repeat):  # the decision is held, as in training
                         first_live = not env._done[0]
                         td = env.step(td)["next"].set(("obstacles", "action"), td.get(("obstacles", "action")))

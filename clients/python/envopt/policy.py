@@ -379,5 +379,19 @@ class PolicyFile:
             raise ValueError(f"act_local takes one observation of shape [D], got {obs.shape}")
         return self.head(self.first_layer(obs))
 
+    def deployed_actions(self, observations: ArrayLike) -> np.ndarray:
+        """Actions [..., M, 2] (float32, as sent on the wire) for the rows [..., M, D] of one or
+        more worlds, computed as the workers compute them: K = 1, each row alone
+        (:meth:`act_local`, bit for bit a worker's action); K > 1, each world's K-layer forward
+        (:meth:`act`, a worker's within 1e-5). What centralized references use."""
+        obs = np.asarray(observations)
+        if obs.ndim < 2:
+            raise ValueError(f"deployed_actions takes rows [..., M, D], got shape {obs.shape}")
+        if self.layers == 1:
+            flat = obs.reshape(-1, obs.shape[-1])
+            return np.stack([np.asarray(self.act_local(row), np.float32).reshape(2) for row in flat]).reshape(*obs.shape[:-1], 2)
+        worlds = obs.reshape(-1, *obs.shape[-2:])
+        return np.stack([np.asarray(self.act(w), np.float32) for w in worlds]).reshape(*obs.shape[:-1], 2)
+
     def __repr__(self) -> str:
         return f"PolicyFile({self.source!r}, layers={self.layers}, hidden={self.hidden}, action_repeat={self.action_repeat}, high={self.high})"

@@ -259,6 +259,10 @@ def action_key(ns, world, obstacle):
     return f"envopt/{ns}/{world}/act/{obstacle}"
 
 
+# The id in an empty slot of an observation message's ``neighbours`` (the daemon's u32::MAX).
+NO_NEIGHBOUR = 0xFFFFFFFF
+
+
 def message_key(ns, world, obstacle, layer):
     """Obstacle ``obstacle``'s hidden state of round ``layer`` (K > 1); ``"*"`` for any."""
     return f"envopt/{ns}/{world}/msg/{obstacle}/{layer}"

@@ -264,8 +264,7 @@ class Launcher:
 
 def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "") -> list[dict]:
     """The same policy in one process: every ``action_repeat`` steps the world's actions from its
-    observation rows (K = 1: each from its own row, ``act_local``, as its worker computes it;
-    K > 1: the K-layer forward over the graph of the rows' positions, ``act``), held in between."""
+    observation rows as the workers compute them (``PolicyFile.deployed_actions``), held in between."""
     client = Client(endpoint, namespace)
     world = f"rc-{uuid.uuid4().hex[:10]}"
     rows = []
@@ -277,10 +276,7 @@ def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, nam
             step, actions = 0, np.zeros((m, 2), np.float32)
             while True:
                 if step % policy.action_repeat == 0:
-                    if policy.layers == 1:
-                        actions = np.stack([np.asarray(policy.act_local(obs[j]), np.float32).reshape(2) for j in range(m)])
-                    else:
-                        actions = np.asarray(policy.act(obs), np.float32)
+                    actions = policy.deployed_actions(obs)
                 obs, _, outcome = client.step(world, episode, step, actions)
                 step = outcome["step"]
                 if outcome["terminated"] or outcome["truncated"]:

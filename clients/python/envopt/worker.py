@@ -56,7 +56,6 @@ _TICK = 0.05
 ROUND_MS = 100
 # Messages older than this (wall clock) are forgotten.
 _KEEP_S = 5.0
-_NO_NEIGHBOUR = 0xFFFFFFFF
 
 
 def worker_token(ns: str, world: str, obstacle: int) -> str:
@@ -337,7 +336,7 @@ class Worker:
         h = policy.first_layer(obs)
         own = np.asarray(obs[0:2], dtype=np.float64)
         # Everyone decides at multiples of action_repeat; at any other step nobody else sends.
-        listed = {int(k) for k in ids if k != _NO_NEIGHBOUR and k != self.obstacle} if step % policy.action_repeat == 0 else set()
+        listed = {int(k) for k in ids if k != P.NO_NEIGHBOUR and k != self.obstacle} if step % policy.action_repeat == 0 else set()
         self.mailbox.forget_old()
         for layer in range(1, policy.layers):
             body = {"kind": "message", "obstacle": self.obstacle, "layer": layer}
