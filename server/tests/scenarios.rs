@@ -122,6 +122,52 @@ fn energy_saving_penalises_obstacle_speed() {
 }
 
 #[test]
+fn time_penalty_charges_every_agent_not_arrived() {
+    let mut plain = ScenarioConfig::default();
+    plain.online.obstacles = 2;
+    let mut timed = plain.clone();
+    timed.rewards.time_penalty = 0.25;
+    let stay = Action::Velocities(vec![Vec2::zeros(); 2]);
+    let mut a = scenario(ScenarioKind::OnlineContinuous, &plain);
+    let mut b = scenario(ScenarioKind::OnlineContinuous, &timed);
+    a.as_dyn_mut().reset(1).unwrap();
+    b.as_dyn_mut().reset(1).unwrap();
+    let mut steps = 0;
+    loop {
+        let ta = a.as_dyn_mut().step(&stay).unwrap();
+        let tb = b.as_dyn_mut().step(&stay).unwrap();
+        let AnyScenario::Online(online) = &a else { unreachable!() };
+        // The agents that had not arrived before this step: the ones that just arrived still
+        // pay for it.
+        let waiting = online
+            .world()
+            .agents
+            .iter()
+            .filter(|x| x.arrived_at.is_none_or(|t| t == online.world().step_index))
+            .count();
+        let n = online.world().agents.len() as f64;
+        for j in 0..2 {
+            let expect = 0.25 * waiting as f64 / n;
+            assert!(
+                (ta.rewards[j] - tb.rewards[j] - expect).abs() < 1e-9,
+                "step {steps}: {:?} vs {:?}, {waiting} waiting",
+                ta.rewards,
+                tb.rewards
+            );
+        }
+        steps += 1;
+        if ta.terminated || ta.truncated || steps == 400 {
+            break;
+        }
+    }
+    assert!(steps > 10);
+    let mut bad = ScenarioConfig::default();
+    bad.rewards.time_penalty = -1.0;
+    let err = AnyScenario::new(ScenarioKind::OnlineContinuous, &bad).err().expect("a negative time penalty is refused");
+    assert!(err.to_string().contains("rewards.time_penalty"), "{err}");
+}
+
+#[test]
 fn local_observations_are_local_and_padded() {
     let config = ScenarioConfig::default();
     let mut s = scenario(ScenarioKind::OnlineContinuous, &config);

@@ -2,8 +2,11 @@
 
 The defaults are what ``make demo`` trains with. They were chosen from short runs on this
 machine (README, "Learning"): decisions held for 5 simulation steps (correlated exploration, 5×
-fewer samples per simulated second), γ = 0.95 per decision (≈ 0.99 per step), many PPO epochs
-over each small batch, and rewards scaled by 0.1 for the critic's smooth-L1 loss.
+fewer samples per simulated second), γ = 0.95 per decision (≈ 0.99 per step), 10 PPO epochs of
+minibatches of 400 over each batch of 1 600 decisions, rewards scaled by 0.1 for the critic's
+smooth-L1 loss, a time penalty of 1 per waiting agent and step in the team reward (ours: the
+paper's progress term alone sums to the same total however late the agents arrive), and one
+torch thread (two collapse beside any other busy process).
 
 A TOML file (``--config FILE``, flat ``key = value`` lines) overrides the defaults, and each
 setting also has its own command-line flag (``--hidden 128``, ``--energy-saving``), which
@@ -23,6 +26,13 @@ class TrainConfig:
     obstacles: int = field(default=10, metadata={"help": "obstacles per world (the paper trains on 10)"})
     energy_saving: bool = field(default=False, metadata={"help": "add the speed penalty to the local reward (paper Fig. 4b)"})
     beta: float = field(default=0.5, metadata={"help": "weight of the local reward (paper Eq. 3)"})
+    speed_penalty: float = field(
+        default=1.0, metadata={"help": "weight of the energy-saving speed penalty per unit of speed relative to the maximum (with --energy-saving)"}
+    )
+    time_penalty: float = field(
+        default=1.0,
+        metadata={"help": "ours, not the paper's: subtracted from the team reward per step for every agent not yet arrived (online; 0 = the paper's reward)"},
+    )
     seed: int = field(default=0, metadata={"help": "seed of torch and of the episode seeds"})
     # collection
     worlds: int = field(default=32, metadata={"help": "worlds stepped per request (batched EnvOptEnv)"})
@@ -31,7 +41,7 @@ class TrainConfig:
     reward_scale: float = field(
         default=0.1, metadata={"help": "factor on the rewards the learner sees (TorchRL RewardScaling); SPL and the other episode metrics are unaffected"}
     )
-    frames: int = field(default=160_000, metadata={"help": "total decisions to train for, summed over the worlds (TorchRL frames)"})
+    frames: int = field(default=400_000, metadata={"help": "total decisions to train for, summed over the worlds (TorchRL frames)"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop after this many minutes (0: no limit)"})
     # model
     hidden: int = field(default=32, metadata={"help": "hidden width of the MLPs"})
@@ -43,13 +53,13 @@ class TrainConfig:
     lmbda: float = field(default=0.9, metadata={"help": "GAE lambda"})
     clip_epsilon: float = field(default=0.2, metadata={"help": "PPO clip range"})
     entropy_coef: float = field(default=0.0, metadata={"help": "entropy bonus"})
-    epochs: int = field(default=20, metadata={"help": "passes over each batch"})
-    minibatch: int = field(default=200, metadata={"help": "world-steps per minibatch"})
+    epochs: int = field(default=10, metadata={"help": "passes over each batch"})
+    minibatch: int = field(default=400, metadata={"help": "world-steps per minibatch"})
     max_grad_norm: float = field(default=1.0, metadata={"help": "gradient clipping"})
     # output
     out: str = field(default="runs/online", metadata={"help": "folder for checkpoints and metrics.csv"})
     checkpoint_every: int = field(default=10, metadata={"help": "iterations between checkpoints"})
-    threads: int = field(default=2, metadata={"help": "torch CPU threads"})
+    threads: int = field(default=1, metadata={"help": "torch CPU threads"})
 
     def validate(self):
         if self.scenario == "offline" and self.action_repeat != 1:
@@ -78,6 +88,9 @@ class TrainConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
+        for name in ("speed_penalty", "time_penalty"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must not be negative, got {getattr(self, name)!r}")
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"beta must lie in [0, 1], got {self.beta}")
         if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.lmbda <= 1.0):
@@ -102,7 +115,10 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     def rewards_toml(self):
-        return f"[rewards]\nbeta = {float(self.beta)!r}\nenergy_saving = {'true' if self.energy_saving else 'false'}\n"
+        return (
+            f"[rewards]\nbeta = {float(self.beta)!r}\nenergy_saving = {'true' if self.energy_saving else 'false'}\n"
+            f"speed_penalty = {float(self.speed_penalty)!r}\ntime_penalty = {float(self.time_penalty)!r}\n"
+        )
 
 
 # The offline designer's settings where they differ: one decision per design turn, a sparse
@@ -110,6 +126,8 @@ class TrainConfig:
 # β = 0.5 the stopped-move penalty swamped the team reward and the designer learned to stay put).
 OFFLINE_DEFAULTS = {
     "action_repeat": 1,
+    "epochs": 20,
+    "time_penalty": 0.0,
     "gamma": 0.99,
     "lmbda": 0.95,
     "reward_scale": 1.0,

@@ -39,7 +39,7 @@ from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
 from .daemon import SpawnedDaemon, find_binary  # noqa: E402
 from .policy import PolicyFile  # noqa: E402
-from .results import KEYS, Episode, Results, Summary, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
+from .results import KEYS, Episode, Results, Summary, paired_results, paired_table, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
 from .results import episode_row as _episode  # noqa: E402
 
 CONTROLLERS = ["none", "random", "heuristic", "heuristic_paper", "constructive"]
@@ -344,6 +344,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario)
         os.makedirs(a.out, exist_ok=True)
         md = table(results)
+        diffs = paired_results(episodes)
+        if diffs:
+            md += "\n\nPaired on the same trials (seeds), learned − method, mean with its 95 % t interval:\n\n" + paired_table(diffs)
         print(md)
         with open(os.path.join(a.out, "results.json"), "w") as fh:
             json.dump(
@@ -353,6 +356,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "seed": a.seed,
                     "trials": a.trials,
                     "results": results,
+                    "paired": diffs,
                     "episodes": episodes,
                 },
                 fh,

@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from .evaluate import table
+from .results import paired_table, table
 
 
 def training_summary(run):
@@ -141,6 +141,13 @@ def write(run, evaluation, out, command="", figures=None):
         *verdict(results, counts),
         "",
     ]
+    if data.get("paired"):
+        lines += [
+            "Paired on the same trials (the same seeds), learned − method: the mean difference with its 95 % t interval; an interval above 0 is a win the trials support.",
+            "",
+            paired_table(data["paired"]),
+            "",
+        ]
     for p in figs:
         lines += [f"![{p}]({rel(p)})", ""]
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)

@@ -5,7 +5,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-KEYS = ["spl", "pct_speed", "success_rate", "collisions", "obstacle_travel"]
+# collisions: agent–agent and agent–obstacle overlaps summed over steps; stopped_moves: obstacle
+# moves that contact stopped (the local penalty's count); obstacle_travel: metres, all obstacles.
+KEYS = ["spl", "pct_speed", "success_rate", "collisions", "stopped_moves", "obstacle_travel"]
 
 # One episode's metrics (KEYS and its seed); a summary {"trials": n, key: {"mean", "std"}};
 # results {obstacles: {method: summary}}.
@@ -18,6 +20,7 @@ def episode_row(summary: dict) -> Episode:
     """One episode's row from the daemon's episode summary."""
     out = {k: float(summary[k]) for k in ("spl", "pct_speed", "success_rate", "obstacle_travel")}
     out["collisions"] = float(summary["agent_collisions"] + summary["agent_obstacle_collisions"])
+    out["stopped_moves"] = float(summary["obstacle_collisions"])
     out["seed"] = int(summary["seed"])
     return out
 
@@ -37,12 +40,59 @@ def _mean_std(summary, key):
 
 def table(results: Results) -> str:
     """A Markdown table of ``results`` ({obstacles: {method: summary}})."""
-    lines = ["| obstacles | method | SPL | PCTSpeed | success | collisions | obstacle travel (m) |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| obstacles | method | SPL | PCTSpeed | success | collisions | stopped moves | obstacle travel (m) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for m, methods in results.items():
         for name, s in methods.items():
             lines.append(
-                f"| {m} | {name} | {_mean_std(s, 'spl')} | {_mean_std(s, 'pct_speed')} | {s['success_rate']['mean']:.2f} | {s['collisions']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |"
+                f"| {m} | {name} | {_mean_std(s, 'spl')} | {_mean_std(s, 'pct_speed')} | {s['success_rate']['mean']:.2f} "
+                f"| {s['collisions']['mean']:.1f} | {s['stopped_moves']['mean']:.1f} | {s['obstacle_travel']['mean']:.1f} |"
             )
+    return "\n".join(lines)
+
+
+def paired_results(episodes: dict[int, dict[str, Sequence[Episode]]], reference: str = "learned") -> dict[int, dict[str, dict]]:
+    """Paired differences of ``reference`` from every other method, per obstacle count, on the
+    trials both ran (matched by seed): {count: {method: {"spl": paired, "pct_speed": paired,
+    "success": (reference's rate, method's rate), "n"}}}. Counts without ``reference`` are left
+    out."""
+    out = {}
+    for m, methods in episodes.items():
+        if reference not in methods:
+            continue
+        ref = {e["seed"]: e for e in methods[reference]}
+        out[m] = {}
+        for name, eps in methods.items():
+            if name == reference:
+                continue
+            pairs = [(ref[e["seed"]], e) for e in eps if e["seed"] in ref]
+            if not pairs:
+                continue
+            out[m][name] = {
+                "n": len(pairs),
+                "spl": paired([a["spl"] for a, _ in pairs], [b["spl"] for _, b in pairs]),
+                "pct_speed": paired([a["pct_speed"] for a, _ in pairs], [b["pct_speed"] for _, b in pairs]),
+                "success": (float(np.mean([a["success_rate"] for a, _ in pairs])), float(np.mean([b["success_rate"] for _, b in pairs]))),
+            }
+    return out
+
+
+def _interval(d):
+    return f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
+
+
+def paired_table(paired_by_count: dict[int, dict[str, dict]], reference: str = "learned") -> str:
+    """Markdown of :func:`paired_results`: the mean difference with its 95 % interval, and
+    whether the interval lies above 0, below it or across it."""
+    lines = [
+        f"| obstacles | {reference} − method | trials | Δ SPL [95 % CI] | Δ PCTSpeed [95 % CI] | success ({reference} / method) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for m, methods in paired_by_count.items():
+        for name, r in methods.items():
+            lines.append(f"| {m} | {name} | {r['n']} | {_interval(r['spl'])} | {_interval(r['pct_speed'])} | {r['success'][0]:.2f} / {r['success'][1]:.2f} |")
     return "\n".join(lines)
 
 

@@ -68,6 +68,11 @@ pub struct RewardConfig {
     /// Weight of the speed penalty, per unit of speed relative to the obstacle's maximum
     /// (default: 1.0).
     pub speed_penalty: f64,
+    /// Ours, not the paper's: subtracted from the team reward per step for every agent that has
+    /// not arrived, so that an episode's undiscounted team return is minus the agents' delay
+    /// (the progress term alone sums to the same total however late the agents arrive)
+    /// (default: 0.0, the paper's reward).
+    pub time_penalty: f64,
 }
 
 impl RewardConfig {
@@ -79,7 +84,8 @@ impl RewardConfig {
             ));
         }
         online_continuous::non_negative("rewards.collision_penalty", self.collision_penalty)?;
-        online_continuous::non_negative("rewards.speed_penalty", self.speed_penalty)
+        online_continuous::non_negative("rewards.speed_penalty", self.speed_penalty)?;
+        online_continuous::non_negative("rewards.time_penalty", self.time_penalty)
     }
 }
 
@@ -102,7 +108,7 @@ pub(crate) fn count_in_range(field: &str, value: usize, zero_ok: bool, max: usiz
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        Self { beta: 0.5, collision_penalty: 1.0, energy_saving: false, speed_penalty: 1.0 }
+        Self { beta: 0.5, collision_penalty: 1.0, energy_saving: false, speed_penalty: 1.0, time_penalty: 0.0 }
     }
 }
 

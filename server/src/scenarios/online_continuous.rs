@@ -10,7 +10,8 @@
 //! - team = (1/n) Σ_i ((d_i − p_i)/‖d_i − p_i‖ · v_i) / v_max — the paper prints (p_i − d_i),
 //!   which would reward moving *away* from the goal while its text says the reward "rewards fast
 //!   movements towards the destination"; we use (d_i − p_i). Agents that had already arrived
-//!   contribute 0.
+//!   contribute 0. With `time_penalty` (ours, default 0) every agent not yet arrived also
+//!   contributes −time_penalty / n per step.
 //! - local_j = −collision_penalty · (stopped moves + agents overlapping obstacle j)
 //!   − [energy_saving] speed_penalty · ‖u_j‖ / u_max.
 
@@ -265,7 +266,7 @@ impl OnlineContinuous {
                 // Velocity that moved the agent this step (a just-arrived agent's stored
                 // velocity is already zeroed).
                 let v = (a.position - p) / self.config.time_step;
-                to_goal.dot(&v) / dist / a.max_speed
+                to_goal.dot(&v) / dist / a.max_speed - self.rewards.time_penalty
             })
             .sum::<f64>()
             / n
