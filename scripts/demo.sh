@@ -14,7 +14,7 @@ ENDPOINT=${DEMO_ENDPOINT:-tcp/127.0.0.1:7447}
 TRIALS=${DEMO_TRIALS:-20}
 OUT=demo/out
 # Frames (decisions per world, TorchRL's unit) at DEMO_BUDGET=1.
-BASE_FRAMES=${DEMO_BASE_FRAMES:-160000}
+BASE_FRAMES=${DEMO_BASE_FRAMES:-400000}
 FRAMES=$("$PY" -c "import sys; b = float(sys.argv[1]); assert b > 0, 'DEMO_BUDGET must be positive'; print(max(int($BASE_FRAMES * b), 1))" "$BUDGET")
 
 echo "== envopt demo: baselines (20 episodes per scenario and controller)"

@@ -1,9 +1,14 @@
 #!/usr/bin/env bash
-# The README's learning results: the online GNN (plain and energy-saving) and the offline CNN
-# designer, each trained on 10 obstacles, evaluated on 10..18 with 20 trials per count.
-#   make experiments [EXP_BUDGET=1] [EXP_OUT=runs]
+# The README's learning results:
+#   - the online GNN with the defaults (make demo's settings) for seeds 0, 1 and 2, each evaluated
+#     on 10..18 obstacles with 50 trials per count against every baseline, then aggregated over
+#     the seeds (docs/results_online.md, each seed's table in docs/results_online/);
+#   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
+#   - the offline CNN designer (docs/results_offline.md).
+#   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
-# checkpoint can be reused by copying demo/out/online to $OUT/online). About 30 min at budget 1.
+# checkpoint is seed 0's: cp -r demo/out/online runs/online_s0). About 70 minutes at budget 1 on
+# 2 cores: 3 × 10 min online, 5 × 4 min energy sweep, 6 min offline, the evaluations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -11,7 +16,10 @@ BIN=target/release/envopt
 PY=.venv/bin/python
 BUDGET=${EXP_BUDGET:-1}
 OUT=${EXP_OUT:-runs}
-ONLINE_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
+SEEDS=${EXP_SEEDS:-0 1 2}
+TRIALS=${EXP_TRIALS:-50}
+ONLINE_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
+ENERGY_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
 OFFLINE_FRAMES=$("$PY" -c "import sys; print(int(300000 * float(sys.argv[1])))" "$BUDGET")
 ENDPOINT=$("$PY" -c "from envopt.daemon import free_endpoint; print(free_endpoint())")
 
@@ -30,15 +38,27 @@ train() {  # folder frames flags...
     fi
 }
 
-train "$OUT/online" "$ONLINE_FRAMES" --scenario online --obstacles 10
-train "$OUT/energy" "$ONLINE_FRAMES" --scenario online --obstacles 10 --energy-saving
+EVALS=()
+for s in $SEEDS; do
+    train "$OUT/online_s$s" "$ONLINE_FRAMES" --scenario online --obstacles 10 --seed "$s"
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
+        --out "$OUT/eval_online_s$s" --endpoint "$ENDPOINT" --no-figures
+    EVALS+=("$OUT/eval_online_s$s")
+done
+"$PY" -m envopt.seeds "${EVALS[@]}" --out docs/results_online.md --copy-to docs/results_online \
+    --title "Online results over training seeds" --command "make experiments EXP_BUDGET=$BUDGET"
+
+# Energy saving (paper Fig. 4b): SPL against travel as the speed penalty's weight grows.
+"$PY" -m envopt.energy --weights 0,0.03,0.1,0.3,1 --frames "$ENERGY_FRAMES" --obstacles 10,14,18 --trials 20 \
+    --out "$OUT/energy" --endpoint "$ENDPOINT"
+mkdir -p docs/energy
+cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
+[ -f "$OUT/energy/energy.png" ] && cp "$OUT/energy/energy.png" docs/energy/
+
 # Offline: one decision per design turn (no action repeat), a sparse reward at the end of a
 # 20-turn episode (γ = 0.99, unscaled), β = 0.1 and an entropy bonus: with β = 0.5 the
 # stopped-move penalty swamps the team reward and the designer learns to stay put.
-train "$OUT/offline" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --action-repeat 1 --gamma 0.99 --lmbda 0.95 --reward-scale 1 --minibatch 400 --beta 0.1 --entropy-coef 0.01
-
-"$PY" -m envopt.evaluate --checkpoint "$OUT/online/checkpoint.pt" --energy-checkpoint "$OUT/energy/checkpoint.pt" \
-    --obstacles 10-18 --trials 20 --out "$OUT/eval_online" --endpoint "$ENDPOINT"
+train "$OUT/offline" "$OFFLINE_FRAMES" --scenario offline --obstacles 10
 "$PY" -m envopt.evaluate --checkpoint "$OUT/offline/checkpoint.pt" --obstacles 10-18 --trials 20 \
     --out "$OUT/eval_offline" --endpoint "$ENDPOINT"
-echo "== results: $OUT/eval_online/results.md, $OUT/eval_offline/results.md"
+echo "== results: docs/results_online.md, docs/energy/energy.md, $OUT/eval_offline/results.md"

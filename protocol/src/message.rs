@@ -167,7 +167,8 @@ pub struct Spec {
 pub struct GridSpec {
     pub width: u32,
     pub height: u32,
-    /// Observation planes: obstacles, agent starts, goals, the obstacle whose turn it is.
+    /// Observation planes: 0 obstacles, 1 agent starts, 2 goals, 3 the obstacle whose turn it
+    /// is, then per agent i its start (4 + 2i) and its goal (5 + 2i): 4 + 2 × agents.
     pub planes: u32,
     /// Edge length of a cell (m).
     pub cell_size: f64,

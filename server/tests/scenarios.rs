@@ -220,6 +220,32 @@ fn baselines_raise_spl_on_crowded_layouts() {
     }
 }
 
+/// Straight guidance (`offline.guidance = "straight"`) is the setting in which the unmodified
+/// layout really deadlocks: with A* guidance `none` succeeds almost always, with straight
+/// guidance agents stay stuck behind obstacles until the episode ends; the heuristic's redesign
+/// recovers part of it.
+#[test]
+fn straight_guidance_deadlocks_the_unmodified_layout() {
+    use envopt::scenarios::offline_grid::Guidance;
+    let success = |guidance: Guidance, controller: ControllerKind| {
+        let mut config = ScenarioConfig::default();
+        config.offline.guidance = guidance;
+        let mut s = scenario(ScenarioKind::OfflineGrid, &config);
+        let mut c = controller.build();
+        let rates: Vec<f64> =
+            (300..340).map(|seed| run_episode(&mut s, c.as_mut(), 0, seed, None).unwrap().success_rate).collect();
+        mean_std(&rates).0
+    };
+    let astar = success(Guidance::Astar, ControllerKind::None);
+    let straight = success(Guidance::Straight, ControllerKind::None);
+    let heuristic = success(Guidance::Straight, ControllerKind::Heuristic);
+    eprintln!("none: success {astar:.3} with A*, {straight:.3} straight; heuristic straight {heuristic:.3}");
+    // Measured on these 40 seeds: 0.875, 0.781 and 0.925.
+    assert!(astar > 0.85, "A* guidance: none succeeds {astar:.3}");
+    assert!(straight < astar - 0.05, "straight guidance: none {straight:.3} against {astar:.3} with A*");
+    assert!(heuristic > straight + 0.05, "straight guidance: the heuristic {heuristic:.3} against none {straight:.3}");
+}
+
 #[test]
 fn offline_design_moves_respect_the_grid() {
     let mut config = ScenarioConfig::default();
@@ -266,13 +292,46 @@ fn offline_design_moves_respect_the_grid() {
     assert_eq!(o.world().obstacles.iter().map(|b| b.blocked_moves).collect::<Vec<_>>(), vec![2, 1]);
     // The grid observation marks obstacles, starts, goals and whose turn it is (obstacle 0's).
     let g = o.grid_observation();
-    assert_eq!(g.len(), 4 * 64);
+    assert_eq!(g.len(), (4 + 2) * 64, "4 planes and a start and a goal plane for the one agent");
     assert_eq!(g[..64].iter().sum::<f32>(), 2.0);
     assert_eq!((g[0], g[8 + 1]), (1.0, 1.0)); // obstacles at (0, 0) and (1, 1)
     assert_eq!(g[64 + 8], 1.0); // start (0, 1)
     assert_eq!(g[128 + 63], 1.0); // goal (7, 7)
-    assert_eq!(g[192..].iter().sum::<f32>(), 1.0);
+    assert_eq!(g[192..256].iter().sum::<f32>(), 1.0);
     assert_eq!(g[192], 1.0);
+    assert_eq!((g[256 + 8], g[256..320].iter().sum::<f32>()), (1.0, 1.0)); // agent 0's start
+    assert_eq!((g[320 + 63], g[320..].iter().sum::<f32>()), (1.0, 1.0)); // agent 0's goal
+}
+
+/// Plane 4 + 2i holds agent i's start alone and plane 5 + 2i its goal alone, so the designer
+/// knows which start goes with which goal; planes 1 and 2 are their sums.
+#[test]
+fn offline_observation_pairs_each_start_with_its_goal() {
+    let config = ScenarioConfig::default();
+    let mut s = scenario(ScenarioKind::OfflineGrid, &config);
+    for seed in 0..5 {
+        s.as_dyn_mut().reset(seed).unwrap();
+        let AnyScenario::Offline(o) = &s else { unreachable!() };
+        let (w, h) = (o.config.width, o.config.height);
+        let n = o.config.agents;
+        assert_eq!(o.config.planes(), 4 + 2 * n);
+        let g = o.grid_observation();
+        assert_eq!(g.len(), o.config.planes() * w * h);
+        let plane = |k: usize| &g[k * w * h..(k + 1) * w * h];
+        let at = |c: (usize, usize)| c.1 * w + c.0;
+        for i in 0..n {
+            let (start, goal) = (o.starts()[i], o.goals()[i]);
+            assert_eq!(plane(4 + 2 * i).iter().sum::<f32>(), 1.0, "seed {seed}: agent {i}'s start plane");
+            assert_eq!(plane(4 + 2 * i)[at(start)], 1.0, "seed {seed}: agent {i}'s start");
+            assert_eq!(plane(5 + 2 * i).iter().sum::<f32>(), 1.0, "seed {seed}: agent {i}'s goal plane");
+            assert_eq!(plane(5 + 2 * i)[at(goal)], 1.0, "seed {seed}: agent {i}'s goal");
+        }
+        for cell in 0..w * h {
+            let starts: f32 = (0..n).map(|i| plane(4 + 2 * i)[cell]).sum();
+            let goals: f32 = (0..n).map(|i| plane(5 + 2 * i)[cell]).sum();
+            assert_eq!((plane(1)[cell], plane(2)[cell]), (starts, goals), "seed {seed}, cell {cell}");
+        }
+    }
 }
 
 /// The spec's grid is the scenario's: its planes × height × width are the observation, and
@@ -287,7 +346,7 @@ fn offline_spec_grid_and_turn_order_match_the_scenario() {
     config.offline.rounds = 2;
     let mut e = WorldEntry::new("g", ScenarioKind::OfflineGrid, &config, envopt_protocol::Mode::Centralized).unwrap();
     let g = e.spec.grid.clone().expect("offline specs carry the grid");
-    assert_eq!((g.width, g.height, g.planes, g.rounds, g.turns), (7, 5, 4, 2, 6));
+    assert_eq!((g.width, g.height, g.planes, g.rounds, g.turns), (7, 5, 4 + 2 * 4, 2, 6));
     assert_eq!(g.planes * g.height * g.width, e.spec.observation.width);
     let mut obs = e.reset(3).unwrap();
     for turn in 0..g.turns as usize {

@@ -34,6 +34,14 @@ class TrainConfig:
         metadata={"help": "ours, not the paper's: subtracted from the team reward per step for every agent not yet arrived (online; 0 = the paper's reward)"},
     )
     seed: int = field(default=0, metadata={"help": "seed of torch and of the episode seeds"})
+    rounds: int = field(default=2, metadata={"help": "offline: design rounds (one move per obstacle each; the daemon allows up to 10 000)"})
+    guidance: str = field(
+        default="astar",
+        metadata={
+            "help": "offline: the agents follow A* paths (astar) or head straight for their goals (straight: the unmodified layout deadlocks)",
+            "choices": ["astar", "straight"],
+        },
+    )
     # collection
     worlds: int = field(default=32, metadata={"help": "worlds stepped per request (batched EnvOptEnv)"})
     steps_per_batch: int = field(default=50, metadata={"help": "steps per world in one collected batch"})
@@ -83,6 +91,7 @@ class TrainConfig:
             "lr",
             "checkpoint_every",
             "threads",
+            "rounds",
             "reward_scale",
         ]
         for name in positive:
@@ -113,6 +122,10 @@ class TrainConfig:
 
     def as_dict(self):
         return dataclasses.asdict(self)
+
+    def offline_toml(self):
+        """The keys of the daemon's ``[offline]`` table these settings fix."""
+        return f'rounds = {int(self.rounds)}\nguidance = "{self.guidance}"\n'
 
     def rewards_toml(self):
         return (

@@ -64,8 +64,24 @@ def parse_counts(text: str) -> list[int]:
     return counts
 
 
-def run_controller(controller: str, scenario: str, obstacles: int, trials: int, seed: int, binary: str | os.PathLike | None = None) -> list[Episode]:
-    """Per-episode metrics of a daemon controller (``envopt simulate --json``)."""
+def run_controller(
+    controller: str, scenario: str, obstacles: int, trials: int, seed: int, binary: str | os.PathLike | None = None, config: str = ""
+) -> list[Episode]:
+    """Per-episode metrics of a daemon controller (``envopt simulate --json``); ``config``: a
+    scenario TOML (the offline rounds and guidance of the policy it is compared with)."""
+    if config:
+        import tempfile
+
+        with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as fh:
+            fh.write(config)
+        try:
+            return _run_controller(controller, scenario, obstacles, trials, seed, binary, ["--config", fh.name])
+        finally:
+            os.unlink(fh.name)
+    return _run_controller(controller, scenario, obstacles, trials, seed, binary, [])
+
+
+def _run_controller(controller, scenario, obstacles, trials, seed, binary, extra):
     cmd = [
         str(binary or find_binary()),
         "simulate",
@@ -80,6 +96,7 @@ def run_controller(controller: str, scenario: str, obstacles: int, trials: int, 
         "--seed",
         str(seed),
         "--json",
+        *extra,
     ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     if done.returncode != 0:
@@ -133,7 +150,9 @@ class LearnedPolicy:
         """The designer moves the obstacle whose turn it is by its most likely move."""
         from .torchrl import OfflineEnvOptEnv
 
-        env = OfflineEnvOptEnv(num_worlds=len(seeds), obstacles=obstacles, endpoint=endpoint, config=self.config.rewards_toml())
+        env = OfflineEnvOptEnv(
+            num_worlds=len(seeds), obstacles=obstacles, endpoint=endpoint, config=self.config.rewards_toml(), offline=self.config.offline_toml()
+        )
         try:
             td = env.reset_worlds(seeds)
             with torch.no_grad():
@@ -177,10 +196,12 @@ def evaluate(
     learned, energy = _policy(checkpoint), _policy(energy_checkpoint)
     results, episodes = {}, {}
     seeds = [seed + t for t in range(trials)]
+    # Offline, the baselines navigate with the policy's rounds and guidance.
+    scenario_toml = "[offline]\n" + (learned or energy).config.offline_toml() if scenario == "offline" and (learned or energy) else ""
     for m in counts:
         results[m], episodes[m] = {}, {}
         for c in controllers:
-            eps = run_controller(c, scenario, m, trials, seed)
+            eps = run_controller(c, scenario, m, trials, seed, config=scenario_toml)
             episodes[m][c], results[m][c] = eps, summarize(eps)
         for name, pol in (("learned", learned), ("learned_energy", energy)):
             if pol is not None:

@@ -97,7 +97,8 @@ def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
         policy = GNNActor(layout, scales, config.hidden, config.layers)
         critic = GNNCritic(layout, scales, config.hidden, config.layers, central=config.critic == "central")
         return policy, critic
-    planes = 4
+    grid = spec.get("grid") or {}
+    planes = int(grid.get("planes", 4))  # specs before the per-agent planes had 4
     cells = int(spec["observation"]["width"]) // planes
     size = int(round(cells**0.5))
     if size * size * planes != int(spec["observation"]["width"]):

@@ -84,7 +84,12 @@ class Trainer:
             from .torchrl import OfflineEnvOptEnv
 
             self.base_env = OfflineEnvOptEnv(
-                num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml()
+                num_worlds=config.worlds,
+                obstacles=config.obstacles,
+                endpoint=endpoint,
+                spawn_daemon=spawn_daemon,
+                config=config.rewards_toml(),
+                offline=config.offline_toml(),
             )
         self.env = self.base_env
         try:

@@ -109,6 +109,32 @@ def test_offline_designer_trains(daemon, tmp_path):
     assert sum(r["episodes"] for r in rows) >= 2  # 20-step design episodes finished, with metrics
 
 
+def test_offline_rounds_and_guidance_reach_the_daemon_and_the_baselines(daemon, tmp_path):
+    """The designer sees 4 + 2n planes; its rounds and guidance set its worlds' and, in the
+    evaluation, the baselines' (so that both run the same scenario)."""
+    from envopt.torchrl import OfflineEnvOptEnv
+
+    cfg = small(tmp_path, scenario="offline", steps_per_batch=10, frames=30, rounds=3, guidance="straight")
+    env = OfflineEnvOptEnv(num_worlds=1, endpoint=daemon.endpoint, offline=cfg.offline_toml())
+    try:
+        assert env.world_spec["grid"]["rounds"] == 3 and env.world_spec["grid"]["turns"] == 30
+        assert env.planes == 4 + 2 * env.world_spec["agents"] == 12
+        assert tuple(env.observation_spec["observation"].shape) == (1, 12, 8, 8)
+    finally:
+        env.close()
+    trainer = Trainer(cfg, daemon.endpoint)
+    try:
+        trainer.train(progress=False)
+        assert trainer.base_env.world_spec["grid"]["rounds"] == 3
+    finally:
+        trainer.close()
+    checkpoint = os.path.join(cfg.out, "checkpoint.pt")
+    _, episodes = E.evaluate(checkpoint, [10], 8, 1_000_000, daemon.endpoint, controllers=["none"], scenario="offline")
+    straight = [e["success_rate"] for e in episodes[10]["none"]]
+    astar = [e["success_rate"] for e in E.run_controller("none", "offline", 10, 8, 1_000_000)]
+    assert straight != astar, "the baselines ran with the policy's straight guidance"
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

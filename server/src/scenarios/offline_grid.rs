@@ -62,6 +62,20 @@ impl GridMove {
     }
 }
 
+/// How the agents are guided through the final layout.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Guidance {
+    /// Along an A* path over the final layout (8-connected, no corner cutting): agents route
+    /// around most bad layouts, so the unmodified environment seldom deadlocks.
+    #[default]
+    Astar,
+    /// Straight at the goal, ORCA alone avoiding the obstacles, as online: an obstacle across an
+    /// agent's line can hold it in front of it until the episode ends (the deadlocks of the
+    /// paper's Fig. 1), which only a redesigned layout resolves.
+    Straight,
+}
+
 /// Parameters of the offline scenario. The paper fixes the grid (8×8), the counts (10 obstacles,
 /// 4 agents), the speed limit (0.1 per step) and the episode length (500 steps).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -77,8 +91,10 @@ pub struct OfflineConfig {
     pub agents: usize,
     /// Number of obstacles (default: 10).
     pub obstacles: usize,
-    /// Design rounds; one round is one move per obstacle (default: 2).
+    /// Design rounds; one round is one move per obstacle (default: 2, up to 10 000).
     pub rounds: usize,
+    /// How the agents navigate the final layout: `astar` or `straight` (default: astar).
+    pub guidance: Guidance,
     /// Minimum Manhattan distance between an agent's start and goal cells (default: 4).
     pub min_start_goal_distance: usize,
     /// Agent radius (m) (default: 0.25).
@@ -116,6 +132,7 @@ impl Default for OfflineConfig {
             agents: 4,
             obstacles: 10,
             rounds: 2,
+            guidance: Guidance::Astar,
             min_start_goal_distance: 4,
             agent_radius: 0.25,
             agent_max_speed: 0.1,
@@ -134,6 +151,12 @@ impl Default for OfflineConfig {
 }
 
 impl OfflineConfig {
+    /// Planes of the design observation: obstacles, starts, goals, the mover, then a start and a
+    /// goal plane per agent ([`OfflineGrid::grid_observation`]).
+    pub fn planes(&self) -> usize {
+        4 + 2 * self.agents
+    }
+
     pub fn validate(&self) -> Result<(), SimError> {
         if self.width == 0 || self.height == 0 || self.width > 1024 || self.height > 1024 {
             return Err(SimError::config("offline.width/height", "must be between 1 and 1024"));
@@ -298,20 +321,22 @@ impl OfflineGrid {
         self.starts.contains(&c) || self.goals.contains(&c)
     }
 
-    /// The design-phase observation: 4 channels × height × width (f32, row-major): obstacles,
-    /// agent starts, goals, the obstacle whose turn it is.
+    /// The design-phase observation: [`OfflineConfig::planes`] channels × height × width (f32,
+    /// plane-major, then rows): 0 obstacles, 1 every agent's start, 2 every goal, 3 the obstacle
+    /// whose turn it is, then per agent i a one-hot plane of its start (4 + 2i) and of its goal
+    /// (5 + 2i), as the paper models each agent's location: which start goes with which goal.
     pub fn grid_observation(&self) -> Vec<f32> {
         let (w, h) = (self.config.width, self.config.height);
-        let mut out = vec![0.0f32; 4 * w * h];
+        let mut out = vec![0.0f32; self.config.planes() * w * h];
         let mut set = |ch: usize, c: Cell| out[ch * w * h + c.1 * w + c.0] = 1.0;
         for &c in &self.obstacle_cells {
             set(0, c);
         }
-        for &c in &self.starts {
-            set(1, c);
-        }
-        for &c in &self.goals {
-            set(2, c);
+        for (i, (&start, &goal)) in self.starts.iter().zip(&self.goals).enumerate() {
+            set(1, start);
+            set(2, goal);
+            set(4 + 2 * i, start);
+            set(5 + 2 * i, goal);
         }
         if let Some(j) = self.current_obstacle() {
             set(3, self.obstacle_cells[j]);
@@ -350,13 +375,17 @@ impl OfflineGrid {
         self.config.rounds * self.obstacle_cells.len()
     }
 
-    /// Ends the design phase: plans every agent's guidance path over the final layout.
+    /// Ends the design phase: plans every agent's guidance path over the final layout (none with
+    /// straight guidance: the agents head for their goals).
     fn begin_navigation(&mut self) {
         self.phase = Phase::Navigate;
         let occ = self.occupancy();
         let (w, h) = (self.config.width, self.config.height);
         for i in 0..self.starts.len() {
-            let path = shortest_path(w, h, &occ, self.starts[i], self.goals[i], Occupied::Impassable);
+            let path = match self.config.guidance {
+                Guidance::Astar => shortest_path(w, h, &occ, self.starts[i], self.goals[i], Occupied::Impassable),
+                Guidance::Straight => None,
+            };
             let waypoints: Vec<Vec2> = match path {
                 // Drop the start cell; the last waypoint is the goal itself.
                 Some(p) => p[1..p.len().saturating_sub(1)].iter().map(|&c| self.cell_center(c)).collect(),

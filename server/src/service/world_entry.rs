@@ -475,7 +475,7 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 obstacles: s.num_obstacles() as u32,
                 observation: SpaceSpec {
                     rows: 1,
-                    width: (4 * c.width * c.height) as u32,
+                    width: (c.planes() * c.width * c.height) as u32,
                     dtype: DType::F32,
                     low: Some(0.0),
                     high: Some(1.0),
@@ -498,7 +498,7 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                 grid: Some(GridSpec {
                     width: c.width as u32,
                     height: c.height as u32,
-                    planes: 4,
+                    planes: c.planes() as u32,
                     cell_size: c.cell_size,
                     rounds: c.rounds as u32,
                     turns: (c.rounds * c.obstacles) as u32,

@@ -1,8 +1,9 @@
 """``OfflineEnvOptEnv``: B worlds of the offline scenario (paper §V-A) stepped in one request.
 
 The centralized designer sees the whole grid and, at each step, moves the obstacle whose turn it
-is by one cell. Layout (batch size ``[B]``): ``observation`` f32 [B, 4, H, W] (planes: obstacles,
-agent starts, goals, the obstacle to move), ``action`` int64 [B] (0 stay, 1 +x, 2 −x, 3 +y,
+is by one cell. Layout (batch size ``[B]``): ``observation`` f32 [B, P, H, W] with P = 4 + 2n
+for n agents (planes: 0 obstacles, 1 agent starts, 2 goals, 3 the obstacle to move, then agent
+i's start 4 + 2i and its goal 5 + 2i, as the daemon's spec says), ``action`` int64 [B] (0 stay, 1 +x, 2 −x, 3 +y,
 4 −y), ``reward`` f32 [B, 1] and ``done`` / ``terminated`` / ``truncated`` bool [B, 1]. The
 reward is the moving obstacle's: β times its penalty for a stopped move, plus, on the last
 design step (when the daemon runs the navigation), the team reward SPL + PCTSpeed.
@@ -22,7 +23,8 @@ from ..client import DEFAULT_ENDPOINT
 from ._batch import WorldBatch
 
 MOVES = 5
-PLANES = 4
+# Planes before the per-agent ones: obstacles, starts, goals, the mover.
+SHARED_PLANES = 4
 
 
 class OfflineEnvOptEnv(WorldBatch):
@@ -38,19 +40,25 @@ class OfflineEnvOptEnv(WorldBatch):
         config: str = "",
         timeout: float = 10.0,
         device: str | torch.device = "cpu",
+        offline: str = "",
     ) -> None:
-        toml = f"[offline]\nobstacles = {int(obstacles)}\n{config}"
+        # ``offline``: more keys of the [offline] table (``TrainConfig.offline_toml``: rounds,
+        # guidance); ``config``: further tables ([rewards]).
+        toml = f"[offline]\nobstacles = {int(obstacles)}\n{offline}\n{config}"
         spec = self._open(num_worlds, "trl-off", "offline_grid", toml, endpoint, namespace, spawn_daemon, timeout, device)
         g = spec["grid"]  # the design grid and its turn order, from the daemon
         planes, height, width = int(g["planes"]), int(g["height"]), int(g["width"])
-        if planes * height * width != int(spec["observation"]["width"]) or planes != PLANES:
+        agents = int(spec["agents"])
+        if planes * height * width != int(spec["observation"]["width"]) or planes != SHARED_PLANES + 2 * agents:
             self.close()
-            raise ValueError(f"the offline observation ({spec['observation']['width']} values) is not {PLANES} planes of {height}×{width}")
+            raise ValueError(
+                f"the offline observation ({spec['observation']['width']} values, {planes} planes) is not {SHARED_PLANES} + 2 × {agents} planes of {height}×{width}"
+            )
         B = int(num_worlds)
-        self.planes, self.grid = PLANES, (height, width)
+        self.planes, self.grid = planes, (height, width)
         self.num_obstacles = int(spec["obstacles"])
         self._turn_order = np.asarray(g["turn_order"], np.int64)
-        shape = (B, PLANES, height, width)
+        shape = (B, planes, height, width)
         self.observation_spec = Composite(observation=Unbounded(shape=shape, dtype=torch.float32, device=device), shape=(B,), device=device)
         self.action_spec = Categorical(MOVES, shape=(B,), dtype=torch.int64, device=device)
         self.reward_spec = Unbounded(shape=(B, 1), dtype=torch.float32, device=device)
