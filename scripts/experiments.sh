@@ -4,7 +4,7 @@
 #     on 10..18 obstacles with 50 trials per count against every baseline, then aggregated over
 #     the seeds (docs/results_online.md, each seed's table in docs/results_online/);
 #   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
-#   - the offline CNN designer (docs/results_offline.md).
+#   - the offline CNN designer with straight guidance, 50 trials (docs/results_offline.md).
 #   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
 # checkpoint is seed 0's: cp -r demo/out/online runs/online_s0). About 70 minutes at budget 1 on
@@ -58,7 +58,10 @@ cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
 # Offline: one decision per design turn (no action repeat), a sparse reward at the end of a
 # 20-turn episode (γ = 0.99, unscaled), β = 0.1 and an entropy bonus: with β = 0.5 the
 # stopped-move penalty swamps the team reward and the designer learns to stay put.
-train "$OUT/offline" "$OFFLINE_FRAMES" --scenario offline --obstacles 10
-"$PY" -m envopt.evaluate --checkpoint "$OUT/offline/checkpoint.pt" --obstacles 10-18 --trials 20 \
+# Straight guidance: the setting in which the unmodified layout deadlocks (README, "Scenarios").
+train "$OUT/offline" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight
+"$PY" -m envopt.evaluate --checkpoint "$OUT/offline/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
     --out "$OUT/eval_offline" --endpoint "$ENDPOINT"
-echo "== results: docs/results_online.md, docs/energy/energy.md, $OUT/eval_offline/results.md"
+cp "$OUT/eval_offline/results.md" docs/results_offline.md
+cp "$OUT/eval_offline/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
+echo "== results: docs/results_online.md, docs/energy/energy.md, docs/results_offline.md"

@@ -104,7 +104,7 @@ def test_offline_episode_ends_with_the_navigation_reward(endpoint):
         turns = 0
         for _agent in env.agent_iter(max_iter=200):
             obs, reward, term, trunc, info = env.last()
-            assert obs.shape == (4, 8, 8)
+            assert obs.shape == (4 + 2 * 4, 8, 8)  # 4 shared planes, a start and a goal plane per agent
             if term or trunc:
                 final = reward, info
                 env.step(None)

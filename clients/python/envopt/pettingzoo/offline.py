@@ -1,7 +1,7 @@
 """The offline scenario as a PettingZoo ``AECEnv``: the obstacles take turns moving one cell.
 
-Every observation is the 4-channel grid (obstacles, starts, goals, whose turn), the same for
-all obstacles; actions are ``Discrete(5)``: 0 stay, 1 +x, 2 −x, 3 +y, 4 −y. After the last design
+Every observation is the (4 + 2n)-channel grid (obstacles, starts, goals, whose turn, then
+each agent's start and goal plane; layout in protocol/README.md), the same for all obstacles; actions are ``Discrete(5)``: 0 stay, 1 +x, 2 −x, 3 +y, 4 −y. After the last design
 turn the daemon runs the agents' navigation and every obstacle receives SPL + PCTSpeed.
 """
 
