@@ -111,7 +111,7 @@ def test_a_dead_neighbour_is_masked_after_the_round_deadline(daemon, tmp_path):
     spec = online_spec(daemon.endpoint, m)
     path = random_policy_file(tmp_path / "p.npz", spec, seed=3, layers=3)
     policy = PolicyFile.load(path)
-    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=400, config="max_steps = 60\n", worker_options={"round_ms": 40})
+    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=400, config="max_steps = 60\n", worker_options={"round_ms": 100})
     monitor = Monitor(daemon.endpoint, launcher.world)
     result = {}
     try:

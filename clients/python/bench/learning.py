@@ -62,7 +62,7 @@ def timed_run(endpoint, folder, frames, obstacles, **overrides):
 
 def main():
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--frames", type=int, default=C.TrainConfig().frames)
+    p.add_argument("--frames", type=int, default=C.TrainConfig().frames, help="frames of the learning check (0: the speed comparison only)")
     p.add_argument("--obstacles", type=int, default=10)
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=1_000_000)
@@ -86,6 +86,8 @@ def main():
                     ),
                     flush=True,
                 )
+            if a.frames <= 0:  # the speed comparison only
+                return 0
             cfg = C.TrainConfig(frames=a.frames, obstacles=a.obstacles, out=os.path.join(tmp, "run")).validate()
             initial = os.path.join(tmp, "initial.pt")
             trainer = Trainer(cfg, daemon.endpoint)
