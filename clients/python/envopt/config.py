@@ -123,6 +123,14 @@ class TrainConfig:
     def as_dict(self):
         return dataclasses.asdict(self)
 
+    @classmethod
+    def saved(cls, values, origin):
+        """The settings a checkpoint was trained with: its saved ``values``, and for settings
+        added since it was written, the behaviour it had (``SAVED_BEFORE``), not today's
+        default, so that resuming an old run does not silently change its reward."""
+        missing = {k: v for k, v in SAVED_BEFORE.items() if k not in values}
+        return cls().update(missing, origin).update(values, origin)
+
     def offline_toml(self):
         """The keys of the daemon's ``[offline]`` table these settings fix."""
         return f'rounds = {int(self.rounds)}\nguidance = "{self.guidance}"\n'
@@ -132,6 +140,12 @@ class TrainConfig:
             f"[rewards]\nbeta = {float(self.beta)!r}\nenergy_saving = {'true' if self.energy_saving else 'false'}\n"
             f"speed_penalty = {float(self.speed_penalty)!r}\ntime_penalty = {float(self.time_penalty)!r}\n"
         )
+
+
+# Settings added after checkpoints were first written, with the value that reproduces what those
+# checkpoints were trained with (the time penalty came on 15 December 2026; before it, the
+# paper's reward).
+SAVED_BEFORE = {"time_penalty": 0.0}
 
 
 # The offline designer's settings where they differ: one decision per design turn, a sparse

@@ -113,7 +113,7 @@ class LearnedPolicy:
 
         state = load_checkpoint(path)
         self.path = path
-        self.config = C.TrainConfig().update(state["config"], path)
+        self.config = C.TrainConfig.saved(state["config"], path)
         self.policy, _ = build_networks(self.config, state["world_spec"])
         self.policy.load_state_dict(state["policy"])
         self.policy.eval()

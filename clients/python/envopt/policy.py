@@ -253,7 +253,7 @@ class PolicyFile:
         from . import config as C
 
         state = load_checkpoint(path)
-        config = C.TrainConfig().update(state["config"], os.fspath(path))
+        config = C.TrainConfig.saved(state["config"], os.fspath(path))
         if config.scenario != "online":
             raise ValueError(f"{path} is a checkpoint of the {config.scenario} scenario (the CNN designer): only online (GNN) policies export")
         actor, _ = build_networks(config, state["world_spec"])

@@ -376,7 +376,7 @@ def main(argv=None):
     try:
         if args.resume:
             state = load_checkpoint(args.resume)
-            base = C.TrainConfig().update(state["config"], args.resume)
+            base = C.TrainConfig.saved(state["config"], args.resume)
             config = C.from_arguments(args, base)
             if config.scenario != base.scenario:
                 raise ValueError(f"{args.resume} holds a {base.scenario} policy; it cannot resume as {config.scenario}")

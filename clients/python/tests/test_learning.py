@@ -267,3 +267,14 @@ def test_a_truncation_within_held_steps_stays_a_truncation(daemon):
         assert env.base_env.timing["world_steps"] == 2 * 7
     finally:
         env.close()
+
+
+def test_a_checkpoint_from_before_the_time_penalty_resumes_with_its_own_reward():
+    """Settings a checkpoint predates take the behaviour it was trained with, not today's
+    defaults: resuming a run of the paper's reward must not switch on the time penalty."""
+    old = {k: v for k, v in C.TrainConfig(epochs=20, minibatch=200).as_dict().items() if k not in ("time_penalty", "speed_penalty", "rounds", "guidance")}
+    cfg = C.TrainConfig.saved(old, "old checkpoint")
+    assert cfg.time_penalty == 0.0 and "time_penalty = 0.0" in cfg.rewards_toml()
+    assert (cfg.epochs, cfg.minibatch) == (20, 200)  # saved settings are kept
+    assert C.TrainConfig.saved({**old, "time_penalty": 1.0}, "new checkpoint").time_penalty == 1.0
+    assert C.TrainConfig().time_penalty == 1.0  # a new run gets the default
