@@ -112,7 +112,11 @@ def test_a_dead_neighbour_is_masked_after_the_round_deadline(daemon, tmp_path):
     spec = online_spec(daemon.endpoint, m)
     path = random_policy_file(tmp_path / "p.npz", spec, seed=3, layers=3)
     policy = PolicyFile.load(path)
-    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=400, config="max_steps = 60\n", worker_options={"round_ms": 40})
+    # A radius wider than the arena: obstacle 0 is in every live obstacle's slots at every step, so
+    # each of them must miss its messages after the kill (with the default 2 m, whether anyone
+    # listed it depended on where it stood when killed, and one CI run saw nobody list it).
+    config = "max_steps = 60\ncommunication_radius = 50.0\n"
+    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=400, config=config, worker_options={"round_ms": 40})
     monitor = Monitor(daemon.endpoint, launcher.world)
     result = {}
     try:
@@ -143,4 +147,4 @@ def test_a_dead_neighbour_is_masked_after_the_round_deadline(daemon, tmp_path):
             break
         seen[r["worker"]] = r
     assert seen, "no live worker reported"
-    assert sum(r["missing_messages"] for r in seen.values()) > 0, seen
+    assert all(r["missing_messages"] > 0 for r in seen.values()), seen
