@@ -1,10 +1,18 @@
 """Training speed, then: does it learn?
 
-Speed: the same short run (``--speed-frames``, seed 0, one private daemon) with the settings
-before the speed work of December 2026 (20 epochs of minibatches of 200, 2 torch threads, the
-paper's reward) and with today's defaults, one after the other in this process: frames/s and
-the split between collection and PPO updates for each, and the ratio
-(``speed_after_over_before``).
+Speed: the same short run (``--speed-frames``, seed 0, one private daemon) three times, one after
+the other in this run:
+
+- ``before``: the code before the speed work of December 2026 (commit ``BEFORE_COMMIT``, taken
+  from this repository's history with ``git archive`` and run in a child process) with its
+  settings of then (20 epochs of minibatches of 200, 2 torch threads, the paper's reward);
+- ``settings_only``: that code with the settings of ``BEFORE_COMMIT`` (10 × 400, 1 thread, the
+  time penalty), the first half of the work;
+- ``after``: this code with today's defaults.
+
+Each prints frames/s and the split between collection and PPO updates; then the ratios
+(``speed_after_over_before``). Without git or the commit (an exported tree), ``before`` and
+``settings_only`` run this code with those settings instead, and say so (``code``).
 
 Learning: trains the online GNN policy with the defaults for ``--frames``, then evaluates, in the
 same run, the trained policy, the untrained initial policy (same seed), and the daemon's `none`
@@ -18,6 +26,7 @@ python clients/python/bench/learning.py [--frames 400000] [--speed-frames 16000]
 import argparse
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -30,8 +39,23 @@ from envopt import evaluate as E  # noqa: E402
 from envopt.daemon import SpawnedDaemon  # noqa: E402
 from envopt.train import Trainer  # noqa: E402
 
+# The last commit before the update's code was made faster (sparse first layer, minibatches of
+# the loss's keys, fused Adam); its defaults were already 10 × 400 and 1 thread.
+BEFORE_COMMIT = "46d51e07a0540da6343d1fba60de947482b9e5ea"
 # The settings before the speed work (the defaults until December 2026), as overrides.
 BEFORE = {"epochs": 20, "minibatch": 200, "threads": 2, "time_penalty": 0.0}
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+
+
+def old_code(folder):
+    """The envopt package of ``BEFORE_COMMIT`` extracted under ``folder``, or None (no git, no
+    history)."""
+    try:
+        archive = subprocess.run(["git", "-C", REPO, "archive", BEFORE_COMMIT, "clients/python/envopt"], check=True, capture_output=True, timeout=60).stdout
+        subprocess.run(["tar", "-x", "-C", folder], input=archive, check=True, capture_output=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return os.path.join(folder, "clients", "python")
 
 
 def timed_run(endpoint, folder, frames, obstacles, **overrides):
@@ -60,6 +84,48 @@ def timed_run(endpoint, folder, frames, obstacles, **overrides):
     }
 
 
+def run_elsewhere(code, endpoint, folder, frames, obstacles, overrides):
+    """:func:`timed_run` in a child process that imports envopt from ``code`` (the old tree)."""
+    env = dict(os.environ, PYTHONPATH=code + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    argv = [sys.executable, os.path.abspath(__file__), "--child-run", json.dumps(overrides), "--endpoint", endpoint, "--out", folder]
+    argv += ["--speed-frames", str(frames), "--obstacles", str(obstacles)]
+    out = subprocess.run(argv, env=env, check=True, capture_output=True, text=True, timeout=3600).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    if not result.pop("envopt").startswith(code):
+        raise RuntimeError(f"the child run did not import envopt from {code}")
+    return result
+
+
+def speed_comparison(endpoint, tmp, frames, obstacles):
+    code = old_code(tmp)
+    runs = (("before", BEFORE), ("settings_only", {}), ("after", {}))
+    speed = {}
+    for name, overrides in runs:
+        folder = os.path.join(tmp, f"speed_{name}")
+        if name != "after" and code is not None:
+            speed[name] = {"code": BEFORE_COMMIT[:7], **run_elsewhere(code, endpoint, folder, frames, obstacles, overrides)}
+        else:
+            speed[name] = {"code": "this", **timed_run(endpoint, folder, frames, obstacles, **overrides)[1]}
+        print(json.dumps({"bench": "training_speed", "settings": name, **speed[name]}), flush=True)
+
+    def ratio(a, b, key):
+        return round(speed[a][key] / max(speed[b][key], 1e-9), 2)
+
+    print(
+        json.dumps(
+            {
+                "bench": "training_speed_ratio",
+                "speed_after_over_before": ratio("after", "before", "frames_per_s"),
+                "speed_settings_only_over_before": ratio("settings_only", "before", "frames_per_s"),
+                "speed_after_over_settings_only": ratio("after", "settings_only", "frames_per_s"),
+                "update_s_before_over_after": ratio("before", "after", "update_s"),
+                "update_s_settings_only_over_after": ratio("settings_only", "after", "update_s"),
+            }
+        ),
+        flush=True,
+    )
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--frames", type=int, default=C.TrainConfig().frames, help="frames of the learning check (0: the speed comparison only)")
@@ -67,25 +133,21 @@ def main():
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=1_000_000)
     p.add_argument("--speed-frames", type=int, default=16_000, help="frames of each run of the speed comparison (0: skip it)")
+    p.add_argument("--child-run", help=argparse.SUPPRESS)  # internal: one timed run, for the old code
+    p.add_argument("--endpoint", help=argparse.SUPPRESS)
+    p.add_argument("--out", help=argparse.SUPPRESS)
     a = p.parse_args()
+    if a.child_run is not None:
+        import envopt
+
+        _, result = timed_run(a.endpoint, a.out, a.speed_frames, a.obstacles, **json.loads(a.child_run))
+        print(json.dumps({"envopt": os.path.dirname(envopt.__file__), **result}), flush=True)
+        return 0
     daemon = SpawnedDaemon("--no-state")
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            speed = {}
             if a.speed_frames > 0:
-                for name, overrides in (("before", BEFORE), ("after", {})):
-                    _, speed[name] = timed_run(daemon.endpoint, os.path.join(tmp, f"speed_{name}"), a.speed_frames, a.obstacles, **overrides)
-                    print(json.dumps({"bench": "training_speed", "settings": name, **speed[name]}), flush=True)
-                print(
-                    json.dumps(
-                        {
-                            "bench": "training_speed_ratio",
-                            "speed_after_over_before": round(speed["after"]["frames_per_s"] / max(speed["before"]["frames_per_s"], 1e-9), 2),
-                            "update_s_before_over_after": round(speed["before"]["update_s"] / max(speed["after"]["update_s"], 1e-9), 2),
-                        }
-                    ),
-                    flush=True,
-                )
+                speed_comparison(daemon.endpoint, tmp, a.speed_frames, a.obstacles)
             if a.frames <= 0:  # the speed comparison only
                 return 0
             cfg = C.TrainConfig(frames=a.frames, obstacles=a.obstacles, out=os.path.join(tmp, "run")).validate()

@@ -8,9 +8,11 @@ layout). One layer computes, for obstacle i with neighbours N_i,
     h_i = F_u( e_i, Σ_{j ∈ N_i} F_m(e_i, x_j) ),    e_i = F_e(own_i)
 
 where ``x_j`` carries the neighbour's features relative to i (the edge attribute: its offset and
-velocity) and a type flag (agent or obstacle). The daemon already sends the neighbours as padded
-lists with masks, so aggregation is an exact masked sum over a dense tensor: cheaper here than
-``index_add_``/scatter over an edge list and no graph library is needed. Layers 2..K exchange the
+velocity) and a type flag (agent or obstacle). The daemon sends the neighbours as padded
+lists with masks; the first layer gathers the listed slots into an edge list and sums their
+messages back with ``index_add_`` (an observation fills 14 % of its slots at 10 obstacles, so the
+dense masked sum did five times the work; ``GNN.local_dense`` keeps it as the reference). No
+graph library is needed. Layers 2..K exchange the
 hidden states between obstacles that lie within the communication radius of each other (one
 communication round per layer); with K = 1 (the paper's choice and the default) an obstacle's
 action depends on its own observation alone, which :meth:`GNNActor.act_one` uses.
@@ -110,11 +112,39 @@ def split_observation(obs: torch.Tensor, layout: Layout, scales: Scales) -> tupl
     return own_n, neighbours, mask, position
 
 
+class ColumnScales:
+    """The divisors of :func:`split_observation` as vectors over the raw columns of each part of a
+    row (own, agent slot, obstacle slot), cached per device and dtype; dividing by them gives the
+    same values bit for bit as the reference's slice-by-slice divisions."""
+
+    def __init__(self, scales: Scales) -> None:
+        r, v, e = scales.radius, scales.speed, scales.extent
+        self.vectors = (
+            torch.tensor([*scales.center, 0.0, 0.0, 0.0, 0.0], dtype=torch.float64),  # own: shift
+            torch.tensor([e, e, v, v, r, r], dtype=torch.float64),  # own: position, velocity, goal offset
+            torch.tensor([r, r, v, v, e, e, r, 1.0], dtype=torch.float64),  # agent: offset, velocity, goal offset, radius, arrived
+            torch.tensor([r, r, v, v, r, r], dtype=torch.float64),  # obstacle: offset, velocity, half extents
+        )
+        self._cache: dict = {}
+
+    def like(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        key = (x.device, x.dtype)
+        if key not in self._cache:
+            self._cache[key] = tuple(t.to(x) for t in self.vectors)
+        return self._cache[key]
+
+
 class EdgeMLP(nn.Module):
     """The message function F_m(h_i, x_ij) = W2 tanh(W1 [h_i; x_ij] + b1) + b2, summed over the
     masked neighbours j. W2 is linear, so it is applied once to the sum rather than per edge
     (Σ_j W2 z_j + b2 = W2 Σ_j z_j + n_i b2): the same function at a fraction of the cost, since
-    only the first layer runs per edge."""
+    only the first layer runs per edge.
+
+    The first layer runs on the listed neighbours only: the slots whose mask is not zero are
+    gathered into an edge list, and their terms summed back per node with ``index_add_``. An
+    observation fills 14 % of its slots at 10 obstacles and 23 % at 18 (measured on training
+    batches), so this does a fifth of the dense work; :meth:`dense` is the same function over
+    every slot, kept as the reference the tests compare with."""
 
     def __init__(self, node: int, edge: int, hidden: int, out: int) -> None:
         super().__init__()
@@ -124,6 +154,18 @@ class EdgeMLP(nn.Module):
 
     def forward(self, h: torch.Tensor, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """h [..., node], x [..., N, edge], mask [..., N] → Σ_j mask_j F_m(h, x_j)  [..., out]."""
+        lead, slots = h.shape[:-1], x.shape[-2]
+        hn = self.node(h).reshape(-1, self.node.out_features)
+        weights = mask.reshape(-1)
+        edges = weights.nonzero().squeeze(-1)
+        nodes = torch.div(edges, slots, rounding_mode="floor")
+        z = torch.tanh(hn.index_select(0, nodes) + self.edge(x.reshape(-1, x.shape[-1]).index_select(0, edges)))
+        total = hn.new_zeros(hn.shape).index_add_(0, nodes, z * weights.index_select(0, edges).unsqueeze(-1))
+        total = total.reshape(*lead, self.node.out_features)
+        return nn.functional.linear(total, self.out.weight) + mask.sum(-1, keepdim=True) * self.out.bias
+
+    def dense(self, h: torch.Tensor, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` computed over every slot, masked afterwards."""
         z = torch.tanh(self.node(h).unsqueeze(-2) + self.edge(x))
         total = (z * mask.unsqueeze(-1)).sum(-2)
         return nn.functional.linear(total, self.out.weight) + mask.sum(-1, keepdim=True) * self.out.bias
@@ -137,6 +179,7 @@ class GNN(nn.Module):
         if layers < 1:
             raise ValueError(f"a GNN needs at least 1 layer, got {layers}")
         self.layout, self.scales, self.hidden, self.layers = layout, scales, hidden, layers
+        self.columns = ColumnScales(scales)
         self.embed = mlp(OWN, hidden, hidden)
         self.message = EdgeMLP(hidden, NEIGHBOUR, hidden, hidden)
         self.update = mlp(2 * hidden, hidden, hidden)
@@ -146,10 +189,41 @@ class GNN(nn.Module):
         self.updates = nn.ModuleList(mlp(2 * hidden, hidden, hidden) for _ in range(layers - 1))
 
     def local(self, obs: torch.Tensor) -> torch.Tensor:
-        """The first layer, per obstacle from its own observation only: [..., D] → [..., hidden]."""
+        """The first layer, per obstacle from its own observation only: [..., D] → [..., hidden].
+
+        :meth:`local_dense` over the listed neighbours only: the agent and obstacle slots whose
+        mask is set are gathered from the raw rows into two edge lists, scaled, and passed through
+        the message function's first layer; the edge feature's constant columns (1 for an agent,
+        0 for an obstacle's three unused ones) enter as a column of the weight instead of as
+        data. No [..., A+O, 9] tensor is built: an observation fills 14 % of its slots at 10
+        obstacles and 23 % at 18 (measured on training batches)."""
+        layout = self.layout
+        if obs.shape[-1] != layout.width:
+            raise ValueError(f"observations have width {obs.shape[-1]}, the layout needs {layout.width}")
+        shift, own_scale, agent_scale, obstacle_scale = self.columns.like(obs)
+        own, agents, agent_mask, obstacles, obstacle_mask = split_rows(obs, layout.max_agents, layout.max_obstacles)
+        e = self.embed((own - shift) / own_scale)
+        message = self.message
+        hn = message.node(e).reshape(-1, message.node.out_features)
+        am, om = agent_mask.reshape(-1), obstacle_mask.reshape(-1)
+        ae, oe = am.nonzero().squeeze(-1), om.nonzero().squeeze(-1)
+        w = message.edge.weight  # [hidden, NEIGHBOUR]: agent columns 0..8 (8 = is_agent), obstacle columns 0..5
+        xa = agents.reshape(-1, AGENT).index_select(0, ae) / agent_scale
+        xo = obstacles.reshape(-1, OBSTACLE).index_select(0, oe) / obstacle_scale
+        pre = torch.cat([nn.functional.linear(xa, w[:, :AGENT]) + w[:, AGENT], nn.functional.linear(xo, w[:, :OBSTACLE])], 0)
+        nodes = torch.cat([torch.div(ae, layout.max_agents, rounding_mode="floor"), torch.div(oe, layout.max_obstacles, rounding_mode="floor")])
+        weights = torch.cat([am.index_select(0, ae), om.index_select(0, oe)]).unsqueeze(-1)
+        z = torch.tanh(hn.index_select(0, nodes) + pre) * weights
+        total = hn.new_zeros(hn.shape).index_add_(0, nodes, z).reshape(e.shape)
+        count = agent_mask.sum(-1, keepdim=True) + obstacle_mask.sum(-1, keepdim=True)
+        m = nn.functional.linear(total, message.out.weight) + count * message.out.bias
+        return torch.tanh(self.update(torch.cat([e, m], -1)))
+
+    def local_dense(self, obs: torch.Tensor) -> torch.Tensor:
+        """:meth:`local` over every slot of the padded rows (the reference the tests compare with)."""
         own, neighbours, mask, _ = split_observation(obs, self.layout, self.scales)
         e = self.embed(own)
-        return torch.tanh(self.update(torch.cat([e, self.message(e, neighbours, mask)], -1)))
+        return torch.tanh(self.update(torch.cat([e, self.message.dense(e, neighbours, mask)], -1)))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         h = self.local(obs)

@@ -105,7 +105,7 @@ class Trainer:
             self.actor = make_actor(config, self.base_env.world_spec, self.policy)
             self.value = make_value(config, self.critic)
             self.loss = make_loss(config, self.actor, self.value)
-            self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.lr)
+            self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.lr, fused=True)
             self.iteration, self.frames, self.seconds, self.sim_steps = 0, 0, 0.0, 0
             if state is not None:
                 self.load_state(state)
@@ -211,7 +211,10 @@ class Trainer:
                 data.set(("next", GROUP, key), data.get(("next", key)).unsqueeze(-1).expand(shape))
         with torch.no_grad():
             self.loss.value_estimator(data, params=self.loss.critic_network_params, target_params=self.loss.target_critic_network_params)
-        flat = data.reshape(-1)
+        # Only what the loss reads from a minibatch: indexing then copies 5 entries, not 16.
+        keys = self.loss.tensor_keys
+        needed = dict.fromkeys([*self.actor.in_keys, *self.value.in_keys, keys.action, keys.sample_log_prob, keys.advantage, keys.value_target])
+        flat = data.select(*needed).reshape(-1)
         size = min(cfg.minibatch, flat.numel())
         sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
         n = 0
@@ -315,7 +318,10 @@ def make_loss(config, actor, value):
         )
     else:
         loss.set_keys(sample_log_prob="action_log_prob")
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda)
+    # Without vmap: the GNN's sparse message pass (an edge list from the masks) has a
+    # data-dependent size, which vmap cannot batch; the critic then runs once on the batch and
+    # once on the next observations, the same values.
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda, deactivate_vmap=True)
     return loss
 
 

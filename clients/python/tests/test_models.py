@@ -51,6 +51,35 @@ def test_shapes(layers):
     assert GNNActor(layers=layers, hidden=16)(random_observations(4, 18).reshape(2, 2, 18, -1))[0].shape == (2, 2, 18, 2)
 
 
+def test_the_sparse_first_layer_is_the_dense_one():
+    """GNN.local (edge lists of the listed slots) against GNN.local_dense (every slot, masked),
+    values and gradients, with random weights, rows with no neighbour at all, and another layout."""
+    for layout, scales in ((LAYOUT, Scales()), (Layout(3, 5), Scales(1.5, 0.2, (2.0, -1.0), 7.0))):
+        gnn = randomized(GNNActor(layout, scales, hidden=16), seed=4).gnn
+        g = torch.Generator().manual_seed(5)
+        obs = torch.randn(6, 9, layout.width, generator=g) * 2
+        k = 6 + layout.max_agents * 8
+        obs[..., k : k + layout.max_agents] = (torch.rand(6, 9, layout.max_agents, generator=g) < 0.3).float()
+        k2 = k + layout.max_agents + layout.max_obstacles * 6
+        obs[..., k2 : k2 + layout.max_obstacles] = (torch.rand(6, 9, layout.max_obstacles, generator=g) < 0.3).float()
+        obs[0, :, k : k + layout.max_agents] = 0.0
+        obs[0, :, k2 : k2 + layout.max_obstacles] = 0.0
+        obs[1, :, k : k + layout.max_agents] *= 0.5  # a mask is a weight: the same sum either way
+        obs[1, :, k2 : k2 + layout.max_obstacles] *= 0.5
+        sparse, dense = gnn.local(obs), gnn.local_dense(obs)
+        assert torch.allclose(sparse, dense, atol=1e-6), (sparse - dense).abs().max()
+        params = list(gnn.embed.parameters()) + list(gnn.message.parameters()) + list(gnn.update.parameters())
+        gs = torch.autograd.grad(gnn.local(obs).square().sum(), params)
+        gd = torch.autograd.grad(gnn.local_dense(obs).square().sum(), params)
+        for a, b in zip(gs, gd, strict=True):
+            assert torch.allclose(a, b, rtol=1e-4, atol=1e-5), (a - b).abs().max()
+    # The message function of layers 2..K: its edge-list forward against the dense one.
+    message = randomized(GNNActor(hidden=8, layers=2), seed=6).gnn.messages[0]
+    h, x = torch.randn(4, 7, 8, generator=g), torch.randn(4, 7, 7, 10, generator=g)
+    mask = (torch.rand(4, 7, 7, generator=g) < 0.4).float() * torch.rand(4, 7, 7, generator=g)
+    assert torch.allclose(message(h, x, mask), message.dense(h, x, mask), atol=1e-6)
+
+
 def test_wrong_width_is_refused():
     with pytest.raises(ValueError, match="width 97"):
         GNNActor()(torch.zeros(1, 10, 97))
