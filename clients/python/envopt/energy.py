@@ -25,7 +25,7 @@ warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
 from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
-from .results import paired, summarize  # noqa: E402
+from .results import interval, paired, paired_episodes, summarize  # noqa: E402
 
 
 def folder(out: str, weight: float) -> str:
@@ -83,27 +83,14 @@ def analyse(rows: dict) -> dict:
     for m, by_weight in rows.items():
         weights = sorted(by_weight)
         ref = weights[0]
-        base = {e["seed"]: e for e in by_weight[ref]}
         points = []
         for w in weights:
-            eps = by_weight[w]
-            pairs = [(e, base[e["seed"]]) for e in eps if e["seed"] in base]
-            points.append(
-                {
-                    "weight": w,
-                    "summary": summarize(eps),
-                    "spl_vs_reference": paired([a["spl"] for a, _ in pairs], [b["spl"] for _, b in pairs]),
-                    "pct_speed_vs_reference": paired([a["pct_speed"] for a, _ in pairs], [b["pct_speed"] for _, b in pairs]),
-                }
-            )
+            d = paired_episodes(by_weight[w], by_weight[ref]) or {"spl": paired([], []), "pct_speed": paired([], [])}
+            points.append({"weight": w, "summary": summarize(by_weight[w]), "spl_vs_reference": d["spl"], "pct_speed_vs_reference": d["pct_speed"]})
         half = points[0]["summary"]["obstacle_travel"]["mean"] / 2
         halving = next((p["weight"] for p in points[1:] if p["summary"]["obstacle_travel"]["mean"] <= half), None)
         out[m] = {"reference": ref, "points": points, "halving_weight": halving}
     return out
-
-
-def _ci(d):
-    return f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
 
 
 def table(analysis: dict) -> str:
@@ -116,7 +103,7 @@ def table(analysis: dict) -> str:
             s = p["summary"]
             lines.append(
                 f"| {m} | {p['weight']:g} | {s['spl']['mean']:.3f} ± {s['spl']['std']:.3f} | {s['pct_speed']['mean']:.3f} ± {s['pct_speed']['std']:.3f} "
-                f"| {s['success_rate']['mean']:.2f} | {s['obstacle_travel']['mean']:.1f} | {_ci(p['spl_vs_reference'])} | {_ci(p['pct_speed_vs_reference'])} |"
+                f"| {s['success_rate']['mean']:.2f} | {s['obstacle_travel']['mean']:.1f} | {interval(p['spl_vs_reference'])} | {interval(p['pct_speed_vs_reference'])} |"
             )
     for m, a in analysis.items():
         w = a["halving_weight"]
@@ -127,8 +114,8 @@ def table(analysis: dict) -> str:
             ref = a["points"][0]["summary"]["obstacle_travel"]["mean"]
             lines.append(
                 f"\n{m} obstacles: w = {w:g} is the smallest weight that halves the travel "
-                f"({p['summary']['obstacle_travel']['mean']:.1f} m against {ref:.1f} m); its SPL cost, paired: {_ci(p['spl_vs_reference'])}, "
-                f"PCTSpeed {_ci(p['pct_speed_vs_reference'])}."
+                f"({p['summary']['obstacle_travel']['mean']:.1f} m against {ref:.1f} m); its SPL cost, paired: {interval(p['spl_vs_reference'])}, "
+                f"PCTSpeed {interval(p['pct_speed_vs_reference'])}."
             )
     return "\n".join(lines)
 

@@ -62,24 +62,30 @@ def paired_results(episodes: dict[int, dict[str, Sequence[Episode]]], reference:
     for m, methods in episodes.items():
         if reference not in methods:
             continue
-        ref = {e["seed"]: e for e in methods[reference]}
         out[m] = {}
         for name, eps in methods.items():
-            if name == reference:
-                continue
-            pairs = [(ref[e["seed"]], e) for e in eps if e["seed"] in ref]
-            if not pairs:
-                continue
-            out[m][name] = {
-                "n": len(pairs),
-                "spl": paired([a["spl"] for a, _ in pairs], [b["spl"] for _, b in pairs]),
-                "pct_speed": paired([a["pct_speed"] for a, _ in pairs], [b["pct_speed"] for _, b in pairs]),
-                "success": (float(np.mean([a["success_rate"] for a, _ in pairs])), float(np.mean([b["success_rate"] for _, b in pairs]))),
-            }
+            if name != reference and (r := paired_episodes(methods[reference], eps)) is not None:
+                out[m][name] = r
     return out
 
 
-def _interval(d):
+def paired_episodes(a: Sequence[Episode], b: Sequence[Episode]) -> dict | None:
+    """``a`` − ``b`` on the trials both ran, matched by seed: {"n", "spl": paired, "pct_speed":
+    paired, "success": (a's rate, b's rate)}, or None when they share no trial."""
+    by_seed = {e["seed"]: e for e in a}
+    pairs = [(by_seed[e["seed"]], e) for e in b if e["seed"] in by_seed]
+    if not pairs:
+        return None
+    return {
+        "n": len(pairs),
+        "spl": paired([x["spl"] for x, _ in pairs], [y["spl"] for _, y in pairs]),
+        "pct_speed": paired([x["pct_speed"] for x, _ in pairs], [y["pct_speed"] for _, y in pairs]),
+        "success": (float(np.mean([x["success_rate"] for x, _ in pairs])), float(np.mean([y["success_rate"] for _, y in pairs]))),
+    }
+
+
+def interval(d: dict) -> str:
+    """A :func:`paired` difference as ``+mean [low, high]``."""
     return f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
 
 
@@ -92,7 +98,7 @@ def paired_table(paired_by_count: dict[int, dict[str, dict]], reference: str = "
     ]
     for m, methods in paired_by_count.items():
         for name, r in methods.items():
-            lines.append(f"| {m} | {name} | {r['n']} | {_interval(r['spl'])} | {_interval(r['pct_speed'])} | {r['success'][0]:.2f} / {r['success'][1]:.2f} |")
+            lines.append(f"| {m} | {name} | {r['n']} | {interval(r['spl'])} | {interval(r['pct_speed'])} | {r['success'][0]:.2f} / {r['success'][1]:.2f} |")
     return "\n".join(lines)
 
 

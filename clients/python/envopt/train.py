@@ -44,7 +44,9 @@ from .policy import build_networks, load_checkpoint  # noqa: E402 (both also re-
 GROUP = "obstacles"
 # ``reward``: the mean reward the learner saw per decision (after ``reward_scale``, summed over the
 # ``action_repeat`` steps of a decision); spl, pct_speed, success_rate, obstacle_travel: means over
-# the episodes that ended in the iteration (stochastic policy).
+# the episodes that ended in the iteration (stochastic policy). Each episode counts once, when it
+# ends, so the first iterations see the short, successful ones only and an iteration lags the
+# policy by up to an episode: a trend, not a result (envopt.evaluate runs every trial to its end).
 METRICS = [
     "iteration",
     "frames",
