@@ -22,11 +22,11 @@ build:
 # The main job: the baselines table, then train the online GNN obstacle policy with PPO against
 # the daemon (its own zenoh router on the default endpoint), evaluate it on 10, 14 and 18
 # obstacles and write demo/REPORT.md with the figures. DEMO_BUDGET scales the training (1 is
-# about 12 minutes on 2 cores).
+# about 7 minutes on 2 idle cores).
 demo: build setup
 	scripts/demo.sh
 
-# The README's learning results (about 70 min): three online seeds, the energy sweep, offline CNN.
+# The README's learning results (about 2 hours): three online seeds, the energy sweep, offline CNN.
 experiments: build setup
 	scripts/experiments.sh
 

@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # The README's learning results:
-#   - the online GNN with the defaults (make demo's settings) for seeds 0, 1 and 2, each evaluated
-#     on 10..18 obstacles with 50 trials per count against every baseline, then aggregated over
-#     the seeds (docs/results_online.md, each seed's table in docs/results_online/);
+#   - the online GNN for seeds 0, 1 and 2 with the defaults (make demo's settings): each trained
+#     to 400 000 frames (the demo's budget) and evaluated at 10, 14 and 18 obstacles, then resumed
+#     to 1 200 000 frames (about 21 minutes on an idle 2-core machine, within the 30-minute
+#     budget) and evaluated on 10..18 with 50 trials per count against every baseline, then
+#     aggregated over the seeds (docs/results_online.md, each seed's table in
+#     docs/results_online/; the 400 000-frame ones in docs/results_online_400k.md);
 #   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
 #   - the offline CNN designer with straight guidance, 50 trials (docs/results_offline.md).
 #   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
-# checkpoint is seed 0's: cp -r demo/out/online runs/online_s0). About 70 minutes at budget 1 on
-# 2 cores: 3 × 10 min online, 5 × 4 min energy sweep, 6 min offline, the evaluations.
+# checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 2 hours at
+# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 6 min offline, the evaluations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -18,7 +21,8 @@ BUDGET=${EXP_BUDGET:-1}
 OUT=${EXP_OUT:-runs}
 SEEDS=${EXP_SEEDS:-0 1 2}
 TRIALS=${EXP_TRIALS:-50}
-ONLINE_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
+DEMO_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
+ONLINE_FRAMES=$("$PY" -c "import sys; print(int(1200000 * float(sys.argv[1])))" "$BUDGET")
 ENERGY_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
 OFFLINE_FRAMES=$("$PY" -c "import sys; print(int(300000 * float(sys.argv[1])))" "$BUDGET")
 ENDPOINT=$("$PY" -c "from envopt.daemon import free_endpoint; print(free_endpoint())")
@@ -39,14 +43,25 @@ train() {  # folder frames flags...
 }
 
 EVALS=()
+EVALS_DEMO=()
 for s in $SEEDS; do
-    train "$OUT/online_s$s" "$ONLINE_FRAMES" --scenario online --obstacles 10 --seed "$s"
+    train "$OUT/online_s$s" "$DEMO_FRAMES" --scenario online --obstacles 10 --seed "$s"
+    if [ ! -f "$OUT/online_s${s}_400k/checkpoint.pt" ]; then
+        mkdir -p "$OUT/online_s${s}_400k"
+        cp "$OUT/online_s$s/checkpoint.pt" "$OUT/online_s$s/metrics.csv" "$OUT/online_s${s}_400k/"
+    fi
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s${s}_400k/checkpoint.pt" --obstacles 10,14,18 --trials "$TRIALS" \
+        --out "$OUT/eval_online_s${s}_400k" --endpoint "$ENDPOINT" --no-figures
+    EVALS_DEMO+=("$OUT/eval_online_s${s}_400k")
+    train "$OUT/online_s$s" "$ONLINE_FRAMES"
     "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
         --out "$OUT/eval_online_s$s" --endpoint "$ENDPOINT" --no-figures
     EVALS+=("$OUT/eval_online_s$s")
 done
 "$PY" -m envopt.seeds "${EVALS[@]}" --out docs/results_online.md --copy-to docs/results_online \
-    --title "Online results over training seeds" --command "make experiments EXP_BUDGET=$BUDGET"
+    --title "Online results over training seeds ($ONLINE_FRAMES frames each)" --command "make experiments EXP_BUDGET=$BUDGET"
+"$PY" -m envopt.seeds "${EVALS_DEMO[@]}" --out docs/results_online_400k.md --copy-to docs/results_online_400k \
+    --title "Online results over training seeds ($DEMO_FRAMES frames each, the demo's budget)" --command "make experiments EXP_BUDGET=$BUDGET"
 
 # Energy saving (paper Fig. 4b): SPL against travel as the speed penalty's weight grows.
 "$PY" -m envopt.energy --weights 0,0.03,0.1,0.3,1 --frames "$ENERGY_FRAMES" --obstacles 10,14,18 --trials 20 \
