@@ -154,15 +154,22 @@ class EdgeMLP(nn.Module):
 
     def forward(self, h: torch.Tensor, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """h [..., node], x [..., N, edge], mask [..., N] → Σ_j mask_j F_m(h, x_j)  [..., out]."""
-        lead, slots = h.shape[:-1], x.shape[-2]
-        hn = self.node(h).reshape(-1, self.node.out_features)
+        slots = x.shape[-2]
+        hn = self.node(h)
         weights = mask.reshape(-1)
         edges = weights.nonzero().squeeze(-1)
         nodes = torch.div(edges, slots, rounding_mode="floor")
-        z = torch.tanh(hn.index_select(0, nodes) + self.edge(x.reshape(-1, x.shape[-1]).index_select(0, edges)))
-        total = hn.new_zeros(hn.shape).index_add_(0, nodes, z * weights.index_select(0, edges).unsqueeze(-1))
-        total = total.reshape(*lead, self.node.out_features)
-        return nn.functional.linear(total, self.out.weight) + mask.sum(-1, keepdim=True) * self.out.bias
+        pre = self.edge(x.reshape(-1, x.shape[-1]).index_select(0, edges))
+        return self.edges(hn, nodes, pre, weights.index_select(0, edges), mask.sum(-1, keepdim=True))
+
+    def edges(self, hn: torch.Tensor, nodes: torch.Tensor, pre: torch.Tensor, weights: torch.Tensor, count: torch.Tensor) -> torch.Tensor:
+        """The sum over an edge list: ``hn`` = W1's node term per node [..., hidden], and per edge
+        its node's flat index ``nodes`` [E], its edge term ``pre`` [E, hidden] and its mask
+        ``weights`` [E]; ``count`` [..., 1] the nodes' mask sums (for W2's bias) → [..., out]."""
+        flat = hn.reshape(-1, hn.shape[-1])
+        z = torch.tanh(flat.index_select(0, nodes) + pre) * weights.unsqueeze(-1)
+        total = flat.new_zeros(flat.shape).index_add_(0, nodes, z).reshape(hn.shape)
+        return nn.functional.linear(total, self.out.weight) + count * self.out.bias
 
     def dense(self, h: torch.Tensor, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """:meth:`forward` computed over every slot, masked afterwards."""
@@ -204,7 +211,6 @@ class GNN(nn.Module):
         own, agents, agent_mask, obstacles, obstacle_mask = split_rows(obs, layout.max_agents, layout.max_obstacles)
         e = self.embed((own - shift) / own_scale)
         message = self.message
-        hn = message.node(e).reshape(-1, message.node.out_features)
         am, om = agent_mask.reshape(-1), obstacle_mask.reshape(-1)
         ae, oe = am.nonzero().squeeze(-1), om.nonzero().squeeze(-1)
         w = message.edge.weight  # [hidden, NEIGHBOUR]: agent columns 0..8 (8 = is_agent), obstacle columns 0..5
@@ -212,11 +218,9 @@ class GNN(nn.Module):
         xo = obstacles.reshape(-1, OBSTACLE).index_select(0, oe) / obstacle_scale
         pre = torch.cat([nn.functional.linear(xa, w[:, :AGENT]) + w[:, AGENT], nn.functional.linear(xo, w[:, :OBSTACLE])], 0)
         nodes = torch.cat([torch.div(ae, layout.max_agents, rounding_mode="floor"), torch.div(oe, layout.max_obstacles, rounding_mode="floor")])
-        weights = torch.cat([am.index_select(0, ae), om.index_select(0, oe)]).unsqueeze(-1)
-        z = torch.tanh(hn.index_select(0, nodes) + pre) * weights
-        total = hn.new_zeros(hn.shape).index_add_(0, nodes, z).reshape(e.shape)
+        weights = torch.cat([am.index_select(0, ae), om.index_select(0, oe)])
         count = agent_mask.sum(-1, keepdim=True) + obstacle_mask.sum(-1, keepdim=True)
-        m = nn.functional.linear(total, message.out.weight) + count * message.out.bias
+        m = message.edges(message.node(e), nodes, pre, weights, count)
         return torch.tanh(self.update(torch.cat([e, m], -1)))
 
     def local_dense(self, obs: torch.Tensor) -> torch.Tensor:
