@@ -177,6 +177,10 @@ pub struct GridSpec {
     pub turns: u32,
     /// Obstacle moved by each turn of a round.
     pub turn_order: Vec<u32>,
+    /// Whether plane `4 + 2 × agents`, the last, holds each cell's corridor contacts: how many
+    /// agents' start-goal corridors meet it (`planes` counts it). Absent: false.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub corridor_plane: bool,
 }
 
 /// Why an action was rejected or replaced (decentralized mode), published on `…/events`.

@@ -167,6 +167,7 @@ fn golden() -> Vec<(&'static str, Frame)> {
             rounds: 2,
             turns: 6,
             turn_order: vec![0, 1, 2],
+            corridor_plane: false,
         }),
         ..spec.clone()
     };

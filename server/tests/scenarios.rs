@@ -360,3 +360,69 @@ fn offline_spec_grid_and_turn_order_match_the_scenario() {
         obs = step.observations;
     }
 }
+
+/// The design shaping reward pays a move the change in its obstacle's corridor contacts, so
+/// that over the design phase it sums to `shaping × (Φ(final) − Φ(initial))`; none without it.
+#[test]
+fn offline_shaping_pays_the_change_in_corridor_contacts() {
+    let mut config = ScenarioConfig::default();
+    // Agent 0 crosses row 3 left to right, agent 1 climbs column 3; obstacle 0 sits on both
+    // lines, obstacle 1 on neither, one cell above row 3.
+    config.offline.agents = 2;
+    config.offline.obstacles = 2;
+    config.offline.starts = Some(vec![[0, 3], [3, 0]]);
+    config.offline.goals = Some(vec![[7, 3], [3, 7]]);
+    config.offline.obstacle_cells = Some(vec![[3, 3], [5, 4]]);
+    config.offline.rounds = 3;
+    let moves = [
+        (GridMove::Up, 0.5, "obstacle 0 leaves row 3, stays in column 3"),
+        (GridMove::Down, -0.5, "obstacle 1 steps into row 3"),
+        (GridMove::Right, 0.5, "obstacle 0 leaves column 3"),
+        (GridMove::Stay, 0.0, "obstacle 1 stays"),
+        (GridMove::Right, 0.0, "obstacle 0 moves between two free cells"),
+    ];
+    for shaping in [0.0, 0.5] {
+        config.offline.shaping = shaping;
+        let mut s = scenario(ScenarioKind::OfflineGrid, &config);
+        s.as_dyn_mut().reset(0).unwrap();
+        let AnyScenario::Offline(o) = &mut s else { unreachable!() };
+        assert_eq!((o.corridor_contacts((3, 3)), o.corridor_contacts((5, 4))), (2, 0));
+        let mut total = 0.0;
+        for (k, &(mv, paid, what)) in moves.iter().enumerate() {
+            let j = k % 2;
+            let t = o.step(&Action::Move(mv)).unwrap();
+            assert_eq!(t.rewards[j], shaping / 0.5 * paid, "shaping {shaping}: {what}");
+            assert_eq!(t.rewards[1 - j], 0.0, "shaping {shaping}: the other obstacle was paid for {what}");
+            total += t.rewards[j];
+        }
+        assert_eq!(o.obstacle_cells(), &[(5, 4), (5, 3)]);
+        // Φ(initial) = −2, Φ(final) = −1 (obstacle 1 in row 3).
+        assert_eq!(total, shaping * 1.0);
+        // A stopped move pays the stop penalty alone, not the contacts it would have shed:
+        // obstacle 1 cannot leave row 3 upwards into obstacle 0.
+        let t = o.step(&Action::Move(GridMove::Up)).unwrap();
+        assert_eq!(t.rewards[1], -o.rewards.beta * o.rewards.collision_penalty, "shaping {shaping}: a stopped move");
+        assert_eq!(o.obstacle_cells()[1], (5, 3));
+    }
+    // The corridor plane shows the same contacts, cell by cell, as the last plane.
+    config.offline.shaping = 0.0;
+    config.offline.corridor_plane = true;
+    let mut s = scenario(ScenarioKind::OfflineGrid, &config);
+    s.as_dyn_mut().reset(0).unwrap();
+    let AnyScenario::Offline(o) = &s else { unreachable!() };
+    assert_eq!(o.config.planes(), 4 + 2 * 2 + 1);
+    let g = o.grid_observation();
+    assert_eq!(g.len(), o.config.planes() * 64);
+    let plane = &g[8 * 64..];
+    for y in 0..8 {
+        for x in 0..8 {
+            let want = usize::from(y == 3) + usize::from(x == 3);
+            assert_eq!(plane[y * 8 + x], want as f32, "corridor contacts of cell ({x}, {y})");
+            assert_eq!(o.corridor_contacts((x, y)), want);
+        }
+    }
+    config.offline.corridor_plane = false;
+    config.offline.shaping = -0.1;
+    let err = AnyScenario::new(ScenarioKind::OfflineGrid, &config).err().expect("a negative shaping weight is refused");
+    assert!(err.to_string().contains("offline.shaping"), "{err}");
+}

@@ -42,6 +42,16 @@ class TrainConfig:
             "choices": ["astar", "straight"],
         },
     )
+    shaping: float = field(
+        default=0.0,
+        metadata={
+            "help": "offline, ours: weight of the design shaping reward, paid per move for the agents' start-goal corridors its obstacle leaves (minus those it enters); 0 = the paper's reward"
+        },
+    )
+    corridor_plane: bool = field(
+        default=False,
+        metadata={"help": "offline, ours: one more observation plane, each cell's corridor contacts (how many agents' start-goal lines meet it)"},
+    )
     # collection
     worlds: int = field(default=32, metadata={"help": "worlds stepped per request (batched EnvOptEnv)"})
     steps_per_batch: int = field(default=50, metadata={"help": "steps per world in one collected batch"})
@@ -97,7 +107,7 @@ class TrainConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)!r}")
-        for name in ("speed_penalty", "time_penalty"):
+        for name in ("speed_penalty", "time_penalty", "shaping"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must not be negative, got {getattr(self, name)!r}")
         if not 0.0 <= self.beta <= 1.0:
@@ -133,7 +143,10 @@ class TrainConfig:
 
     def offline_toml(self):
         """The keys of the daemon's ``[offline]`` table these settings fix."""
-        return f'rounds = {int(self.rounds)}\nguidance = "{self.guidance}"\n'
+        return (
+            f'rounds = {int(self.rounds)}\nguidance = "{self.guidance}"\nshaping = {float(self.shaping)!r}\n'
+            f"corridor_plane = {'true' if self.corridor_plane else 'false'}\n"
+        )
 
     def rewards_toml(self):
         return (
@@ -143,9 +156,9 @@ class TrainConfig:
 
 
 # Settings added after checkpoints were first written, with the value that reproduces what those
-# checkpoints were trained with (the time penalty came on 15 December 2026; before it, the
-# paper's reward).
-SAVED_BEFORE = {"time_penalty": 0.0}
+# checkpoints were trained with (the time penalty and the offline shaping came on 15 December
+# 2026; before them, the paper's reward).
+SAVED_BEFORE = {"time_penalty": 0.0, "shaping": 0.0}
 
 
 # The offline designer's settings where they differ: one decision per design turn, a sparse

@@ -135,6 +135,41 @@ def test_offline_rounds_and_guidance_reach_the_daemon_and_the_baselines(daemon, 
     assert straight != astar, "the baselines ran with the policy's straight guidance"
 
 
+def test_offline_corridor_plane_and_shaping_reach_the_daemon(daemon, tmp_path):
+    """With ``corridor_plane`` the spec says 5 + 2n planes and the last holds the corridor
+    contacts; ``shaping`` pays moves (rewards other than 0 and the stop penalty); the trained
+    designer is evaluated on the same planes."""
+    import torch
+
+    from envopt.torchrl import OfflineEnvOptEnv
+
+    cfg = small(tmp_path, scenario="offline", steps_per_batch=10, frames=30, guidance="straight", corridor_plane=True, shaping=0.25)
+    env = OfflineEnvOptEnv(num_worlds=4, endpoint=daemon.endpoint, offline=cfg.offline_toml(), config=cfg.rewards_toml())
+    try:
+        assert env.world_spec["grid"]["corridor_plane"] is True
+        assert env.planes == 5 + 2 * env.world_spec["agents"] == 13
+        td = env.reset()
+        corridor = td["observation"][:, -1]
+        assert corridor.sum() > 0 and corridor.max() <= env.world_spec["agents"]
+        rewards = set()
+        for _ in range(19):
+            td["action"] = torch.randint(1, 5, (4,))
+            out = env.step(td)["next"]
+            rewards |= {round(float(r), 6) for r in out["reward"].flatten()}
+            td = out.exclude("reward")
+        assert rewards & {0.25, -0.25, 0.5, -0.5}, f"no move was paid its corridor contacts: {sorted(rewards)}"
+    finally:
+        env.close()
+    trainer = Trainer(cfg, daemon.endpoint)
+    try:
+        trainer.train(progress=False)
+    finally:
+        trainer.close()
+    checkpoint = os.path.join(cfg.out, "checkpoint.pt")
+    _, episodes = E.evaluate(checkpoint, [10], 4, 1_000_000, daemon.endpoint, controllers=["none"], scenario="offline")
+    assert len(episodes[10]["learned"]) == 4
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

@@ -9,7 +9,8 @@
 //! path heads straight for its goal.
 //!
 //! Rewards: during the design phase the moving obstacle gets β · (−collision_penalty) for a
-//! stopped move; when navigation ends every obstacle gets the team reward SPL + PCTSpeed
+//! stopped move, plus, with `shaping` > 0 (ours), the change in its corridor contacts
+//! ([`OfflineConfig::shaping`]); when navigation ends every obstacle gets the team reward SPL + PCTSpeed
 //! (paper: "the sum of the PCTSpeed and the ratio of the shortest distance to the travelled
 //! distance").
 
@@ -27,6 +28,8 @@ use super::{count_in_range, Action, RewardConfig, Scenario, ScenarioKind, Transi
 pub const MAX_ROUNDS: usize = 10_000;
 use crate::completeness::Regions;
 use crate::metrics::EpisodeMetrics;
+use crate::controllers::heuristic::CORRIDOR_MARGIN;
+use crate::sim::geometry::capsule_hits_rect;
 use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, Vec2, World, WorldConfig};
 
 /// One design move. As an integer action: 0 stay, 1 +x, 2 −x, 3 +y, 4 −y.
@@ -121,6 +124,17 @@ pub struct OfflineConfig {
     pub goals: Option<Vec<[usize; 2]>>,
     /// Fixed obstacle cells (default: none).
     pub obstacle_cells: Option<Vec<[usize; 2]>>,
+    /// Weight of the design-phase shaping reward (ours, not the paper's; default 0: none). A
+    /// design move pays its obstacle `shaping × (contacts before − contacts after)`, where an
+    /// obstacle's contacts are the agents whose corridor its cell meets: the straight segment
+    /// from the agent's start to its goal, widened by its radius plus 0.1 m (the online
+    /// heuristic's corridor). Summed over the design phase it is `shaping × (Φ(final) −
+    /// Φ(initial))` with Φ = −(all obstacle–corridor contacts): a bonus for a final layout that
+    /// clears the agents' lines, paid on the move that earned it.
+    pub shaping: f64,
+    /// One more observation plane, the last (ours; default false): each cell's corridor
+    /// contacts, the number of agents whose corridor (as for `shaping`) meets it.
+    pub corridor_plane: bool,
 }
 
 impl Default for OfflineConfig {
@@ -146,15 +160,18 @@ impl Default for OfflineConfig {
             starts: None,
             goals: None,
             obstacle_cells: None,
+            shaping: 0.0,
+            corridor_plane: false,
         }
     }
 }
 
 impl OfflineConfig {
     /// Planes of the design observation: obstacles, starts, goals, the mover, then a start and a
-    /// goal plane per agent ([`OfflineGrid::grid_observation`]).
+    /// goal plane per agent, then with `corridor_plane` the corridor contacts
+    /// ([`OfflineGrid::grid_observation`]).
     pub fn planes(&self) -> usize {
-        4 + 2 * self.agents
+        4 + 2 * self.agents + usize::from(self.corridor_plane)
     }
 
     pub fn validate(&self) -> Result<(), SimError> {
@@ -177,6 +194,7 @@ impl OfflineConfig {
         positive("offline.agent_pref_speed", self.agent_pref_speed)?;
         non_negative("offline.goal_tolerance", self.goal_tolerance)?;
         non_negative("offline.obstacle_max_speed", self.obstacle_max_speed)?;
+        non_negative("offline.shaping", self.shaping)?;
         positive("offline.time_step", self.time_step)?;
         positive("offline.orca.neighbor_dist", self.orca.neighbor_dist)?;
         positive("offline.orca.time_horizon", self.orca.time_horizon)?;
@@ -324,7 +342,8 @@ impl OfflineGrid {
     /// The design-phase observation: [`OfflineConfig::planes`] channels × height × width (f32,
     /// plane-major, then rows): 0 obstacles, 1 every agent's start, 2 every goal, 3 the obstacle
     /// whose turn it is, then per agent i a one-hot plane of its start (4 + 2i) and of its goal
-    /// (5 + 2i), as the paper models each agent's location: which start goes with which goal.
+    /// (5 + 2i), as the paper models each agent's location: which start goes with which goal;
+    /// with `corridor_plane`, plane 4 + 2n holds each cell's [`Self::corridor_contacts`].
     pub fn grid_observation(&self) -> Vec<f32> {
         let (w, h) = (self.config.width, self.config.height);
         let mut out = vec![0.0f32; self.config.planes() * w * h];
@@ -341,7 +360,27 @@ impl OfflineGrid {
         if let Some(j) = self.current_obstacle() {
             set(3, self.obstacle_cells[j]);
         }
+        if self.config.corridor_plane {
+            let base = (4 + 2 * self.starts.len()) * w * h;
+            for y in 0..h {
+                for x in 0..w {
+                    out[base + y * w + x] = self.corridor_contacts((x, y)) as f32;
+                }
+            }
+        }
         out
+    }
+
+    /// The agents whose corridor (start to goal, widened by the agent's radius plus
+    /// [`CORRIDOR_MARGIN`]) meets cell `c`: the contacts of the shaping reward.
+    pub fn corridor_contacts(&self, c: Cell) -> usize {
+        let rect = self.cell_rect(c);
+        let r = self.config.agent_radius + CORRIDOR_MARGIN;
+        self.starts
+            .iter()
+            .zip(&self.goals)
+            .filter(|&(&s, &g)| capsule_hits_rect(self.cell_center(s), self.cell_center(g), r, &rect))
+            .count()
     }
 
     fn target_of(&self, c: Cell, m: GridMove) -> Option<Cell> {
@@ -572,6 +611,10 @@ impl Scenario for OfflineGrid {
                 let mut rewards = vec![0.0; m];
                 if self.move_allowed(j, *mv) {
                     if let Some(t) = self.target_of(self.obstacle_cells[j], *mv) {
+                        if self.config.shaping > 0.0 {
+                            let before = self.corridor_contacts(self.obstacle_cells[j]) as f64;
+                            rewards[j] = self.config.shaping * (before - self.corridor_contacts(t) as f64);
+                        }
                         self.set_obstacle_cell(j, t);
                     }
                 } else {

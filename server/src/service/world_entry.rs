@@ -504,6 +504,7 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                     turns: (c.rounds * c.obstacles) as u32,
                     // Turn k moves obstacle k mod m (offline_grid.rs).
                     turn_order: (0..c.obstacles as u32).collect(),
+                    corridor_plane: c.corridor_plane,
                 }),
             }
         }

@@ -3,7 +3,8 @@
 The centralized designer sees the whole grid and, at each step, moves the obstacle whose turn it
 is by one cell. Layout (batch size ``[B]``): ``observation`` f32 [B, P, H, W] with P = 4 + 2n
 for n agents (planes: 0 obstacles, 1 agent starts, 2 goals, 3 the obstacle to move, then agent
-i's start 4 + 2i and its goal 5 + 2i, as the daemon's spec says), ``action`` int64 [B] (0 stay, 1 +x, 2 −x, 3 +y,
+i's start 4 + 2i and its goal 5 + 2i, and with ``corridor_plane = true`` each cell's corridor
+contacts in plane 4 + 2n, as the daemon's spec says), ``action`` int64 [B] (0 stay, 1 +x, 2 −x, 3 +y,
 4 −y), ``reward`` f32 [B, 1] and ``done`` / ``terminated`` / ``truncated`` bool [B, 1]. The
 reward is the moving obstacle's: β times its penalty for a stopped move, plus, on the last
 design step (when the daemon runs the navigation), the team reward SPL + PCTSpeed.
@@ -49,10 +50,12 @@ class OfflineEnvOptEnv(WorldBatch):
         g = spec["grid"]  # the design grid and its turn order, from the daemon
         planes, height, width = int(g["planes"]), int(g["height"]), int(g["width"])
         agents = int(spec["agents"])
-        if planes * height * width != int(spec["observation"]["width"]) or planes != SHARED_PLANES + 2 * agents:
+        corridor = bool(g.get("corridor_plane", False))
+        if planes * height * width != int(spec["observation"]["width"]) or planes != SHARED_PLANES + 2 * agents + corridor:
             self.close()
             raise ValueError(
-                f"the offline observation ({spec['observation']['width']} values, {planes} planes) is not {SHARED_PLANES} + 2 × {agents} planes of {height}×{width}"
+                f"the offline observation ({spec['observation']['width']} values, {planes} planes) is not {SHARED_PLANES} + 2 × {agents}"
+                f"{' + 1' if corridor else ''} planes of {height}×{width}"
             )
         B = int(num_worlds)
         self.planes, self.grid = planes, (height, width)
