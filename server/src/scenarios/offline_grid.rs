@@ -27,8 +27,8 @@ use super::{count_in_range, Action, RewardConfig, Scenario, ScenarioKind, Transi
 /// Upper bound on design rounds.
 pub const MAX_ROUNDS: usize = 10_000;
 use crate::completeness::Regions;
-use crate::metrics::EpisodeMetrics;
 use crate::controllers::heuristic::CORRIDOR_MARGIN;
+use crate::metrics::EpisodeMetrics;
 use crate::sim::geometry::capsule_hits_rect;
 use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, Vec2, World, WorldConfig};
 
