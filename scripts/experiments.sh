@@ -7,11 +7,13 @@
 #     aggregated over the seeds (docs/results_online.md, each seed's table in
 #     docs/results_online/; the 400 000-frame ones in docs/results_online_400k.md);
 #   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
-#   - the offline CNN designer with straight guidance, 50 trials (docs/results_offline.md).
+#   - the offline CNN designer with straight guidance for seeds 0, 1 and 2 with the offline
+#     defaults (160 000 frames, about 5 minutes each), 50 trials per count on 10..18, aggregated
+#     over the seeds (docs/results_offline.md, each seed's table in docs/results_offline/).
 #   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
 # checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 2 hours at
-# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 6 min offline, the evaluations.
+# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 3 × 5 min offline, the evaluations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -24,7 +26,7 @@ TRIALS=${EXP_TRIALS:-50}
 DEMO_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
 ONLINE_FRAMES=$("$PY" -c "import sys; print(int(1200000 * float(sys.argv[1])))" "$BUDGET")
 ENERGY_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
-OFFLINE_FRAMES=$("$PY" -c "import sys; print(int(300000 * float(sys.argv[1])))" "$BUDGET")
+OFFLINE_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
 ENDPOINT=$("$PY" -c "from envopt.daemon import free_endpoint; print(free_endpoint())")
 
 "$BIN" serve --listen "$ENDPOINT" --no-state &
@@ -70,13 +72,17 @@ mkdir -p docs/energy
 cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
 [ -f "$OUT/energy/energy.png" ] && cp "$OUT/energy/energy.png" docs/energy/
 
-# Offline: one decision per design turn (no action repeat), a sparse reward at the end of a
-# 20-turn episode (γ = 0.99, unscaled), β = 0.1 and an entropy bonus: with β = 0.5 the
-# stopped-move penalty swamps the team reward and the designer learns to stay put.
-# Straight guidance: the setting in which the unmodified layout deadlocks (README, "Scenarios").
-train "$OUT/offline" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight
-"$PY" -m envopt.evaluate --checkpoint "$OUT/offline/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
-    --out "$OUT/eval_offline" --endpoint "$ENDPOINT"
-cp "$OUT/eval_offline/results.md" docs/results_offline.md
-cp "$OUT/eval_offline/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
+# Offline: the defaults of envopt.config.OFFLINE_DEFAULTS (the corridor plane, the shaping
+# reward, γ = 0.01; docs/learning_levers.md, "Offline"). Straight guidance: the setting in which
+# the unmodified layout deadlocks (README, "Scenarios").
+EVALS_OFF=()
+for s in $SEEDS; do
+    train "$OUT/offline_s$s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight --seed "$s"
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
+        --out "$OUT/eval_offline_s$s" --endpoint "$ENDPOINT"
+    EVALS_OFF+=("$OUT/eval_offline_s$s")
+done
+"$PY" -m envopt.seeds "${EVALS_OFF[@]}" --out docs/results_offline.md --copy-to docs/results_offline \
+    --title "Offline results over training seeds ($OFFLINE_FRAMES frames each)" --command "make experiments EXP_BUDGET=$BUDGET"
+cp "$OUT/eval_offline_s0/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
 echo "== results: docs/results_online.md, docs/energy/energy.md, docs/results_offline.md"

@@ -158,23 +158,30 @@ class TrainConfig:
 # Settings added after checkpoints were first written, with the value that reproduces what those
 # checkpoints were trained with (the time penalty and the offline shaping came on 15 December
 # 2026; before them, the paper's reward).
-SAVED_BEFORE = {"time_penalty": 0.0, "shaping": 0.0}
+SAVED_BEFORE = {"time_penalty": 0.0, "shaping": 0.0, "corridor_plane": False}
 
 
-# The offline designer's settings where they differ: one decision per design turn, a sparse
-# reward at the end of a 20-turn episode (γ 0.99, unscaled), β = 0.1 and an entropy bonus (with
-# β = 0.5 the stopped-move penalty swamped the team reward and the designer learned to stay put).
+# The offline designer's settings where they differ (docs/learning_levers.md, "Offline"): one
+# decision per design turn (unscaled rewards), β = 0.1 (with β = 0.5 the stopped-move penalty
+# swamped the team reward and the designer learned to stay put), the corridor plane and the
+# shaping reward (ours), an entropy bonus of 0.05, and γ = 0.01 with λ = 0: each move is credited
+# with its own shaping and stop penalty, the end-of-design SPL + PCTSpeed with the last move only.
+# With the paper's observation and reward (γ 0.99, no shaping) the designer did not learn in
+# 300 000 frames; with the shaping but γ 0.99 it did not either (the team reward's spread across
+# layouts drowns a move's own effect).
 OFFLINE_DEFAULTS = {
     "action_repeat": 1,
     "epochs": 20,
     "time_penalty": 0.0,
-    "gamma": 0.99,
-    "lmbda": 0.95,
+    "gamma": 0.01,
+    "lmbda": 0.0,
     "reward_scale": 1.0,
     "minibatch": 400,
     "beta": 0.1,
-    "entropy_coef": 0.01,
-    "frames": 300_000,
+    "entropy_coef": 0.05,
+    "shaping": 0.3,
+    "corridor_plane": True,
+    "frames": 160_000,
     "out": "runs/offline",
 }
 

@@ -98,7 +98,8 @@ def test_offline_designer_trains(daemon, tmp_path):
     finally:
         env.close()
     cfg = small(tmp_path, scenario="offline", steps_per_batch=10, frames=40)
-    assert cfg.action_repeat == 1 and cfg.beta == 0.1  # the offline defaults
+    # The offline defaults: one decision per turn, the corridor plane, the shaping reward.
+    assert cfg.action_repeat == 1 and cfg.beta == 0.1 and cfg.corridor_plane and cfg.shaping == 0.3
     trainer = Trainer(cfg, daemon.endpoint)
     try:
         rows = trainer.train(progress=False)
@@ -114,7 +115,7 @@ def test_offline_rounds_and_guidance_reach_the_daemon_and_the_baselines(daemon, 
     evaluation, the baselines' (so that both run the same scenario)."""
     from envopt.torchrl import OfflineEnvOptEnv
 
-    cfg = small(tmp_path, scenario="offline", steps_per_batch=10, frames=30, rounds=3, guidance="straight")
+    cfg = small(tmp_path, scenario="offline", steps_per_batch=10, frames=30, rounds=3, guidance="straight", corridor_plane=False)
     env = OfflineEnvOptEnv(num_worlds=1, endpoint=daemon.endpoint, offline=cfg.offline_toml())
     try:
         assert env.world_spec["grid"]["rounds"] == 3 and env.world_spec["grid"]["turns"] == 30
