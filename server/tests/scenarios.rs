@@ -404,9 +404,13 @@ fn offline_shaping_pays_the_change_in_corridor_contacts() {
         assert_eq!(t.rewards[1], -o.rewards.beta * o.rewards.collision_penalty, "shaping {shaping}: a stopped move");
         assert_eq!(o.obstacle_cells()[1], (5, 3));
     }
-    // The corridor plane shows the same contacts, cell by cell, as the last plane.
+    // The corridor plane shows the same contacts, cell by cell, as the last plane; agent 1 now
+    // climbs column 5, so that rows and columns cannot be swapped unnoticed.
     config.offline.shaping = 0.0;
     config.offline.corridor_plane = true;
+    config.offline.starts = Some(vec![[0, 3], [5, 0]]);
+    config.offline.goals = Some(vec![[7, 3], [5, 7]]);
+    config.offline.obstacle_cells = Some(vec![[1, 1], [2, 6]]);
     let mut s = scenario(ScenarioKind::OfflineGrid, &config);
     s.as_dyn_mut().reset(0).unwrap();
     let AnyScenario::Offline(o) = &s else { unreachable!() };
@@ -416,7 +420,7 @@ fn offline_shaping_pays_the_change_in_corridor_contacts() {
     let plane = &g[8 * 64..];
     for y in 0..8 {
         for x in 0..8 {
-            let want = usize::from(y == 3) + usize::from(x == 3);
+            let want = usize::from(y == 3) + usize::from(x == 5);
             assert_eq!(plane[y * 8 + x], want as f32, "corridor contacts of cell ({x}, {y})");
             assert_eq!(o.corridor_contacts((x, y)), want);
         }
