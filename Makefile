@@ -26,7 +26,7 @@ build:
 demo: build setup
 	scripts/demo.sh
 
-# The README's learning results (about 2 hours): three online seeds, the energy sweep, offline CNN.
+# The README's learning results (about 3 hours): three online seeds, the energy sweep, three offline seeds.
 experiments: build setup
 	scripts/experiments.sh
 

@@ -8,12 +8,14 @@
 #     docs/results_online/; the 400 000-frame ones in docs/results_online_400k.md);
 #   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
 #   - the offline CNN designer with straight guidance for seeds 0, 1 and 2 with the offline
-#     defaults (160 000 frames, about 5 minutes each), 50 trials per count on 10..18, aggregated
-#     over the seeds (docs/results_offline.md, each seed's table in docs/results_offline/).
+#     defaults: each trained to 160 000 frames and evaluated at 10, 14 and 18 obstacles, then
+#     resumed to 400 000 (about 13 minutes each alone) and evaluated on 10..18, 50 trials per
+#     count, aggregated over the seeds (docs/results_offline.md and docs/results_offline_160k.md,
+#     each seed's table in docs/results_offline/ and docs/results_offline_160k/).
 #   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
-# checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 2 hours at
-# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 3 × 5 min offline, the evaluations.
+# checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 3 hours at
+# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 3 × 13 min offline, the evaluations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -26,7 +28,8 @@ TRIALS=${EXP_TRIALS:-50}
 DEMO_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
 ONLINE_FRAMES=$("$PY" -c "import sys; print(int(1200000 * float(sys.argv[1])))" "$BUDGET")
 ENERGY_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
-OFFLINE_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
+OFFLINE_SHORT=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
+OFFLINE_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
 ENDPOINT=$("$PY" -c "from envopt.daemon import free_endpoint; print(free_endpoint())")
 
 "$BIN" serve --listen "$ENDPOINT" --no-state &
@@ -76,13 +79,24 @@ cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
 # reward, γ = 0.01; docs/learning_levers.md, "Offline"). Straight guidance: the setting in which
 # the unmodified layout deadlocks (README, "Scenarios").
 EVALS_OFF=()
+EVALS_OFF_SHORT=()
 for s in $SEEDS; do
-    train "$OUT/offline_s$s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight --seed "$s"
+    train "$OUT/offline_s$s" "$OFFLINE_SHORT" --scenario offline --obstacles 10 --guidance straight --seed "$s"
+    if [ ! -f "$OUT/offline_s${s}_160k/checkpoint.pt" ]; then
+        mkdir -p "$OUT/offline_s${s}_160k"
+        cp "$OUT/offline_s$s/checkpoint.pt" "$OUT/offline_s$s/metrics.csv" "$OUT/offline_s${s}_160k/"
+    fi
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s${s}_160k/checkpoint.pt" --obstacles 10,14,18 --trials "$TRIALS" \
+        --out "$OUT/eval_offline_s${s}_160k" --endpoint "$ENDPOINT" --no-figures
+    EVALS_OFF_SHORT+=("$OUT/eval_offline_s${s}_160k")
+    train "$OUT/offline_s$s" "$OFFLINE_FRAMES"
     "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
         --out "$OUT/eval_offline_s$s" --endpoint "$ENDPOINT"
     EVALS_OFF+=("$OUT/eval_offline_s$s")
 done
 "$PY" -m envopt.seeds "${EVALS_OFF[@]}" --out docs/results_offline.md --copy-to docs/results_offline \
     --title "Offline results over training seeds ($OFFLINE_FRAMES frames each)" --command "make experiments EXP_BUDGET=$BUDGET"
+"$PY" -m envopt.seeds "${EVALS_OFF_SHORT[@]}" --out docs/results_offline_160k.md --copy-to docs/results_offline_160k \
+    --title "Offline results over training seeds ($OFFLINE_SHORT frames each)" --command "make experiments EXP_BUDGET=$BUDGET"
 cp "$OUT/eval_offline_s0/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
 echo "== results: docs/results_online.md, docs/energy/energy.md, docs/results_offline.md"

@@ -181,7 +181,7 @@ OFFLINE_DEFAULTS = {
     "entropy_coef": 0.05,
     "shaping": 0.3,
     "corridor_plane": True,
-    "frames": 160_000,
+    "frames": 400_000,
     "out": "runs/offline",
 }
 
