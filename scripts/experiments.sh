@@ -9,13 +9,13 @@
 #   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
 #   - the offline CNN designer with straight guidance for seeds 0, 1 and 2 with the offline
 #     defaults: each trained to 160 000 frames and evaluated at 10, 14 and 18 obstacles, then
-#     resumed to 400 000 (about 13 minutes each alone) and evaluated on 10..18, 50 trials per
+#     resumed to 400 000 (18 minutes each two at a time; not timed alone) and evaluated on 10..18, 50 trials per
 #     count, aggregated over the seeds (docs/results_offline.md and docs/results_offline_160k.md,
 #     each seed's table in docs/results_offline/ and docs/results_offline_160k/).
 #   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
 # checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 3 hours at
-# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 3 × 13 min offline, the evaluations.
+# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 3 × ≤ 18 min offline, the evaluations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
