@@ -1,0 +1,242 @@
+"""Many hosts on one machine: network namespaces joined by veth pairs, every process of a
+namespace a separate host as far as zenoh can tell.
+
+    envopt-d<k> 10.201.0.2  the daemon, its own router, listening on tcp/10.201.0.2:7447
+        | veth 10.201.0.0/24
+    envopt-r<k> 10.201.0.1 / 10.201.1.1 / 10.201.2.1  a second zenoh router (router.py),
+        |                 \\                          connected to the daemon
+        | 10.201.1.0/24    \\ 10.201.2.0/24
+    envopt-l<k> 10.201.1.2   envopt-w<k> 10.201.2.2
+    the learner              the obstacle workers
+
+No IP forwarding: the learner and the workers reach the daemon only through the router's zenoh
+routing. Needs root and ``ip netns``; skipped with the reason otherwise. Every namespace (and
+with it every veth) is deleted at the end, failed test or not, and leftovers of an earlier
+crashed run with the same names are deleted first.
+"""
+
+import json
+import os
+import pathlib
+import queue
+import shlex
+import shutil
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from conftest import BIN, PY, online_spec, random_policy_file, rollout_argv
+
+HERE = pathlib.Path(__file__).resolve().parent
+TAG = str(os.getpid() % 100_000)
+NS = {role: f"envopt-{role[0]}{TAG}" for role in ("daemon", "router", "learner", "workers")}
+# (router end, other end, other namespace, subnet): veth names stay under 15 characters.
+LINKS = [(f"evd{TAG}r", f"evd{TAG}x", "daemon", 0), (f"evl{TAG}r", f"evl{TAG}x", "learner", 1), (f"evw{TAG}r", f"evw{TAG}x", "workers", 2)]
+DAEMON_EP = "tcp/10.201.0.2:7447"
+LEARNER_EP = "tcp/10.201.1.1:7447"
+WORKER_EP = "tcp/10.201.2.1:7447"
+
+
+def _unavailable() -> str | None:
+    if sys.platform != "linux":
+        return "network namespaces need Linux"
+    if os.geteuid() != 0:
+        return "network namespaces need root (CI runs as root)"
+    if shutil.which("ip") is None:
+        return "no `ip` command (iproute2)"
+    probe = f"envopt-probe{TAG}"
+    r = subprocess.run(["ip", "netns", "add", probe], capture_output=True, text=True, timeout=10)
+    if r.returncode != 0:
+        return f"`ip netns add` failed: {r.stderr.strip()}"
+    subprocess.run(["ip", "netns", "delete", probe], capture_output=True, timeout=10)
+    return None
+
+
+REASON = _unavailable()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"multi-host tests skipped: {REASON}")
+
+
+def ip(*args: str) -> None:
+    r = subprocess.run(["ip", *args], capture_output=True, text=True, timeout=10)
+    if r.returncode != 0:
+        raise RuntimeError(f"ip {' '.join(args)}: {r.stderr.strip()}")
+
+
+def in_ns(role: str, argv: list[str]) -> list[str]:
+    return ["ip", "netns", "exec", NS[role], *argv]
+
+
+class Net:
+    """The namespaces and their processes; :meth:`close` removes everything."""
+
+    def __init__(self, tmp: pathlib.Path) -> None:
+        self.tmp = tmp
+        self.procs: list[subprocess.Popen] = []
+        self.delete_namespaces()
+        for name in NS.values():
+            ip("netns", "add", name)
+            ip("-n", name, "link", "set", "lo", "up")
+        for router_end, other_end, role, subnet in LINKS:
+            ip("link", "add", router_end, "type", "veth", "peer", "name", other_end)
+            ip("link", "set", router_end, "netns", NS["router"])
+            ip("link", "set", other_end, "netns", NS[role])
+            ip("-n", NS["router"], "addr", "add", f"10.201.{subnet}.1/24", "dev", router_end)
+            ip("-n", NS[role], "addr", "add", f"10.201.{subnet}.2/24", "dev", other_end)
+            ip("-n", NS["router"], "link", "set", router_end, "up")
+            ip("-n", NS[role], "link", "set", other_end, "up")
+
+    def start(self, role: str, argv: list[str], log: str, ready: str | None = None, timeout: float = 20.0) -> subprocess.Popen:
+        """Starts ``argv`` in ``role``'s namespace, stdout and stderr to ``tmp/log``; with
+        ``ready``, waits for that line on stdout first."""
+        out = open(self.tmp / log, "w")
+        p = subprocess.Popen(in_ns(role, argv), stdout=subprocess.PIPE if ready else out, stderr=out, text=True)
+        self.procs.append(p)
+        if ready:
+            lines: queue.SimpleQueue = queue.SimpleQueue()
+            threading.Thread(target=lambda: [lines.put(x) for x in p.stdout], daemon=True).start()
+            deadline = time.monotonic() + timeout
+            while True:
+                try:
+                    line = lines.get(timeout=max(deadline - time.monotonic(), 0.05))
+                except queue.Empty:
+                    raise TimeoutError(f"{argv[:3]} in {NS[role]}: no {ready!r} within {timeout} s ({(self.tmp / log).read_text()[-500:]})") from None
+                if ready in line:
+                    break
+        return p
+
+    def link(self, role: str, up: bool) -> None:
+        """Takes the veth between the router and ``role`` down or up (the router's end)."""
+        end = next(r for r, _, other, _ in LINKS if other == role)
+        ip("-n", NS["router"], "link", "set", end, "up" if up else "down")
+
+    def close(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(10)
+        self.delete_namespaces()
+
+    @staticmethod
+    def delete_namespaces() -> None:
+        for name in NS.values():
+            subprocess.run(["ip", "netns", "delete", name], capture_output=True, timeout=10)
+
+
+@pytest.fixture(scope="module")
+def net(tmp_path_factory):
+    if not BIN.exists():
+        pytest.fail(f"no envopt binary at {BIN}: make build")
+    n = Net(tmp_path_factory.mktemp("netns"))
+    try:
+        n.start("daemon", [str(BIN), "serve", "--listen", DAEMON_EP, "--no-state"], "daemon.log")
+        n.start("router", [PY, str(HERE / "router.py"), f"{LEARNER_EP},{WORKER_EP}", DAEMON_EP], "router.log", ready="ready")
+        yield n
+    finally:
+        n.close()
+    leftover = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, timeout=10).stdout
+    assert not any(name in leftover for name in NS.values()), f"namespaces left behind: {leftover}"
+
+
+def run(role: str, argv: list[str], timeout: float) -> subprocess.CompletedProcess:
+    return subprocess.run(in_ns(role, argv), capture_output=True, text=True, timeout=timeout)
+
+
+def test_the_hosts_reach_the_daemon_only_through_the_router(net):
+    """The learner's namespace has no route to the daemon's address, yet a client there creates
+    and lists worlds through the router."""
+    ping = run("learner", ["ip", "route", "get", "10.201.0.2"], timeout=10)
+    assert ping.returncode != 0, f"the learner has a route to the daemon: {ping.stdout}"
+    code = (
+        "from envopt import Client\n"
+        f"with Client({LEARNER_EP!r}, connect_timeout=20.0) as c:\n"
+        "    c.create('mh-probe', 'online_continuous', '[online]\\nobstacles = 2\\n')\n"
+        "    print(c.worlds())\n"
+        "    c.close_world('mh-probe')\n"
+    )
+    out = run("learner", [PY, "-c", code], timeout=60)
+    assert out.returncode == 0 and "mh-probe" in out.stdout, out.stderr
+
+
+def test_a_decentralized_rollout_across_hosts(net, daemon, tmp_path):
+    """The launcher in the learner's namespace, one worker process per obstacle in the workers'
+    namespace, the daemon in a third, every message through the router: the episodes run in
+    lockstep and no decision is defaulted."""
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 3), seed=5)
+    argv = rollout_argv(policy, 3, "--episodes", "2", "--max-steps", "40")
+    argv += ["--endpoint", LEARNER_EP, "--world", "mh-ro", "--external-workers", "--start-timeout-s", "90", "--out", str(tmp_path / "o")]
+    launcher = subprocess.Popen(in_ns("learner", argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.SimpleQueue = queue.SimpleQueue()
+    threading.Thread(target=lambda: [lines.put(x) for x in launcher.stderr], daemon=True).start()
+    commands, workers = [], []
+    try:
+        deadline = time.monotonic() + 90
+        while len(commands) < 3:
+            line = lines.get(timeout=max(deadline - time.monotonic(), 0.1))
+            if "envopt.worker" in line:
+                commands.append(shlex.split(line.strip()))
+        for c in commands:
+            c[c.index("--endpoint") + 1] = WORKER_EP  # the workers' host reaches the router there
+        workers = [subprocess.Popen(in_ns("workers", [PY, *c[1:]]), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for c in commands]
+        out, _ = launcher.communicate(timeout=240)
+        assert launcher.returncode == 0, out
+    finally:
+        for p in [launcher, *workers]:
+            if p.poll() is None:
+                p.terminate()
+                p.wait(10)
+    rows = json.loads((tmp_path / "o" / "results.json").read_text())["episodes"]["3"]["learned"]
+    assert [r["seed"] for r in rows] == [1_000_000, 1_000_001] and all(r["defaulted"] == 0 for r in rows), rows
+    reports = [json.loads(p.stdout.read().strip().splitlines()[-1]) for p in workers]
+    assert all(r["actions"] >= 40 and r["world"] == "mh-ro" for r in reports), reports
+
+
+def test_a_short_training_across_hosts(net, tmp_path):
+    """PPO in the learner's namespace against the daemon behind the router: a checkpoint."""
+    argv = [PY, "-m", "envopt.train", "--scenario", "online", "--obstacles", "3", "--frames", "160", "--worlds", "2"]
+    argv += ["--steps-per-batch", "40", "--minibatch", "40", "--epochs", "1", "--hidden", "8", "--endpoint", LEARNER_EP]
+    argv += ["--out", str(tmp_path / "t"), "--no-progress"]
+    out = run("learner", argv, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert (tmp_path / "t" / "checkpoint.pt").exists() and "trained 160 frames" in out.stdout, out.stdout
+
+
+def test_a_link_outage_is_a_typed_error_and_the_world_carries_on_intact(net, daemon, tmp_path):
+    """The learner's link goes down for 3 s while it steps a world: its requests fail with a
+    typed error (no hang, no crash), and once the link is back it carries on. The world's state
+    after all its steps is the state a loopback run reaches with the same seed and as many
+    steps: nothing was applied twice or lost."""
+    record = tmp_path / "stepper.json"
+    stepper = net.start("learner", [PY, str(HERE / "stepper.py"), LEARNER_EP, "mh-link", "7", "14", "150", str(record)], "stepper.log")
+    time.sleep(4.0)
+    net.link("learner", up=False)
+    try:
+        time.sleep(3.0)
+    finally:
+        net.link("learner", up=True)
+    assert stepper.wait(60) == 0, (net.tmp / "stepper.log").read_text()[-2000:]
+    r = json.loads(record.read_text())
+    print("stepper:", {k: r[k] for k in ("ok_before", "ok_after", "errors", "step")})
+    assert r["ok_before"] > 0 and r["ok_after"] > 0, r
+    assert r["errors"] and set(r["errors"]) <= {"Timeout", "DaemonUnavailable"}, r["errors"]
+    from envopt import Client
+    from stepper import CONFIG
+
+    with Client(daemon.endpoint) as c:
+        spec = c.create("mh-ref", "online_continuous", CONFIG)
+        _, episode = c.reset("mh-ref", 7)
+        zeros = np.zeros((int(spec["obstacles"]), 2), np.float32)
+        for k in range(r["step"]):
+            c.step("mh-ref", episode, k, zeros)
+        ref = c.state("mh-ref")
+    assert ref.step == r["step"]
+    assert np.array_equal(ref.agents, np.asarray(r["agents"], np.float32)), "the agents differ from the loopback run"
+    assert np.array_equal(ref.obstacles, np.asarray(r["obstacles"], np.float32)), "the obstacles differ from the loopback run"
