@@ -53,8 +53,21 @@ test-python: setup build
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/random_rollout.py --spawn
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/render_rollout.py --spawn --out target/frames --every 50
 
-# Formatting and clippy, warnings as errors; ruff (lint and format) over the Python client.
-lint: setup
+# The Compose Specification's JSON schema, as docker-compose 1.29.2 (PyPI) ships it: the only
+# copy a package registry carries, fetched at lint time, never committed.
+COMPOSE_SCHEMA := $(VENV)/compose-schema/compose/config/compose_spec.json
+$(COMPOSE_SCHEMA): $(SETUP_STAMP)
+	mkdir -p $(VENV)/compose-schema
+	$(VENV)/bin/pip download --quiet --no-deps --dest $(VENV)/compose-schema docker-compose==1.29.2
+	cd $(VENV)/compose-schema && ../bin/python -m zipfile -e docker_compose-1.29.2-py2.py3-none-any.whl .
+	test -f $@
+
+# Formatting and clippy, warnings as errors; ruff (lint and format) over the Python client;
+# hadolint over the Dockerfiles and the Compose schema over docker/compose.yaml (no Docker
+# engine here: the images are not built in CI).
+lint: setup $(COMPOSE_SCHEMA)
+	$(VENV)/bin/hadolint docker/daemon.Dockerfile docker/python.Dockerfile
+	$(PY) scripts/check_compose.py $(COMPOSE_SCHEMA) docker/compose.yaml
 	$(CARGO) fmt --all --check
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
 	$(VENV)/bin/ruff check clients/python

@@ -426,3 +426,55 @@ def test_external_workers_that_never_come_are_a_timeout(daemon, tmp_path):
     assert out.returncode == 1 and "TimeoutError: 0 of 2 workers" in out.stderr, out.stderr
     bad = subprocess.run([*argv, "--world", "no/slash"], check=False, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "world 'no/slash'" in bad.stderr and "Traceback" not in bad.stderr, bad.stderr
+
+
+def test_workers_with_obstacle_auto_claim_distinct_obstacles(daemon, tmp_path):
+    """Three ``--obstacle auto`` workers started together (as compose's replicas are) claim
+    obstacles 0, 1 and 2, one each, and the launcher's episodes run with nothing defaulted."""
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 3), seed=5)
+    argv = rollout_argv(policy, 3, "--episodes", "1", "--max-steps", "30")
+    argv += ["--endpoint", daemon.endpoint, "--world", "auto-1", "--external-workers", "--start-timeout-s", "60", "--out", str(tmp_path / "o")]
+    worker = [PY, "-m", "envopt.worker", "--policy", str(policy), "--world", "auto-1", "--obstacle", "auto", "--endpoint", daemon.endpoint]
+    # The workers first: they wait for the world, then race for its obstacles.
+    workers = [subprocess.Popen(worker, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(3)]
+    launcher = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = launcher.communicate(timeout=180)
+        assert launcher.returncode == 0, err[-2000:]
+    finally:
+        for p in [launcher, *workers]:
+            if p.poll() is None:
+                p.terminate()
+        outputs = [p.communicate(timeout=20) for p in workers]
+    claimed = sorted(json.loads(o.strip().splitlines()[-1])["worker"] for o, _ in outputs)
+    assert claimed == [0, 1, 2], [e[-500:] for _, e in outputs]
+    rows = json.loads((tmp_path / "o" / "results.json").read_text())["episodes"]["3"]["learned"]
+    assert all(r["defaulted"] == 0 for r in rows), rows
+
+
+def test_an_auto_claim_yields_to_a_rival_with_a_lower_zid(daemon):
+    """Two claimants of the same obstacle at once: the lower zid keeps it, the other takes the
+    next free one (a rival claim of obstacle 0 under the zid "0" appears while ours waits)."""
+    from envopt import Client
+    from envopt.worker import claim_obstacle
+
+    with Client(daemon.endpoint) as c:
+        c.create("auto-2", "online_continuous", "[online]\nobstacles = 3\n")
+        held = []
+
+        def rival():
+            deadline = time.monotonic() + 30
+            while time.monotonic() < deadline:
+                if any(r.ok is not None for r in c.session.liveliness().get("envopt/default/auto-2/claim/0/*", timeout=1.0)):
+                    held.append(c.session.liveliness().declare_token("envopt/default/auto-2/claim/0/0"))
+                    return
+                time.sleep(0.005)
+
+        t = threading.Thread(target=rival)
+        t.start()
+        obstacle, claim = claim_obstacle(daemon.endpoint, "default", "auto-2", timeout=30)
+        t.join(30)
+        claim.close()
+        assert held, "the rival never saw our claim"
+        assert obstacle == 1, f"claimed {obstacle} although a lower zid claimed 0 at the same time"
+        c.close_world("auto-2")

@@ -49,6 +49,7 @@ import zenoh
 
 from . import protocol as P
 from .client import DEFAULT_ENDPOINT, check_endpoint, zenoh_config, zenoh_reason
+from .errors import EnvOptError
 
 # How often the main loop looks at the stop flag while no observation arrives.
 _TICK = 0.05
@@ -60,6 +61,72 @@ _KEEP_S = 5.0
 
 def worker_token(ns: str, world: str, obstacle: int) -> str:
     return f"envopt/{ns}/{world}/worker/{obstacle}"
+
+
+def claim_token(ns: str, world: str, obstacle: int | str, zid: str) -> str:
+    return f"envopt/{ns}/{world}/claim/{obstacle}/{zid}"
+
+
+def _indices(session, key: str, position: int) -> list[tuple[int, str]]:
+    """(obstacle, rest) of the liveliness tokens matching ``key``: the obstacle index at
+    ``position`` of the key's chunks, the chunk after it (a claimant's zid) as ``rest``."""
+    out = []
+    for r in session.liveliness().get(key, timeout=2.0):
+        if r.ok is None:
+            continue
+        chunks = str(r.ok.key_expr).split("/")
+        try:
+            out.append((int(chunks[position]), chunks[position + 1] if len(chunks) > position + 1 else ""))
+        except (ValueError, IndexError):
+            continue
+    return out
+
+
+def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 120.0, log=sys.stderr):
+    """``--obstacle auto``: waits for ``world``, then claims the lowest obstacle that no worker
+    serves and no other claimant holds; returns ``(obstacle, client)``. The claim is a
+    liveliness token ``envopt/<ns>/<world>/claim/<j>/<zid>`` of the returned client's session,
+    held until that client is closed; when several claim the same obstacle at once, the lowest
+    zid keeps it and the others try the next one. Raises ``TimeoutError`` when the world does
+    not appear, or has no free obstacle, within ``timeout`` seconds."""
+    from .client import Client
+
+    deadline = time.monotonic() + timeout
+    client = Client(endpoint, namespace, connect_timeout=timeout)
+    try:
+        while True:
+            try:
+                obstacles = int(client.spec(world)["obstacles"])
+                break
+            except EnvOptError:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"world {world!r} did not appear within {timeout} s") from None
+                time.sleep(0.2)
+        session = client.session
+        zid = str(session.zid())
+        rng = np.random.default_rng()
+        while True:
+            served = {j for j, _ in _indices(session, worker_token(namespace, world, "*"), 4)}
+            held = {j for j, z in _indices(session, claim_token(namespace, world, "*", "*"), 4) if z != zid}
+            free = [j for j in range(obstacles) if j not in served | held]
+            if free:
+                j = free[0]
+                token = session.liveliness().declare_token(claim_token(namespace, world, j, zid))
+                time.sleep(0.3)  # long enough for a rival's claim of the same obstacle to be seen
+                rivals = sorted(z for k, z in _indices(session, claim_token(namespace, world, j, "*"), 4) if k == j)
+                if rivals and rivals[0] == zid:
+                    client._claim = token  # lives as long as the client
+                    print(f"envopt.worker[{world}/auto]: claimed obstacle {j} of {obstacles}", file=log, flush=True)
+                    return j, client
+                token.undeclare()
+                time.sleep(float(rng.uniform(0.05, 0.3)))
+                continue
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"world {world!r}: all {obstacles} obstacles are served or claimed")
+            time.sleep(0.5)
+    except BaseException:
+        client.close()
+        raise
 
 
 def _check_id(what: str, value: str) -> str:
@@ -376,7 +443,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.worker", description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", required=True, help="policy file from python -m envopt.export")
     p.add_argument("--world", required=True)
-    p.add_argument("--obstacle", type=int, required=True)
+    p.add_argument("--obstacle", required=True, help="the obstacle's index, or auto: the lowest one no other worker serves or claims (for replicas)")
     p.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
     p.add_argument("--namespace", default="default")
     p.add_argument("--round-ms", type=float, default=ROUND_MS, help=f"K > 1: wait this long for the neighbours' messages of a round (default {ROUND_MS})")
@@ -386,11 +453,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = p.parse_args(argv)
     from .policy import PolicyFile
 
+    claim = None
     try:
+        policy = PolicyFile.load(a.policy)
+        if a.obstacle == "auto":
+            obstacle, claim = claim_obstacle(a.endpoint, a.namespace, _check_id("world", a.world))
+        else:
+            try:
+                obstacle = int(a.obstacle)
+            except ValueError:
+                raise ValueError(f"--obstacle {a.obstacle!r}: an index ≥ 0 or auto") from None
         worker = Worker(
-            PolicyFile.load(a.policy),
+            policy,
             a.world,
-            a.obstacle,
+            obstacle,
             a.endpoint,
             a.namespace,
             round_ms=a.round_ms,
@@ -400,7 +476,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     except (ValueError, FileNotFoundError, OSError) as e:
         print(f"envopt.worker: {e}", file=sys.stderr)
+        if claim is not None:
+            claim.close()
         return 2
+    except (TimeoutError, EnvOptError) as e:
+        print(f"envopt.worker: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
     for s in (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, lambda *_: worker.stop())
     try:
@@ -408,6 +489,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except zenoh.ZError as e:
         print(f"envopt.worker: {zenoh_reason(e)}", file=sys.stderr)
         status = 1
+    finally:
+        if claim is not None:
+            claim.close()
     print(json.dumps(worker.report()), flush=True)
     return status
 
