@@ -31,6 +31,27 @@ fn signal(child: &Child, name: &str) {
     assert!(ok, "kill -{name} failed");
 }
 
+/// After `kill -STOP`: waits (at most 2 s) until every thread of `child` shows as stopped in
+/// /proc, so that a request sent next cannot be answered by a thread that had not stopped yet.
+fn wait_stopped(child: &Child) {
+    let start = Instant::now();
+    let tasks = format!("/proc/{}/task", child.id());
+    let stopped = |stat: &str| {
+        stat.rsplit(')').next().and_then(|rest| rest.split_whitespace().next()).is_some_and(|st| st == "T" || st == "t")
+    };
+    while start.elapsed() < Duration::from_secs(2) {
+        let all = std::fs::read_dir(&tasks).is_ok_and(|d| {
+            d.filter_map(Result::ok)
+                .all(|t| std::fs::read_to_string(t.path().join("stat")).map(|s| stopped(&s)).unwrap_or(true))
+        });
+        if all {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    panic!("the daemon's threads did not all stop within 2 s of SIGSTOP");
+}
+
 /// Waits for the child to exit, at most `limit`.
 fn wait_exit(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
     let start = Instant::now();
@@ -241,6 +262,7 @@ async fn a_step_retried_after_a_lost_reply_gets_its_reply() {
 
     // The daemon stops; the client gives up on the step; the daemon resumes and applies it.
     signal(&child, "STOP");
+    wait_stopped(&child);
     let lost = try_request(&s, &ctl, &step, Duration::from_millis(800)).await;
     signal(&child, "CONT");
     assert!(lost.is_none(), "the reply should have been lost: {lost:?}");
