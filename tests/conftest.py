@@ -121,6 +121,25 @@ def rollout_argv(policy, obstacles: int, *options: str) -> list[str]:
     return [PY, "-m", "envopt.rollout", "--policy", str(policy), "--obstacles", str(obstacles), *options]
 
 
+def printed_worker_commands(launcher, count: int, timeout: float) -> list[list[str]]:
+    """The first ``count`` worker command lines that an ``--external-workers`` launcher (a
+    ``Popen`` with ``stderr=PIPE``, text) prints, split as a shell would; its stderr keeps being
+    drained afterwards. Raises ``queue.Empty`` when they do not come within ``timeout`` s."""
+    import queue
+    import shlex
+    import threading
+
+    lines: queue.SimpleQueue = queue.SimpleQueue()
+    threading.Thread(target=lambda: [lines.put(x) for x in launcher.stderr], daemon=True).start()
+    commands: list[list[str]] = []
+    deadline = time.monotonic() + timeout
+    while len(commands) < count:
+        line = lines.get(timeout=max(deadline - time.monotonic(), 0.1))
+        if "envopt.worker" in line:
+            commands.append(shlex.split(line.strip()))
+    return commands
+
+
 def wait_for(predicate, timeout: float, what: str, every: float = 0.05):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

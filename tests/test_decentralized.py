@@ -14,7 +14,7 @@ from envopt.policy import PolicyFile
 from envopt.rollout import Launcher, centralized
 from envopt.worker import worker_token
 
-from conftest import BIN, PY, Daemon, online_spec, random_checkpoint, random_policy_file, rollout_argv, wait_for
+from conftest import BIN, PY, Daemon, online_spec, printed_worker_commands, random_checkpoint, random_policy_file, rollout_argv, wait_for
 
 SHORT = "max_steps = 80\n"  # short episodes keep faulty runs (deadline waits) short
 
@@ -387,22 +387,13 @@ def test_the_launcher_drives_workers_started_elsewhere(daemon, tmp_path):
     """``--external-workers``: the launcher starts none, prints each worker's command line, and
     runs the episodes once the workers started from those lines (separate processes, as on other
     machines) are up; they answer in lockstep, nothing is defaulted."""
-    import queue
-    import shlex
-
     policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 3), seed=5)
     argv = rollout_argv(policy, 3, "--episodes", "2", "--max-steps", "40")
     argv += ["--endpoint", daemon.endpoint, "--world", "ext-1", "--external-workers", "--start-timeout-s", "60", "--out", str(tmp_path / "o")]
     launcher = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: queue.SimpleQueue = queue.SimpleQueue()
-    threading.Thread(target=lambda: [lines.put(x) for x in launcher.stderr], daemon=True).start()
-    commands, workers = [], []
+    workers = []
     try:
-        deadline = time.monotonic() + 60
-        while len(commands) < 3:
-            line = lines.get(timeout=max(deadline - time.monotonic(), 0.1))
-            if "envopt.worker" in line:
-                commands.append(shlex.split(line.strip()))
+        commands = printed_worker_commands(launcher, 3, timeout=60)
         assert [c[c.index("--obstacle") + 1] for c in commands] == ["0", "1", "2"] and all(c[c.index("--world") + 1] == "ext-1" for c in commands)
         workers = [subprocess.Popen([PY, *c[1:]], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for c in commands]
         out, _ = launcher.communicate(timeout=180)

@@ -19,7 +19,6 @@ import json
 import os
 import pathlib
 import queue
-import shlex
 import shutil
 import subprocess
 import sys
@@ -29,7 +28,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import BIN, PY, online_spec, random_policy_file, rollout_argv
+from conftest import BIN, PY, online_spec, printed_worker_commands, random_policy_file, rollout_argv
 
 HERE = pathlib.Path(__file__).resolve().parent
 TAG = str(os.getpid() % 100_000)
@@ -174,15 +173,9 @@ def test_a_decentralized_rollout_across_hosts(net, daemon, tmp_path):
     argv = rollout_argv(policy, 3, "--episodes", "2", "--max-steps", "40")
     argv += ["--endpoint", LEARNER_EP, "--world", "mh-ro", "--external-workers", "--start-timeout-s", "90", "--out", str(tmp_path / "o")]
     launcher = subprocess.Popen(in_ns("learner", argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: queue.SimpleQueue = queue.SimpleQueue()
-    threading.Thread(target=lambda: [lines.put(x) for x in launcher.stderr], daemon=True).start()
-    commands, workers = [], []
+    workers = []
     try:
-        deadline = time.monotonic() + 90
-        while len(commands) < 3:
-            line = lines.get(timeout=max(deadline - time.monotonic(), 0.1))
-            if "envopt.worker" in line:
-                commands.append(shlex.split(line.strip()))
+        commands = printed_worker_commands(launcher, 3, timeout=90)
         for c in commands:
             c[c.index("--endpoint") + 1] = WORKER_EP  # the workers' host reaches the router there
         workers = [subprocess.Popen(in_ns("workers", [PY, *c[1:]]), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for c in commands]

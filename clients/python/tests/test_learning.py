@@ -17,6 +17,16 @@ from envopt import evaluate as E  # noqa: E402
 from envopt.train import Trainer, load_checkpoint, main, save_atomic  # noqa: E402
 
 
+def trained_checkpoint(cfg, endpoint):
+    """Trains ``cfg`` against the daemon at ``endpoint``; returns the checkpoint's path."""
+    trainer = Trainer(cfg, endpoint)
+    try:
+        trainer.train(progress=False)
+    finally:
+        trainer.close()
+    return os.path.join(cfg.out, "checkpoint.pt")
+
+
 def small(tmp_path, scenario="online", **kw):
     values = dict(worlds=2, steps_per_batch=8, frames=32, minibatch=8, hidden=8, epochs=2, checkpoint_every=1, out=str(tmp_path / "run"), threads=1)
     values.update(kw)
@@ -161,12 +171,7 @@ def test_offline_corridor_plane_and_shaping_reach_the_daemon(daemon, tmp_path):
         assert rewards & {0.25, -0.25, 0.5, -0.5}, f"no move was paid its corridor contacts: {sorted(rewards)}"
     finally:
         env.close()
-    trainer = Trainer(cfg, daemon.endpoint)
-    try:
-        trainer.train(progress=False)
-    finally:
-        trainer.close()
-    checkpoint = os.path.join(cfg.out, "checkpoint.pt")
+    checkpoint = trained_checkpoint(cfg, daemon.endpoint)
     _, episodes = E.evaluate(checkpoint, [10], 4, 1_000_000, daemon.endpoint, controllers=["none"], scenario="offline")
     assert len(episodes[10]["learned"]) == 4
 
@@ -221,12 +226,7 @@ def test_corrupt_checkpoint_is_refused(tmp_path):
 
 def test_evaluation_is_deterministic(daemon, tmp_path):
     cfg = small(tmp_path, action_repeat=2)
-    trainer = Trainer(cfg, daemon.endpoint)
-    try:
-        trainer.train(progress=False)
-    finally:
-        trainer.close()
-    checkpoint = os.path.join(cfg.out, "checkpoint.pt")
+    checkpoint = trained_checkpoint(cfg, daemon.endpoint)
     runs = [E.evaluate(checkpoint, [10, 12], 2, 77, daemon.endpoint, controllers=["none"]) for _ in range(2)]
     (r1, e1), (r2, e2) = runs
     assert e1 == e2
