@@ -10,6 +10,7 @@
 //! | `envopt/<ns>/<world>/episode` | put | one summary per finished episode |
 //! | `envopt/<ns>/<world>/events` | put | rejected actions, deadline defaults (decentralized mode) |
 //! | `envopt/<ns>/daemon` | liveliness | the daemon is up |
+//! | `envopt/<ns>/owner/<owner>/<session>` | liveliness | a client holding the lease of the worlds it created as `owner` |
 //!
 //! Ids are 1–64 characters of ASCII letters, digits, `-`, `_` and `.`; anything that zenoh
 //! treats specially (`*`, `$`, `/`, `?`, `#`, whitespace) is refused.
@@ -19,7 +20,7 @@ use crate::error::KeyError;
 pub const ROOT: &str = "envopt";
 pub const MAX_ID_LEN: usize = 64;
 /// World ids that would collide with a namespace-level key.
-pub const RESERVED_WORLD_IDS: [&str; 2] = ["ctl", "daemon"];
+pub const RESERVED_WORLD_IDS: [&str; 3] = ["ctl", "daemon", "owner"];
 
 fn validate(what: &'static str, id: &str) -> Result<(), KeyError> {
     if id.is_empty() {
@@ -103,6 +104,28 @@ pub fn events(ns: &str, world: &str) -> String {
 
 pub fn daemon_token(ns: &str) -> String {
     format!("{ROOT}/{ns}/daemon")
+}
+
+/// The liveliness token a client session declares for the worlds it creates as `owner`.
+pub fn owner_token(ns: &str, owner: &str, session: &str) -> String {
+    format!("{ROOT}/{ns}/owner/{owner}/{session}")
+}
+
+/// Every owner token of a namespace.
+pub fn all_owner_tokens(ns: &str) -> String {
+    format!("{ROOT}/{ns}/owner/*/*")
+}
+
+/// `(owner, session)` of an owner token of namespace `ns`.
+pub fn parse_owner_token<'a>(ns: &str, key: &'a str) -> Option<(&'a str, &'a str)> {
+    let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(ns)?.strip_prefix("/owner/")?;
+    let (owner, session) = rest.split_once('/')?;
+    (validate("owner", owner).is_ok() && !session.is_empty() && !session.contains('/')).then_some((owner, session))
+}
+
+/// A validated owner id (the lease holder named in `create`).
+pub fn owner(id: &str) -> Result<&str, KeyError> {
+    validate("owner", id).map(|_| id)
 }
 
 /// Splits `envopt/<ns>/<world>/<rest…>` into its parts (`None` for another shape).

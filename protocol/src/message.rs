@@ -221,6 +221,12 @@ pub enum Body {
         /// Realtime step period (ms).
         #[serde(default)]
         period_ms: Option<u64>,
+        /// The lease holder: the world lives while a liveliness token
+        /// `envopt/<ns>/owner/<owner>/<session>` exists (see `keys::owner_token`), and is
+        /// closed a grace period after the last one is gone. `None`: no lease, the world
+        /// lives until it is closed.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        owner: Option<String>,
     },
     Created {
         spec: Spec,

@@ -31,6 +31,7 @@ pub struct Create {
     pub mode: Option<Mode>,
     pub deadline_ms: Option<u64>,
     pub period_ms: Option<u64>,
+    pub owner: Option<String>,
 }
 
 /// `create` of `world` running `scenario`; see [`Create`]'s builders for the options.
@@ -42,6 +43,7 @@ pub fn create(world: &str, scenario: &str) -> Create {
         mode: None,
         deadline_ms: None,
         period_ms: None,
+        owner: None,
     }
 }
 
@@ -67,9 +69,15 @@ impl Create {
         self
     }
 
+    /// Ties the world to the liveliness tokens of `owner` (see [`crate::keys::owner_token`]).
+    pub fn with_owner(mut self, owner: &str) -> Self {
+        self.owner = Some(owner.into());
+        self
+    }
+
     pub fn frame(self) -> Frame {
-        let Create { world, scenario, config, mode, deadline_ms, period_ms } = self;
-        Frame::new("", 0, 0, Body::Create { world, scenario, config, mode, deadline_ms, period_ms })
+        let Create { world, scenario, config, mode, deadline_ms, period_ms, owner } = self;
+        Frame::new("", 0, 0, Body::Create { world, scenario, config, mode, deadline_ms, period_ms, owner })
     }
 }
 

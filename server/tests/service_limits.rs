@@ -180,3 +180,81 @@ fn unknown_fields_are_refused_in_every_body() {
     }
     assert!(r.worlds.contains_key("w"), "nothing was closed");
 }
+
+#[test]
+fn owners_and_realtime_worlds_have_quotas_of_their_own() {
+    let limits =
+        Limits { worlds_per_owner: 2, bodies_per_owner: 20, realtime_worlds: 2, tick_rate: 30.0, ..Limits::default() };
+    let mut r = registry(limits);
+    let small = "[online]\nagents = 1\nobstacles = 0\n";
+    let mine = |w: &str| requests::create(w, "online_continuous").with_owner("alice");
+    created(&ns(&mut r, mine("a").frame())); // 14 bodies
+    let (code, message) = error_of(&ns(&mut r, mine("b").frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-owner-bodies = 20") && message.contains("owner \"alice\""), "{message}");
+    created(&ns(&mut r, mine("b").with_config(small).frame()));
+    let (code, message) = error_of(&ns(&mut r, mine("c").with_config(small).frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-owner-worlds = 2"), "{message}");
+    // Another owner, and worlds without one, are not held to alice's quota.
+    created(&ns(&mut r, requests::create("c", "online_continuous").with_owner("bob").frame()));
+    created(&ns(&mut r, requests::create("d", "online_continuous").frame()));
+    let (code, message) =
+        error_of(&ns(&mut r, requests::create("e", "online_continuous").with_owner("no/slash").frame()));
+    assert_eq!(code, ErrorCode::InvalidRequest, "{message}");
+
+    // Realtime: 20 Hz + 10 Hz fit in 30 ticks/s, a third 20 Hz world does not; nor a third world.
+    let rt = |w: &str, ms: u64| {
+        requests::create(w, "online_continuous").with_mode(envopt_protocol::Mode::Realtime).with_period_ms(ms)
+    };
+    created(&ns(&mut r, rt("r1", 50).frame()));
+    let (code, message) = error_of(&ns(&mut r, rt("r2", 20).frame()));
+    assert_eq!(code, ErrorCode::LimitExceeded);
+    assert!(message.contains("--max-tick-rate = 30") && message.contains("70.0"), "{message}");
+    created(&ns(&mut r, rt("r2", 100).frame()));
+    let (code, message) = error_of(&ns(&mut r, rt("r3", 1000).frame()));
+    assert!(code == ErrorCode::LimitExceeded && message.contains("--max-realtime-worlds = 2"), "{message}");
+    // Lockstep worlds are not realtime ones.
+    let ls = requests::create("l", "online_continuous").with_mode(envopt_protocol::Mode::Lockstep);
+    created(&ns(&mut r, ls.frame()));
+}
+
+#[test]
+fn a_world_is_closed_a_grace_period_after_its_owner_is_gone_unless_the_owner_comes_back() {
+    use std::collections::BTreeSet;
+    use std::time::{Duration, Instant};
+    let mut r = registry(Limits::default());
+    r.lease_grace = Duration::from_secs(10);
+    let t0 = Instant::now();
+    let present = |names: &[&str]| names.iter().map(|s| s.to_string()).collect::<BTreeSet<String>>();
+    r.update_leases(present(&["alice", "bob"]), t0);
+    for (w, o) in [("a1", Some("alice")), ("a2", Some("alice")), ("b", Some("bob")), ("free", None)] {
+        let mut c = requests::create(w, "online_continuous");
+        if let Some(o) = o {
+            c = c.with_owner(o);
+        }
+        created(&ns(&mut r, c.frame()));
+    }
+    assert_eq!(r.next_due(), None, "every owner is there: nothing is due");
+    // Both owners' tokens go; bob's comes back 5 s later.
+    r.update_leases(present(&[]), t0 + Duration::from_secs(1));
+    assert_eq!(r.next_due(), Some(t0 + Duration::from_secs(11)));
+    r.update_leases(present(&["bob"]), t0 + Duration::from_secs(6));
+    r.on_timer(t0 + Duration::from_secs(10));
+    assert_eq!(r.worlds.len(), 4, "not before the grace period is over");
+    r.on_timer(t0 + Duration::from_secs(11));
+    let left: Vec<&String> = r.worlds.keys().collect();
+    assert_eq!(left, ["b", "free"], "alice's worlds are closed, bob's and the unowned one stay");
+    assert_eq!(r.expired, 2);
+    // A later absence of bob starts a new grace period from then.
+    r.update_leases(present(&[]), t0 + Duration::from_secs(20));
+    assert_eq!(r.next_due(), Some(t0 + Duration::from_secs(30)));
+    // A world created for an owner the daemon has not seen yet gets the grace period too.
+    created(&ns(&mut r, requests::create("c", "online_continuous").with_owner("carol").frame()));
+    assert!(r.worlds["c"].lease_expires.is_some());
+    r.update_leases(present(&["carol"]), t0 + Duration::from_secs(21));
+    assert!(r.worlds["c"].lease_expires.is_none());
+    // Its bodies are given back: the same name can be created again after expiry.
+    r.on_timer(t0 + Duration::from_secs(30));
+    assert_eq!(r.worlds.keys().collect::<Vec<_>>(), ["c", "free"]);
+}

@@ -19,7 +19,10 @@ async fn hello_latency(s: &zenoh::Session, ns: &str) -> Duration {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_crowd_of_fast_realtime_worlds_does_not_starve_queries() {
-    let daemon = Daemon::start(ServeConfig::default()).await;
+    // 300 000 ticks/s: far beyond the default realtime quotas (256 worlds, 2000 ticks/s),
+    // which are raised here to check the loop's fairness under such a crowd.
+    let limits = envopt::service::Limits { realtime_worlds: 300, tick_rate: 300_000.0, ..Default::default() };
+    let daemon = Daemon::start(ServeConfig { limits, ..ServeConfig::default() }).await;
     let s = client(&daemon.endpoint).await;
     wait_for_daemon(&s, "default").await;
     let ns = keys::namespace_ctl("default");

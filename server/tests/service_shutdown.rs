@@ -181,6 +181,10 @@ fn bad_serve_arguments_are_one_line_errors() {
         (vec!["serve", "--listen", "carrier-pigeon/1.2.3.4"], "listen"),
         (vec!["serve", "--max-work", "0"], "--max-work"),
         (vec!["serve", "--max-request-bytes", "100000000"], "--max-request-bytes"),
+        (vec!["serve", "--max-tick-rate", "nan"], "--max-tick-rate"),
+        (vec!["serve", "--max-owner-worlds", "0"], "--max-owner-worlds"),
+        (vec!["serve", "--lease-grace-ms", "0"], "--lease-grace-ms"),
+        (vec!["serve", "--zenoh-config", "/nonexistent/zenoh.json5"], "--zenoh-config /nonexistent/zenoh.json5"),
     ] {
         let out = Command::new(env!("CARGO_BIN_EXE_envopt")).args(&args).output().unwrap();
         let err = String::from_utf8_lossy(&out.stderr);

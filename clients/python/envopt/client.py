@@ -9,6 +9,7 @@ but did not answer in time.
 """
 
 import json
+import os
 import re
 import threading
 import time
@@ -52,11 +53,28 @@ def check_endpoint(endpoint: str) -> str:
     return endpoint
 
 
-def zenoh_config(endpoint: str) -> zenoh.Config:
+# A zenoh configuration file (JSON5) every client of this process starts from, when none is given.
+ZENOH_CONFIG_ENV = "ENVOPT_ZENOH_CONFIG"
+
+
+def zenoh_config(endpoint: str, config_file: str | os.PathLike | None = None) -> zenoh.Config:
     """Client-mode config connecting to ``endpoint``, multicast scouting off (as the daemon);
-    raises ``ValueError`` for a malformed endpoint."""
+    raises ``ValueError`` for a malformed endpoint or an unreadable file.
+
+    ``config_file`` (default: the ``ENVOPT_ZENOH_CONFIG`` environment variable) is a zenoh
+    configuration in zenoh's own JSON5 format, the base for TLS (``transport/link/tls``:
+    the CA that signs the daemon's certificate, this client's own certificate and key) and
+    anything else zenoh configures. The mode (client), the endpoint and multicast scouting
+    (off) are set over it."""
     check_endpoint(endpoint)
-    conf = zenoh.Config()
+    config_file = os.environ.get(ZENOH_CONFIG_ENV) or None if config_file is None else config_file
+    if config_file is not None:
+        try:
+            conf = zenoh.Config.from_file(os.fspath(config_file))
+        except zenoh.ZError as e:
+            raise ValueError(f"zenoh configuration {os.fspath(config_file)!r}: {zenoh_reason(e)}") from None
+    else:
+        conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     try:
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -66,20 +84,44 @@ def zenoh_config(endpoint: str) -> zenoh.Config:
     return conf
 
 
+_config = zenoh_config  # the constructor's parameter of the same name shadows it
+
+
 class Client:
     """A session to the daemon at ``endpoint`` serving ``namespace``.
 
     Waits up to ``connect_timeout`` seconds for the daemon (its liveliness token), then does
     the hello handshake; raises :class:`DaemonUnavailable` when nobody answers, ``ValueError``
-    at once for a malformed endpoint.
+    at once for a malformed endpoint or configuration file.
+
+    ``zenoh_config``: a zenoh configuration file for TLS and the like (see :func:`zenoh_config`).
+
+    Leases: the worlds this client creates belong to ``owner`` (default: this session's zenoh
+    id). The client holds the liveliness token ``envopt/<ns>/owner/<owner>/<zid>`` while its
+    session is open; once no session holds a token of that owner, the daemon closes the
+    owner's worlds after its grace period (``serve --lease-grace-ms``, 30 s by default). A
+    process that restarts with the same ``owner`` within the grace period keeps them.
+    ``owner=False`` creates worlds without a lease: they live until closed.
     """
 
-    def __init__(self, endpoint: str = DEFAULT_ENDPOINT, namespace: str = "default", timeout: float = 5.0, connect_timeout: float = 5.0) -> None:
+    def __init__(
+        self,
+        endpoint: str = DEFAULT_ENDPOINT,
+        namespace: str = "default",
+        timeout: float = 5.0,
+        connect_timeout: float = 5.0,
+        zenoh_config: str | os.PathLike | None = None,
+        owner: str | bool | None = None,
+    ) -> None:
         self.endpoint = endpoint
         self.namespace = namespace
         self.timeout = timeout
         self.session: zenoh.Session | None = None
-        conf = zenoh_config(endpoint)  # a malformed endpoint is a ValueError, not a missing daemon
+        self.owner: str | None = None
+        self._owner_token = None
+        if owner is not None and owner is not False and (not isinstance(owner, str) or not P.valid_id(owner)):
+            raise ValueError(f"owner {owner!r}: 1-64 ASCII letters, digits, '-', '_' or '.'")
+        conf = _config(endpoint, zenoh_config)  # a malformed endpoint is a ValueError, not a missing daemon
         deadline = time.monotonic() + connect_timeout
         # A client-mode session cannot open while nothing listens: retry until the deadline.
         while self.session is None:
@@ -90,6 +132,9 @@ class Client:
                     raise DaemonUnavailable(f"no envopt daemon at {endpoint} within {connect_timeout} s: {zenoh_reason(e)}") from None
                 time.sleep(0.05)
         try:
+            if owner is not False:
+                self.owner = owner if isinstance(owner, str) else str(self.session.zid())
+                self._owner_token = self.session.liveliness().declare_token(P.owner_token(namespace, self.owner, str(self.session.zid())))
             self._wait_for_daemon(max(deadline - time.monotonic(), 0.5))
             hello = P.Frame("", 0, 0, {"kind": "hello", "client": "envopt-python", "capabilities": []})
             self.hello_reply: P.Frame = self.request(P.namespace_ctl(namespace), hello)
@@ -106,7 +151,9 @@ class Client:
             if self._first(replies, min(deadline, time.monotonic() + 0.6)) is not None:
                 return
             if time.monotonic() >= deadline:
-                raise DaemonUnavailable(f"no envopt daemon for namespace {self.namespace!r} at {self.endpoint} within {timeout} s")
+                raise DaemonUnavailable(
+                    f"no envopt daemon for namespace {self.namespace!r} at {self.endpoint} within {timeout} s (none serves it, or the router's access control hides it)"
+                )
             time.sleep(0.02)
 
     @staticmethod
@@ -172,7 +219,9 @@ class Client:
         reply = box[0] if box else None
         if reply is None:
             if completed:
-                raise DaemonUnavailable(f"no daemon answered {key}: the query completed without a reply (the daemon went away, or none serves this key)")
+                raise DaemonUnavailable(
+                    f"no daemon answered {key}: the query completed without a reply (the daemon went away, none serves this key, or the router's access control refused the query)"
+                )
             raise Timeout(f"no reply from {key} within {timeout} s")
         if reply.ok is None:
             reason = reply.err.payload.to_bytes()
@@ -194,6 +243,7 @@ class Client:
         s = getattr(self, "session", None)
         if s is not None:
             self.session = None
+            self._owner_token = None  # undeclared with the session
             s.close()
 
     def __enter__(self) -> "Client":
@@ -216,6 +266,8 @@ class Client:
         """Creates a world; returns its spec (a dict). ``config``: TOML text for the scenario;
         ``mode``: ``"lockstep"`` or ``"realtime"`` (default: the daemon's)."""
         body = {"kind": "create", "world": world, "scenario": scenario, "config": config, "mode": mode, "deadline_ms": deadline_ms, "period_ms": period_ms}
+        if self.owner is not None:
+            body["owner"] = self.owner
         return self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, body)).body["spec"]
 
     def reset(self, world: str, seed: int) -> tuple[np.ndarray, int]:

@@ -52,6 +52,9 @@ class SpawnedDaemon:
         if not binary.exists():
             raise FileNotFoundError(f"no envopt binary at {binary}: build it (make build) or set ENVOPT_BIN")
         self.endpoint = endpoint or free_endpoint()
+        args = list(extra_args)
+        # The first namespace served (``--namespace NS``), which readiness is checked on.
+        self.namespace = next((args[k + 1] for k, a in enumerate(args[:-1]) if a == "--namespace"), "default")
         self._log = open(log, "ab") if log else None  # noqa: SIM115 (open for the child's life)
         self.proc = subprocess.Popen(
             [str(binary), "serve", "--listen", self.endpoint, *extra_args],
@@ -64,7 +67,7 @@ class SpawnedDaemon:
         """Returns once the daemon answers the hello handshake (``DaemonUnavailable`` after ``timeout``)."""
         from .client import Client
 
-        with Client(self.endpoint, connect_timeout=timeout):
+        with Client(self.endpoint, self.namespace, connect_timeout=timeout, owner=False):
             pass
 
     def kill(self) -> None:

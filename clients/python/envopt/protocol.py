@@ -8,6 +8,7 @@ no per-element Python loops.
 
 import json
 import math
+import re
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -274,3 +275,16 @@ def state_key(ns, world):
 
 def daemon_token(ns):
     return f"envopt/{ns}/daemon"
+
+
+def owner_token(ns, owner, session):
+    """The liveliness token a client holds for the worlds it creates as ``owner``."""
+    return f"envopt/{ns}/owner/{owner}/{session}"
+
+
+_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+
+
+def valid_id(s: str) -> bool:
+    """Whether ``s`` is a valid namespace, world or owner id."""
+    return bool(_ID.fullmatch(s))

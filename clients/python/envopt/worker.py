@@ -48,7 +48,7 @@ import numpy as np
 import zenoh
 
 from . import protocol as P
-from .client import DEFAULT_ENDPOINT, check_endpoint, zenoh_config, zenoh_reason
+from .client import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, check_endpoint, zenoh_config, zenoh_reason
 from .errors import EnvOptError
 
 # How often the main loop looks at the stop flag while no observation arrives.
@@ -82,7 +82,7 @@ def _indices(session, key: str, position: int) -> list[tuple[int, str]]:
     return out
 
 
-def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 120.0, log=sys.stderr):
+def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 120.0, log=sys.stderr, zenoh_config: str | None = None):
     """``--obstacle auto``: waits for ``world``, then claims the lowest obstacle that no worker
     serves and no other claimant holds; returns ``(obstacle, client)``. The claim is a
     liveliness token ``envopt/<ns>/<world>/claim/<j>/<zid>`` of the returned client's session,
@@ -92,7 +92,7 @@ def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 1
     from .client import Client
 
     deadline = time.monotonic() + timeout
-    client = Client(endpoint, namespace, connect_timeout=timeout)
+    client = Client(endpoint, namespace, connect_timeout=timeout, zenoh_config=zenoh_config, owner=False)
     try:
         while True:
             try:
@@ -131,8 +131,8 @@ def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 1
 
 def _check_id(what: str, value: str) -> str:
     ok = 1 <= len(value) <= 64 and all(c.isascii() and (c.isalnum() or c in "-_.") for c in value)
-    if not ok or value in ("ctl", "daemon"):
-        raise ValueError(f"{what} {value!r}: 1-64 ASCII letters, digits, '-', '_' or '.', not 'ctl' or 'daemon'")
+    if not ok or value in ("ctl", "daemon", "owner"):
+        raise ValueError(f"{what} {value!r}: 1-64 ASCII letters, digits, '-', '_' or '.', not 'ctl', 'daemon' or 'owner'")
     return value
 
 
@@ -269,7 +269,9 @@ class Worker:
         drop: float = 0.0,
         delay_ms: float = 0.0,
         fault_seed: int = 0,
+        zenoh_config: str | None = None,
     ) -> None:
+        self.zenoh_file = zenoh_config
         self.policy, self.world, self.obstacle = policy, _check_id("world", world), int(obstacle)
         self.namespace = _check_id("namespace", namespace)
         self.endpoint = check_endpoint(endpoint)
@@ -301,7 +303,7 @@ class Worker:
 
     def _open(self) -> zenoh.Session | None:
         """A session to the router, retried until it opens or the worker is stopped."""
-        conf = zenoh_config(self.endpoint)
+        conf = zenoh_config(self.endpoint, self.zenoh_file)
         waiting = False
         while not self._stop.is_set():
             try:
@@ -446,6 +448,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--obstacle", required=True, help="the obstacle's index, or auto: the lowest one no other worker serves or claims (for replicas)")
     p.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
     p.add_argument("--namespace", default="default")
+    p.add_argument("--zenoh-config", metavar="FILE", help=f"a zenoh configuration file (JSON5) for TLS and the like; default: ${ZENOH_CONFIG_ENV}")
     p.add_argument("--round-ms", type=float, default=ROUND_MS, help=f"K > 1: wait this long for the neighbours' messages of a round (default {ROUND_MS})")
     p.add_argument("--drop", type=float, default=0.0, help="fault injection: withhold each action with this probability")
     p.add_argument("--delay-ms", type=float, default=0.0, help="fault injection: send every action this much later")
@@ -457,7 +460,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         policy = PolicyFile.load(a.policy)
         if a.obstacle == "auto":
-            obstacle, claim = claim_obstacle(a.endpoint, a.namespace, _check_id("world", a.world))
+            obstacle, claim = claim_obstacle(a.endpoint, a.namespace, _check_id("world", a.world), zenoh_config=a.zenoh_config)
         else:
             try:
                 obstacle = int(a.obstacle)
@@ -473,6 +476,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             drop=a.drop,
             delay_ms=a.delay_ms,
             fault_seed=a.fault_seed,
+            zenoh_config=a.zenoh_config,
         )
     except (ValueError, FileNotFoundError, OSError) as e:
         print(f"envopt.worker: {e}", file=sys.stderr)

@@ -17,6 +17,17 @@ pub struct Limits {
     pub bodies_per_namespace: usize,
     /// Worlds per namespace (default: 4096).
     pub worlds_per_namespace: usize,
+    /// Worlds that one owner (the lease holder named in `create`) holds in a namespace
+    /// (default: 1024, a quarter of a namespace).
+    pub worlds_per_owner: usize,
+    /// Agents plus obstacles over the worlds of one owner (default: 250 000).
+    pub bodies_per_owner: usize,
+    /// Realtime worlds per namespace (default: 256): they step on the daemon's clock whether
+    /// or not anybody acts.
+    pub realtime_worlds: usize,
+    /// Ticks per second summed over a namespace's realtime worlds (1000 / period_ms each)
+    /// (default: 2000, e.g. 100 worlds at 20 Hz).
+    pub tick_rate: f64,
     /// Longest padded neighbour list of the online observation, for agents and for obstacles
     /// (`max_observed_agents`, `max_observed_obstacles`) (default: 64).
     pub observed_neighbors: usize,
@@ -41,6 +52,10 @@ impl Default for Limits {
             bodies_per_world: 10_000,
             bodies_per_namespace: 1_000_000,
             worlds_per_namespace: 4096,
+            worlds_per_owner: 1024,
+            bodies_per_owner: 250_000,
+            realtime_worlds: 256,
+            tick_rate: 2000.0,
             observed_neighbors: 64,
             request_bytes: 16 << 20,
             action_bytes: 64 << 10,

@@ -1,7 +1,7 @@
 //! `envopt serve`: the zenoh daemon.
 //!
-//! One zenoh session (router mode by default, listening on `tcp/127.0.0.1:7447`, multicast
-//! scouting off) serves one or more namespaces. Per namespace it declares a liveliness token,
+//! One zenoh session (router mode by default, listening on `tcp/127.0.0.1:7447` or where
+//! `--zenoh-config` says, multicast scouting off) serves one or more namespaces. Per namespace it declares a liveliness token,
 //! the namespace and world control queryables, and a subscriber for decentralized actions.
 //! Everything that arrives for a namespace goes through its own bounded queue into its own loop,
 //! which owns that namespace's worlds: requests are handled one at a time, in arrival order, no
@@ -40,8 +40,11 @@ use request::{Publication, Reply, RequestError, Scope};
 /// How the daemon runs.
 #[derive(Clone, Debug)]
 pub struct ServeConfig {
-    /// Endpoints to listen on (default: `tcp/127.0.0.1:7447`).
+    /// Endpoints to listen on; empty: the `zenoh_file`'s, else `tcp/127.0.0.1:7447`.
     pub listen: Vec<String>,
+    /// `--zenoh-config FILE`: a zenoh configuration (JSON5, zenoh's own format) that the
+    /// flags complete: TLS, access control, further endpoints. See [`zenoh_config`].
+    pub zenoh_file: Option<std::path::PathBuf>,
     /// Endpoints of an existing zenoh network to join (peer mode); empty: be the router.
     pub connect: Vec<String>,
     /// Namespaces served (default: `default`).
@@ -56,6 +59,8 @@ pub struct ServeConfig {
     pub deadline: Duration,
     /// Realtime period (default: 50 ms).
     pub period: Duration,
+    /// How long a world outlives the last liveliness token of its owner (default: 30 s).
+    pub lease_grace: Duration,
     /// Publish every world's state after every step (default: true).
     pub publish_state: bool,
     /// Let zenoh hand large messages to same-host peers through shared memory (default: true).
@@ -69,7 +74,8 @@ pub struct ServeConfig {
 impl Default for ServeConfig {
     fn default() -> Self {
         Self {
-            listen: vec!["tcp/127.0.0.1:7447".into()],
+            listen: vec![DEFAULT_LISTEN.into()],
+            zenoh_file: None,
             connect: Vec::new(),
             namespaces: vec!["default".into()],
             multicast: false,
@@ -77,6 +83,7 @@ impl Default for ServeConfig {
             default_mode: envopt_protocol::Mode::Centralized,
             deadline: decentralized::DEFAULT_DEADLINE,
             period: decentralized::DEFAULT_PERIOD,
+            lease_grace: DEFAULT_LEASE_GRACE,
             publish_state: true,
             shared_memory: true,
             limits: Limits::default(),
@@ -94,10 +101,24 @@ pub enum ServeError {
 }
 
 fn zerr(e: impl std::fmt::Display) -> ServeError {
-    ServeError::Zenoh(e.to_string())
+    ServeError::Zenoh(user_message(&e))
 }
 
+/// How long a world outlives its owner's last token by default: three times zenoh's
+/// transport lease (10 s), after which zenoh has declared a silent link dead.
+pub const DEFAULT_LEASE_GRACE: Duration = Duration::from_secs(30);
+
+/// Where the daemon listens when neither `--listen` nor the zenoh file says.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
 /// The zenoh configuration of the daemon.
+///
+/// With a `zenoh_file` the file is the base, so TLS, access control, timeouts and anything
+/// else zenoh documents are set the way zenoh documents them. Then the daemon sets what it
+/// needs whatever the file says: its mode (router, or peer with `--connect`), multicast
+/// scouting (`--multicast`), shared memory and the largest message. `--listen` and
+/// `--connect` replace the file's endpoints when given; the daemon listens on
+/// `tcp/127.0.0.1:7447` only when neither the flags nor the file list any.
 pub fn zenoh_config(c: &ServeConfig) -> Result<zenoh::Config, ServeError> {
     for e in &c.listen {
         check_endpoint("--listen", e)?;
@@ -105,14 +126,24 @@ pub fn zenoh_config(c: &ServeConfig) -> Result<zenoh::Config, ServeError> {
     for e in &c.connect {
         check_endpoint("--connect", e)?;
     }
-    let mut z = zenoh::Config::default();
+    let mut z = match &c.zenoh_file {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| ServeError::Config(format!("--zenoh-config {}: {}", path.display(), user_message(&e))))?,
+        None => zenoh::Config::default(),
+    };
     let json = |v: &[String]| serde_json::to_string(v).expect("strings serialise");
     let set = |z: &mut zenoh::Config, k: &str, v: &str| {
-        z.insert_json5(k, v).map_err(|e| ServeError::Config(format!("{k}: {e}")))
+        z.insert_json5(k, v).map_err(|e| ServeError::Config(format!("{k}: {}", user_message(&e))))
     };
     set(&mut z, "mode", if c.connect.is_empty() { "\"router\"" } else { "\"peer\"" })?;
-    set(&mut z, "listen/endpoints", &json(&c.listen))?;
-    set(&mut z, "connect/endpoints", &json(&c.connect))?;
+    if !c.listen.is_empty() {
+        set(&mut z, "listen/endpoints", &json(&c.listen))?;
+    } else if !sets_endpoints(&z, "listen/endpoints") {
+        set(&mut z, "listen/endpoints", &json(&[DEFAULT_LISTEN.to_string()]))?;
+    }
+    if !c.connect.is_empty() {
+        set(&mut z, "connect/endpoints", &json(&c.connect))?;
+    }
     set(&mut z, "scouting/multicast/enabled", if c.multicast { "true" } else { "false" })?;
     set(&mut z, "transport/shared_memory/enabled", if c.shared_memory { "true" } else { "false" })?;
     // zenoh reassembles fragmented messages up to 1 GiB by default; no valid frame is larger
@@ -122,13 +153,43 @@ pub fn zenoh_config(c: &ServeConfig) -> Result<zenoh::Config, ServeError> {
     Ok(z)
 }
 
-/// This build carries only zenoh's TCP transport: endpoints are `tcp/<host>:<port>`.
+/// Whether `key` of `z` lists endpoints other than zenoh's defaults (which, for a router, are
+/// every interface on port 7447: never listened on unless asked for).
+fn sets_endpoints(z: &zenoh::Config, key: &str) -> bool {
+    let value =
+        |c: &zenoh::Config| c.get_json(key).ok().and_then(|v| serde_json::from_str::<serde_json::Value>(&v).ok());
+    fn any(v: &serde_json::Value) -> bool {
+        match v {
+            serde_json::Value::Array(a) => !a.is_empty(),
+            serde_json::Value::Object(m) => m.values().any(any),
+            serde_json::Value::String(_) => true,
+            _ => false,
+        }
+    }
+    let v = value(z);
+    v.as_ref().is_some_and(any) && v != value(&zenoh::Config::default())
+}
+
+/// A zenoh error's message without the Rust source location zenoh appends (" at /…/x.rs:12.").
+pub fn user_message(e: &dyn std::fmt::Display) -> String {
+    let s = e.to_string();
+    let cut = s.find(" at /").or_else(|| s.find(" at C:")).filter(|&i| s[i..].contains(".rs:"));
+    cut.map_or(s.clone(), |i| s[..i].to_string()).trim_end_matches('.').trim().to_string()
+}
+
+/// This build carries zenoh's TCP and TLS transports: endpoints are `tcp/<host>:<port>` or
+/// `tls/<host>:<port>`.
 fn check_endpoint(field: &str, e: &str) -> Result<(), ServeError> {
     let bad = |why: &str| {
-        ServeError::Config(format!("{field} {e:?}: {why} (expected tcp/<host>:<port>, e.g. tcp/127.0.0.1:7447)"))
+        ServeError::Config(format!(
+            "{field} {e:?}: {why} (expected tcp/<host>:<port> or tls/<host>:<port>, e.g. tcp/127.0.0.1:7447)"
+        ))
     };
-    let addr = e.strip_prefix("tcp/").ok_or_else(|| bad("only the tcp transport is built in"))?;
-    let addr = addr.split('#').next().unwrap_or(addr);
+    let addr = e
+        .strip_prefix("tcp/")
+        .or_else(|| e.strip_prefix("tls/"))
+        .ok_or_else(|| bad("only the tcp and tls transports are built in"))?;
+    let addr = addr.split(['#', '?']).next().unwrap_or(addr);
     let (host, port) = addr.rsplit_once(':').ok_or_else(|| bad("no port"))?;
     if host.is_empty() || port.parse::<u16>().is_err() {
         return Err(bad("bad host or port"));
@@ -257,9 +318,45 @@ pub struct Daemon {
     record: Option<Arc<std::path::PathBuf>>,
 }
 
+/// The live owner tokens of one namespace (owner → its sessions), kept by the liveliness
+/// subscriber's callback; the loop is woken to pass them to its registry.
+#[derive(Default)]
+struct OwnerTable {
+    sessions: std::sync::Mutex<std::collections::BTreeMap<String, std::collections::BTreeSet<String>>>,
+    changed: tokio::sync::Notify,
+}
+
+/// Owner tokens tracked per namespace, at most (beyond, new ones are ignored and logged).
+const MAX_OWNER_TOKENS: usize = 65_536;
+
+impl OwnerTable {
+    fn set(&self, owner: &str, session: &str, alive: bool) {
+        let mut t = self.sessions.lock().unwrap_or_else(|p| p.into_inner());
+        if alive {
+            if t.values().map(|s| s.len()).sum::<usize>() >= MAX_OWNER_TOKENS {
+                warn!(owner, "too many owner tokens: ignored");
+                return;
+            }
+            t.entry(owner.to_string()).or_default().insert(session.to_string());
+        } else if let Some(s) = t.get_mut(owner) {
+            s.remove(session);
+            if s.is_empty() {
+                t.remove(owner);
+            }
+        }
+        drop(t);
+        self.changed.notify_one();
+    }
+
+    fn present(&self) -> std::collections::BTreeSet<String> {
+        self.sessions.lock().unwrap_or_else(|p| p.into_inner()).keys().cloned().collect()
+    }
+}
+
 /// One namespace: its registry and the loop that owns it.
 struct Namespace {
     registry: Registry,
+    owners: Arc<OwnerTable>,
     rx: mpsc::Receiver<Incoming>,
     /// Declared for its matching status only (puts go to each world's own key): states are
     /// built and sent only while somebody subscribes.
@@ -297,6 +394,22 @@ impl Daemon {
             registry.publish_state = config.publish_state;
             registry.cancel = cancel.clone();
             registry.record = config.record.is_some();
+            registry.lease_grace = config.lease_grace;
+            let owners = Arc::new(OwnerTable::default());
+            let (table, name) = (owners.clone(), ns.clone());
+            subscribers.push(
+                session
+                    .liveliness()
+                    .declare_subscriber(keys::all_owner_tokens(ns))
+                    .history(true)
+                    .callback(move |sample| {
+                        if let Some((owner, sess)) = keys::parse_owner_token(&name, sample.key_expr().as_str()) {
+                            table.set(owner, sess, sample.kind() == zenoh::sample::SampleKind::Put);
+                        }
+                    })
+                    .await
+                    .map_err(zerr)?,
+            );
             let ns_key = keys::namespace_ctl(ns);
             let (t, sh, l) = (tx.clone(), shared.clone(), limits.clone());
             queryables.push(
@@ -339,7 +452,7 @@ impl Daemon {
                 None
             };
             tokens.push(session.liveliness().declare_token(keys::daemon_token(ns)).await.map_err(zerr)?);
-            namespaces.push(Namespace { registry, rx, state_interest });
+            namespaces.push(Namespace { registry, owners, rx, state_interest });
             info!(namespace = %ns, listen = ?config.listen, connect = ?config.connect, "serving");
         }
         let (publish, mut pub_rx) = mpsc::channel::<Publication>(PUBLISH_CAPACITY);
@@ -523,6 +636,9 @@ impl Namespace {
                     Some(incoming) => self.handle(incoming, &ctx).await,
                     None => break,
                 },
+                () = self.owners.changed.notified() => {
+                    self.registry.update_leases(self.owners.present(), Instant::now());
+                }
                 _ = sleep => {}
             }
         }

@@ -35,6 +35,14 @@ pub enum OnAction {
 /// Capabilities announced in the hello reply.
 pub const CAPABILITIES: [&str; 4] = ["batch_step", "lockstep", "realtime", "state"];
 
+/// How a world is created, beyond its scenario.
+struct Creation {
+    mode: Mode,
+    deadline: Duration,
+    period: Duration,
+    owner: Option<String>,
+}
+
 /// How worlds are created, unless a create request says otherwise.
 #[derive(Clone, Debug)]
 pub struct WorldDefaults {
@@ -113,6 +121,12 @@ pub struct Registry {
     pub record: bool,
     /// Finished episodes' recordings, (file name, frame), for the daemon to write.
     pub recordings: Vec<(std::path::PathBuf, Frame)>,
+    /// How long a world outlives its owner's last token (see [`Registry::update_leases`]).
+    pub lease_grace: Duration,
+    /// Owners with at least one live token, as last told by [`Registry::update_leases`].
+    owners_present: BTreeSet<String>,
+    /// Worlds closed because their lease ran out, since the daemon started.
+    pub expired: u64,
 }
 
 impl Registry {
@@ -129,7 +143,34 @@ impl Registry {
             cancel: Arc::default(),
             record: false,
             recordings: Vec::new(),
+            lease_grace: super::DEFAULT_LEASE_GRACE,
+            owners_present: BTreeSet::new(),
+            expired: 0,
         }
+    }
+
+    /// Tells the registry which owners hold a live token now (`present`). A world whose owner
+    /// is not among them is closed `lease_grace` after it was first missed (by
+    /// [`Registry::on_timer`]); one whose owner is back keeps running.
+    pub fn update_leases(&mut self, present: BTreeSet<String>, now: Instant) {
+        self.owners_present = present;
+        let grace = self.lease_grace;
+        for e in self.worlds.values_mut() {
+            let Some(owner) = &e.owner else { continue };
+            if self.owners_present.contains(owner) {
+                e.lease_expires = None;
+            } else if e.lease_expires.is_none() {
+                e.lease_expires = Some(now + grace);
+            }
+        }
+    }
+
+    /// Closes a world: its bodies are given back and its name is remembered.
+    fn close_world(&mut self, w: &str) -> Option<WorldEntry> {
+        let e = self.worlds.remove(w)?;
+        self.bodies -= e.bodies();
+        self.retired.insert(w, e.episode, self.limits.worlds_per_namespace);
+        Some(e)
     }
 
     /// Takes the recording of the world's episode if it just ended.
@@ -197,13 +238,14 @@ impl Registry {
             (Scope::Namespace, Body::List {}) => {
                 Ok((Frame::new("", 0, 0, Body::ListReply { worlds: self.worlds.keys().cloned().collect() }), none()))
             }
-            (Scope::Namespace, Body::Create { world, scenario, config, mode, deadline_ms, period_ms }) => {
+            (Scope::Namespace, Body::Create { world, scenario, config, mode, deadline_ms, period_ms, owner }) => {
                 let d = &self.defaults;
                 let mode = mode.unwrap_or(d.mode);
                 let deadline = deadline_ms.map(Duration::from_millis).unwrap_or(d.deadline);
                 let period = period_ms.map(Duration::from_millis).unwrap_or(d.period);
-                let (world, scenario, config) = (world.clone(), scenario.clone(), config.clone());
-                self.create(&world, &scenario, config.as_deref(), mode, deadline, period)
+                let (world, scenario, config, owner) = (world.clone(), scenario.clone(), config.clone(), owner.clone());
+                let how = Creation { mode, deadline, period, owner };
+                self.create(&world, &scenario, config.as_deref(), how)
             }
             (Scope::World(w), Body::Reset { seed }) => self.reset(w, *seed),
             (Scope::World(w), Body::Spec {}) => {
@@ -216,9 +258,7 @@ impl Registry {
                 Ok((state_frame(e), none()))
             }
             (Scope::World(w), Body::Close {}) => {
-                let e = self.worlds.remove(w).ok_or_else(|| self.not_found(w))?;
-                self.bodies -= e.bodies();
-                self.retired.insert(w, e.episode, self.limits.worlds_per_namespace);
+                self.close_world(w).ok_or_else(|| self.not_found(w))?;
                 Ok((Frame::new(w, 0, 0, Body::Closed {}), none()))
             }
             (scope, body) => Err(RequestError::new(
@@ -240,10 +280,9 @@ impl Registry {
         world: &str,
         scenario: &str,
         config: Option<&str>,
-        mode: Mode,
-        deadline: Duration,
-        period: Duration,
+        how: Creation,
     ) -> Result<(Frame, Vec<Publication>), RequestError> {
+        let Creation { mode, deadline, period, owner } = how;
         if deadline.is_zero() || period.is_zero() || deadline.as_secs() > 3600 || period.as_secs() > 3600 {
             return Err(RequestError::new(
                 ErrorCode::InvalidRequest,
@@ -272,10 +311,23 @@ impl Registry {
             Some(text) => ScenarioConfig::from_toml(text)?,
             None => self.defaults.scenario.clone(),
         };
-        self.check_size(world, kind, &config)?;
+        if let Some(o) = &owner {
+            keys::owner(o).map_err(|e| RequestError::new(ErrorCode::InvalidRequest, e.to_string()))?;
+        }
+        self.check_size(world, kind, &config, owner.as_deref())?;
+        if mode == Mode::Realtime {
+            self.check_realtime(period)?;
+        }
         let mut entry = WorldEntry::new(world, kind, &config, mode)?;
         entry.episode = self.retired.take(world);
         entry.record = self.record;
+        // An owner whose token the daemon has not seen yet has the grace period to show it.
+        if let Some(o) = &owner {
+            if !self.owners_present.contains(o) {
+                entry.lease_expires = Some(Instant::now() + self.lease_grace);
+            }
+        }
+        entry.owner = owner;
         if mode != Mode::Centralized {
             entry.decentral = Some(Decentral::new(mode, entry.spec.obstacles as usize, deadline, period));
         }
@@ -285,8 +337,60 @@ impl Registry {
         Ok((Frame::new(world, 0, 0, Body::Created { spec }), Vec::new()))
     }
 
+    /// Refuses a realtime world beyond the namespace's realtime quotas.
+    fn check_realtime(&self, period: Duration) -> Result<(), RequestError> {
+        let l = &self.limits;
+        let realtime: Vec<&WorldEntry> = self.worlds.values().filter(|e| e.mode == Mode::Realtime).collect();
+        let ns = &self.namespace;
+        Limits::check("--max-realtime-worlds", l.realtime_worlds as u64, realtime.len() as u64 + 1, || {
+            format!("namespace {ns:?}: realtime worlds")
+        })?;
+        let rate = |p: Duration| 1.0 / p.as_secs_f64();
+        let total: f64 =
+            realtime.iter().filter_map(|e| e.decentral.as_ref()).map(|d| rate(d.period)).sum::<f64>() + rate(period);
+        if total > l.tick_rate + 1e-9 {
+            return Err(RequestError::new(
+                ErrorCode::LimitExceeded,
+                format!(
+                    "namespace {ns:?}: realtime ticks per second over all worlds: {total:.1} is beyond the daemon's limit --max-tick-rate = {}",
+                    l.tick_rate
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Worlds and bodies held by `owner` now.
+    fn held_by(&self, owner: &str) -> (usize, usize) {
+        self.worlds
+            .values()
+            .filter(|e| e.owner.as_deref() == Some(owner))
+            .fold((0, 0), |(w, b), e| (w + 1, b + e.bodies()))
+    }
+
+    /// Closes every world whose owner's lease ran out; returns their names.
+    fn expire_leases(&mut self, now: Instant) -> Vec<String> {
+        let gone: Vec<String> = self
+            .worlds
+            .iter()
+            .filter(|(_, e)| e.lease_expires.is_some_and(|t| t <= now))
+            .map(|(k, _)| k.clone())
+            .collect();
+        for w in &gone {
+            self.close_world(w);
+            self.expired += 1;
+        }
+        gone
+    }
+
     /// Refuses, before anything is allocated, a world beyond the daemon's limits.
-    fn check_size(&self, world: &str, kind: ScenarioKind, c: &ScenarioConfig) -> Result<(), RequestError> {
+    fn check_size(
+        &self,
+        world: &str,
+        kind: ScenarioKind,
+        c: &ScenarioConfig,
+        owner: Option<&str>,
+    ) -> Result<(), RequestError> {
         let l = &self.limits;
         let (bodies, steps_in_one_request) = match kind {
             ScenarioKind::OnlineContinuous => {
@@ -311,6 +415,15 @@ impl Registry {
         Limits::check("--max-namespace-bodies", l.bodies_per_namespace as u64, (self.bodies + bodies) as u64, || {
             format!("namespace {:?}: agents + obstacles over all worlds", self.namespace)
         })?;
+        if let Some(o) = owner {
+            let (worlds, held) = self.held_by(o);
+            Limits::check("--max-owner-worlds", l.worlds_per_owner as u64, worlds as u64 + 1, || {
+                format!("owner {o:?} in namespace {:?}: worlds", self.namespace)
+            })?;
+            Limits::check("--max-owner-bodies", l.bodies_per_owner as u64, (held + bodies) as u64, || {
+                format!("owner {o:?} in namespace {:?}: agents + obstacles over its worlds", self.namespace)
+            })?;
+        }
         Limits::check("--max-work", l.work_per_request, (bodies as u64).saturating_mul(steps_in_one_request), || {
             format!("world {world:?}: (agents + obstacles) × max_steps of the navigation run inside one step")
         })
@@ -546,13 +659,20 @@ impl Registry {
         }
     }
 
-    /// The earliest pending deadline or tick of any world.
+    /// The earliest pending deadline, tick or lease expiry of any world.
     pub fn next_due(&self) -> Option<Instant> {
-        self.worlds.values().filter_map(|e| e.decentral.as_ref().and_then(|d| d.due)).min()
+        self.worlds
+            .values()
+            .filter_map(|e| e.decentral.as_ref().and_then(|d| d.due).into_iter().chain(e.lease_expires).min())
+            .min()
     }
 
-    /// Steps every world whose deadline or tick has come.
+    /// Closes the worlds whose lease ran out, then steps every world whose deadline or tick
+    /// has come.
     pub fn on_timer(&mut self, now: Instant) -> Vec<Publication> {
+        for w in self.expire_leases(now) {
+            tracing::info!(namespace = %self.namespace, world = %w, "closed: its owner's lease ran out");
+        }
         let due: Vec<String> = self
             .worlds
             .iter()

@@ -42,6 +42,11 @@ pub struct WorldEntry {
     pub record: bool,
     recording: Option<Recording>,
     pub finished_recording: Option<Recording>,
+    /// The lease holder named at creation (`None`: no lease).
+    pub owner: Option<String>,
+    /// When the world is closed unless its owner shows a token again (`None`: the owner is
+    /// there, or there is no lease).
+    pub lease_expires: Option<std::time::Instant>,
 }
 
 /// A world's last centralized step: what it answered and what it replied.
@@ -137,6 +142,8 @@ impl WorldEntry {
             record: false,
             recording: None,
             finished_recording: None,
+            owner: None,
+            lease_expires: None,
         })
     }
 

@@ -1,0 +1,226 @@
+"""TLS, mutual TLS and zenoh's access control on loopback, with certificates made by the test.
+
+The daemon is started with ``--zenoh-config``, the way a user configures TLS and ACL. Every
+client is a real zenoh session over a real socket. Its certificate, signed by the test's CA or
+by a rogue one, is its identity; the ACL goes by certificate common name
+(``envopt.acl``). "The daemon never saw it" is checked on what the daemon did: its shutdown
+counters, the world list, and which obstacles the lockstep episode summary says were defaulted.
+"""
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import certs
+import numpy as np
+import pytest
+import zenoh
+from envopt import Client, DaemonUnavailable
+from envopt import protocol as P
+from envopt.acl import access_control, client_config, daemon_config
+from envopt.daemon import free_endpoint
+
+from conftest import BIN, wait_for
+
+pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl is not on this machine")
+ROUTER = Path(__file__).resolve().parents[1] / "multihost" / "router.py"
+SHORT = "[online]\nobstacles = 2\nmax_steps = 30\n"
+
+
+def tls_endpoint() -> str:
+    return free_endpoint().replace("tcp/", "tls/")
+
+
+def write(path: Path, conf: dict) -> Path:
+    path.write_text(json.dumps(conf, indent=1))
+    return path
+
+
+@pytest.fixture(scope="module")
+def pki(tmp_path_factory):
+    return certs.make_pki(tmp_path_factory.mktemp("pki"))
+
+
+def client_file(pki: certs.Pki, cn: str, rogue: bool = False) -> Path:
+    pair = pki.rogue(cn) if rogue else pki.client(cn)
+    return write(pki.folder / f"client-{cn}{'-rogue' if rogue else ''}.json5", client_config(str(pki.ca.cert), str(pair.cert), str(pair.key)))
+
+
+class TlsDaemon:
+    """``envopt serve --zenoh-config FILE`` listening on a TLS endpoint (and on ``also``)."""
+
+    def __init__(self, conf: Path, endpoint: str, log: Path, ready_as: Path, *args: str) -> None:
+        self.endpoint, self.log = endpoint, log
+        self._log = open(log, "ab")  # noqa: SIM115 (the child's stderr for its life)
+        self.proc = subprocess.Popen([str(BIN), "serve", "--zenoh-config", str(conf), *args], stdout=subprocess.DEVNULL, stderr=self._log)
+        try:
+            with Client(endpoint, connect_timeout=20.0, zenoh_config=ready_as, owner=False):
+                pass
+        except BaseException:
+            self.stop()
+            raise
+
+    def stop(self) -> str:
+        """SIGTERM; returns the daemon's log (its shutdown counters are in it)."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self._log.close()
+        return re.sub(r"\x1b\[[0-9;]*m", "", self.log.read_text())
+
+
+def counter(log: str, name: str) -> int:
+    m = re.search(rf"\b{name}=(\d+)", log)
+    assert m, f"no {name} in the daemon's log:\n{log[-2000:]}"
+    return int(m.group(1))
+
+
+def test_mutual_tls_lets_a_certified_client_in_and_keeps_every_other_out(pki, tmp_path):
+    ep = tls_endpoint()
+    tls = {"root_ca_certificate": str(pki.ca.cert), "listen_certificate": str(pki.daemon.cert), "listen_private_key": str(pki.daemon.key), "enable_mtls": True}
+    conf = {"listen": {"endpoints": [ep]}, "transport": {"link": {"tls": tls}}}
+    learner = client_file(pki, "learner")
+    d = TlsDaemon(write(tmp_path / "daemon.json5", conf), ep, tmp_path / "daemon.log", learner)
+    try:
+        with Client(ep, zenoh_config=learner) as c:
+            c.create("w", "online_continuous", SHORT)
+            obs, episode = c.reset("w", 3)
+            _, rewards, _ = c.step("w", episode, 0, np.zeros((obs.shape[0], 2), np.float32))
+            assert rewards.shape[0] == obs.shape[0]
+        only_ca = write(tmp_path / "only-ca.json5", {"transport": {"link": {"tls": {"root_ca_certificate": str(pki.ca.cert)}}}})
+        for name, endpoint, file in [
+            ("a certificate from another CA", ep, client_file(pki, "learner", rogue=True)),
+            ("no client certificate", ep, only_ca),
+            ("plain TCP to the TLS port", ep.replace("tls/", "tcp/"), None),
+        ]:
+            t = time.monotonic()
+            with pytest.raises(DaemonUnavailable, match="no envopt daemon"):
+                Client(endpoint, connect_timeout=2.0, zenoh_config=file, owner=False)
+            assert time.monotonic() - t < 10, f"{name}: refused, but not promptly"
+    finally:
+        log = d.stop()
+    assert "UnknownCA" in log or "CertificateRequired" in log or "certificate" in log.lower(), log[-2000:]
+
+
+def test_the_client_refuses_a_daemon_whose_certificate_its_ca_did_not_sign(pki, tmp_path):
+    """A spoofing router with a certificate for the daemon's name and address, signed by a CA
+    the client does not trust: the client's session does not open. The same router is reached
+    by a client that trusts its CA (the control)."""
+    ep = tls_endpoint()
+    fake = certs.make_leaf(pki.folder / "rogue", pki.rogue_ca, certs.DAEMON_CN, certs.DAEMON_NAMES, client=False)
+    fake_conf = write(tmp_path / "fake.json5", {"transport": {"link": {"tls": {"listen_certificate": str(fake.cert), "listen_private_key": str(fake.key)}}}})
+    router = subprocess.Popen([sys.executable, str(ROUTER), ep, "", str(fake_conf)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert router.stdout.readline().strip() == "ready"
+
+        def session(ca: Path) -> zenoh.Session:
+            from envopt.client import zenoh_config
+
+            return zenoh.open(zenoh_config(ep, write(tmp_path / f"trust-{ca.stem}.json5", {"transport": {"link": {"tls": {"root_ca_certificate": str(ca)}}}})))
+
+        wait_for(lambda: session(pki.rogue_ca.cert).close() is None, 20.0, "the fake router, for a client that trusts its CA")
+        with pytest.raises(zenoh.ZError, match="Unable to connect"):
+            session(pki.ca.cert)
+        with pytest.raises(DaemonUnavailable):
+            Client(ep, connect_timeout=2.0, zenoh_config=client_file(pki, "learner"), owner=False)
+    finally:
+        router.terminate()
+        router.wait(10)
+
+
+# -- access control ---------------------------------------------------------------------------
+
+
+@pytest.fixture
+def acl_daemon(pki, tmp_path):
+    """A lockstep daemon (200 ms deadline) serving namespaces ``default`` and ``other``, mutual
+    TLS and the ACL of one learner, the worker of obstacle 0 of ``w0`` and a monitor."""
+    ep = tls_endpoint()
+    acl = access_control("default", learners=["learner"], workers=[("w0", 0, "worker-w0-0")], monitors=["monitor"])
+    conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))
+    files = {cn: client_file(pki, cn) for cn in ("learner", "worker-w0-0", "monitor")}
+    d = TlsDaemon(
+        write(tmp_path / "acl.json5", conf), ep, tmp_path / "daemon.log", files["learner"],
+        "--namespace", "default", "--namespace", "other", "--mode", "lockstep", "--deadline-ms", "200",
+    )  # fmt: skip
+    d.files = files
+    yield d
+    d.stop()
+
+
+def raw_session(d, cn: str) -> zenoh.Session:
+    from envopt.client import zenoh_config
+
+    return zenoh.open(zenoh_config(d.endpoint, d.files[cn]))
+
+
+def refused(session: zenoh.Session, key: str, frame: P.Frame) -> bool:
+    """Whether a query completes without any reply (what a refused query looks like)."""
+    replies = list(session.get(key, payload=P.encode(frame), timeout=3.0))
+    return replies == []
+
+
+def test_each_role_is_refused_what_its_rules_do_not_allow(acl_daemon):
+    d = acl_daemon
+    with Client(d.endpoint, zenoh_config=d.files["learner"]) as learner:
+        learner.create("w0", "online_continuous", SHORT)
+        # The learner's rules are for its namespace only.
+        with pytest.raises(DaemonUnavailable, match="namespace 'other'.*access control"):
+            Client(d.endpoint, "other", connect_timeout=3.0, zenoh_config=d.files["learner"])
+        for role in ("worker-w0-0", "monitor"):
+            # Neither may reach a control key: the hello already fails, at once, naming ACL.
+            t = time.monotonic()
+            with pytest.raises(DaemonUnavailable, match="access control"):
+                Client(d.endpoint, connect_timeout=3.0, zenoh_config=d.files[role], owner=False)
+            assert time.monotonic() - t < 3.0
+            with raw_session(d, role) as s:
+                create = P.Frame("", 0, 0, {"kind": "create", "world": f"by-{role}", "scenario": "online_continuous"})
+                assert refused(s, P.namespace_ctl("default"), create)
+                assert refused(s, P.world_ctl("default", "w0"), P.Frame("w0", 0, 0, {"kind": "close"}))
+        assert learner.worlds() == ["w0"], "nothing the worker or the monitor sent was done"
+
+        # The worker of obstacle 0: its own observations arrive, obstacle 1's do not; its
+        # actions for obstacle 0 count, its actions for obstacle 1 never reach the daemon.
+        got: dict[int, list[bytes]] = {0: [], 1: []}
+        with raw_session(d, "worker-w0-0") as w, raw_session(d, "monitor") as m:
+            seen = {0: 0, 1: 0}
+            pubs = {j: w.declare_publisher(P.action_key("default", "w0", j), congestion_control=zenoh.CongestionControl.BLOCK) for j in (0, 1)}
+
+            def answer(j: int):
+                def on(sample) -> None:
+                    got[j].append(sample.payload.to_bytes())
+                    f = P.decode(got[j][-1])
+                    for k in (0, 1):  # answers for both obstacles, as a rogue worker would
+                        pubs[k].put(P.encode(P.Frame("w0", f.episode, f.step, {"kind": "action", "obstacle": k}, {"action": np.zeros(2, np.float32)})))
+                        seen[k] += 1
+
+                return on
+
+            subs = [w.declare_subscriber(P.observation_key("default", "w0", j), answer(j)) for j in (0, 1)]
+            states: list[bytes] = []
+            mon = [m.declare_subscriber(P.state_key("default", "w0"), lambda s: states.append(s.payload.to_bytes()))]
+            episodes: list[dict] = []
+            mon.append(m.declare_subscriber("envopt/default/w0/episode", lambda s: episodes.append(P.decode(s.payload.to_bytes()).body["summary"])))
+            # The monitor may not act either.
+            m.put(P.action_key("default", "w0", 1), P.encode(P.Frame("w0", 1, 0, {"kind": "action", "obstacle": 1}, {"action": np.zeros(2, np.float32)})))
+            time.sleep(0.5)  # the declarations reach the router
+            learner.reset("w0", 1)
+            summary = wait_for(lambda: episodes[-1] if episodes else None, 60.0, "the episode summary")
+            for s in subs + mon + list(pubs.values()):
+                s.undeclare()
+    assert got[0] and not got[1], {j: len(v) for j, v in got.items()}
+    assert states, "the monitor receives the world's states"
+    steps = summary["steps"]
+    # Obstacle 0 answered every step itself; obstacle 1's answers were dropped by the router,
+    # so the daemon defaulted it at every deadline.
+    assert summary["defaulted"] == [0, steps], summary
+    log = d.stop()
+    assert counter(log, "actions") == seen[0], (seen, log[-1500:])
