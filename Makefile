@@ -90,6 +90,8 @@ bench: setup build
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/env_throughput.py
 	ENVOPT_BIN=$(BIN) ENVOPT_FLOOR_BIN=target/release/examples/z_floor $(PY) clients/python/bench/step_floor.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/decentralized.py
+	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/tls.py
+	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/shards.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/learning.py
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.

@@ -182,16 +182,7 @@ class Client:
         """Sends every ``(key, frame)`` before waiting for any reply, so that their round trips
         overlap; returns the replies in order, with the exception in place of a failed one.
         All share one deadline."""
-        timeout = self.timeout if timeout is None else timeout
-        deadline = time.monotonic() + timeout + 0.5
-        pending = [(key, self._send(key, frame, timeout)) for key, frame in requests]
-        out = []
-        for key, p in pending:
-            try:
-                out.append(self._receive(key, p, deadline, timeout))
-            except EnvOptError as e:
-                out.append(e)
-        return out
+        return request_across([(self, key, frame) for key, frame in requests], timeout)
 
     def _send(self, key: str, frame: P.Frame, timeout: float):
         # The first reply is handed over on zenoh's own thread (the callback only stores it and
@@ -254,6 +245,21 @@ class Client:
 
     # -- requests -----------------------------------------------------------------------------
 
+    def create_request(
+        self,
+        world: str,
+        scenario: str = "online_continuous",
+        config: str | None = None,
+        mode: str | None = None,
+        deadline_ms: int | None = None,
+        period_ms: int | None = None,
+    ) -> tuple[str, P.Frame]:
+        """The ``(key, frame)`` of :meth:`create` (for :func:`request_across`)."""
+        body = {"kind": "create", "world": world, "scenario": scenario, "config": config, "mode": mode, "deadline_ms": deadline_ms, "period_ms": period_ms}
+        if self.owner is not None:
+            body["owner"] = self.owner
+        return P.namespace_ctl(self.namespace), P.Frame("", 0, 0, body)
+
     def create(
         self,
         world: str,
@@ -265,10 +271,7 @@ class Client:
     ) -> dict:
         """Creates a world; returns its spec (a dict). ``config``: TOML text for the scenario;
         ``mode``: ``"lockstep"`` or ``"realtime"`` (default: the daemon's)."""
-        body = {"kind": "create", "world": world, "scenario": scenario, "config": config, "mode": mode, "deadline_ms": deadline_ms, "period_ms": period_ms}
-        if self.owner is not None:
-            body["owner"] = self.owner
-        return self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, body)).body["spec"]
+        return self.request(*self.create_request(world, scenario, config, mode, deadline_ms, period_ms)).body["spec"]
 
     def reset(self, world: str, seed: int) -> tuple[np.ndarray, int]:
         """Starts an episode; returns ``(observations [rows, width], episode)``."""
@@ -278,10 +281,12 @@ class Client:
     def reset_many(self, worlds: Sequence[str], seeds: Sequence[int]) -> list[tuple[np.ndarray, int] | EnvOptError]:
         """Starts an episode in each world (requests overlapped); returns ``(observations,
         episode)`` per world, or the exception where one failed."""
-        replies = self.request_many(
-            [(P.world_ctl(self.namespace, w), P.Frame(w, 0, 0, {"kind": "reset", "seed": int(s)})) for w, s in zip(worlds, seeds, strict=True)]
-        )
+        replies = self.request_many([self.reset_request(w, s) for w, s in zip(worlds, seeds, strict=True)])
         return [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in replies]
+
+    def reset_request(self, world: str, seed: int) -> tuple[str, P.Frame]:
+        """The ``(key, frame)`` of :meth:`reset`."""
+        return P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "reset", "seed": int(seed)})
 
     def step(self, world: str, episode: int, step: int, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, dict]:
         """Steps one world with ``actions`` [rows, width]; returns ``(observations, rewards, outcome)``."""
@@ -303,9 +308,17 @@ class Client:
     def step_batch(self, worlds: Sequence[str], episodes: ArrayLike, steps: ArrayLike, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, P.StepReply]:
         """:meth:`step_many` with the worlds' ids, episodes and steps as three sequences (or
         integer arrays): what a batched env holds already."""
+        return self.step_reply(self.request(*self.step_batch_request(worlds, episodes, steps, actions)))
+
+    def step_batch_request(self, worlds: Sequence[str], episodes: ArrayLike, steps: ArrayLike, actions: ArrayLike) -> tuple[str, P.Frame]:
+        """The ``(key, frame)`` of :meth:`step_batch`."""
         frame = P.step_request(worlds, episodes, steps, actions)
         frame.world, frame.episode, frame.step = "", 0, 0  # the namespace key: a batch of any size
-        f = self.request(P.namespace_ctl(self.namespace), frame)
+        return P.namespace_ctl(self.namespace), frame
+
+    @staticmethod
+    def step_reply(f: P.Frame) -> tuple[np.ndarray, np.ndarray, P.StepReply]:
+        """``(observations, rewards, outcomes)`` of a step reply frame."""
         return f.arrays["observations"], f.arrays["rewards"], P.StepReply(f)
 
     def spec(self, world: str) -> dict:
@@ -323,3 +336,22 @@ class Client:
     def worlds(self) -> list[str]:
         """The ids of the namespace's worlds."""
         return self.request(P.namespace_ctl(self.namespace), P.Frame("", 0, 0, {"kind": "list"})).body["worlds"]
+
+
+def request_across(requests: Iterable[tuple["Client", str, P.Frame]], timeout: float | None = None) -> list[P.Frame | EnvOptError]:
+    """Sends every ``(client, key, frame)``, each on its own client's session, before waiting for
+    any reply: the daemons behind several clients work at the same time. Returns the replies
+    in order, with the exception in place of a failed one. All share one deadline (``timeout``,
+    default: the largest of the clients')."""
+    requests = list(requests)
+    if timeout is None:
+        timeout = max((c.timeout for c, _, _ in requests), default=5.0)
+    deadline = time.monotonic() + timeout + 0.5
+    pending = [(c, key, c._send(key, frame, timeout)) for c, key, frame in requests]
+    out: list[P.Frame | EnvOptError] = []
+    for c, key, p in pending:
+        try:
+            out.append(c._receive(key, p, deadline, timeout))
+        except EnvOptError as e:
+            out.append(e)
+    return out

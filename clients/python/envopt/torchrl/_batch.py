@@ -1,5 +1,11 @@
-"""What the batched environments share: B worlds of one scenario on one daemon session, stepped
-in one request; episode and step bookkeeping, seeds, finished-episode summaries, timing."""
+"""What the batched environments share: B worlds of one scenario, stepped in one request per
+daemon; episode and step bookkeeping, seeds, finished-episode summaries, timing.
+
+The worlds may be spread over several daemons (``endpoints=[…]``, or ``namespaces=[…]``
+served by different daemons behind one router): world k lives on shard ``k * S // B`` of the
+S shards, in contiguous blocks. Every step and reset sends its request to each shard before
+waiting for any reply, so the daemons simulate at the same time. Seeds and results are those
+of one daemon: a world's trajectory depends only on its seed and its actions."""
 
 import time
 import uuid
@@ -11,8 +17,23 @@ from tensordict import TensorDict
 from torchrl.data import Categorical, Composite
 from torchrl.envs import EnvBase
 
+from ..client import request_across
 from ..daemon import connect, release
 from ..errors import ProtocolMismatch
+
+
+def shards(endpoint: str, namespace: str, endpoints: Sequence[str] | None, namespaces: Sequence[str] | None) -> list[tuple[str, str]]:
+    """The ``(endpoint, namespace)`` of each shard: one per endpoint or per namespace (or one per
+    pair, when both lists are given, of the same length)."""
+    if isinstance(endpoints, str) or isinstance(namespaces, str):
+        raise TypeError("endpoints and namespaces are lists (use endpoint= or namespace= for one)")
+    eps, nss = list(endpoints or []), list(namespaces or [])
+    if eps and nss and len(eps) != len(nss):
+        raise ValueError(f"{len(eps)} endpoints and {len(nss)} namespaces: give one of the lists, or both of the same length")
+    if not eps and not nss:
+        return [(endpoint, namespace)]
+    n = max(len(eps), len(nss))
+    return list(zip(eps or [endpoint] * n, nss or [namespace] * n, strict=True))
 
 
 class WorldBatch(EnvBase):
@@ -26,18 +47,35 @@ class WorldBatch(EnvBase):
     requests (simulation + transport) and inside ``_step``, and the world-steps simulated.
     """
 
-    def _open(self, num_worlds, prefix, scenario, toml, endpoint, namespace, spawn_daemon, timeout, device):
-        """Connects and creates the worlds; returns the first world's spec."""
+    def _open(self, num_worlds, prefix, scenario, toml, endpoint, namespace, spawn_daemon, timeout, device, endpoints=None, namespaces=None):
+        """Connects to every shard and creates the worlds; returns the first world's spec."""
         super().__init__(device=device, batch_size=torch.Size([int(num_worlds)]))
-        self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
+        B, where = int(num_worlds), shards(endpoint, namespace, endpoints, namespaces)
+        S = len(where)
+        if S > 1 and spawn_daemon:
+            raise ValueError("spawn_daemon starts one daemon: with several endpoints or namespaces, start the daemons first")
+        if B < S:
+            raise ValueError(f"num_worlds {B} is fewer than the {S} daemons (endpoints or namespaces) to spread them over")
+        self.clients, self._daemon = [], None
+        self.shard = np.arange(B) * S // B  # world k's shard: contiguous blocks
         tag = uuid.uuid4().hex[:10]
-        self.worlds = [f"{prefix}-{tag}-{k}" for k in range(int(num_worlds))]
+        self.worlds = [f"{prefix}-{tag}-{k}" for k in range(B)]
         try:
-            specs = [self.client.create(w, scenario, toml) for w in self.worlds]
+            for ep, ns in where:
+                c, d = connect(ep, ns, spawn_daemon, timeout)
+                self.clients.append(c)
+                self._daemon = self._daemon or d
+            self.client = self.clients[0]
+            replies = request_across(
+                [(self.clients[s], *self.clients[s].create_request(w, scenario, toml)) for w, s in zip(self.worlds, self.shard, strict=True)]
+            )
+            failed = [r for r in replies if isinstance(r, Exception)]
+            if failed:
+                raise failed[0]
+            specs = [r.body["spec"] for r in replies]
         except BaseException:
             self.close()
             raise
-        B = int(num_worlds)
         self.world_spec = specs[0]
         self.finished = []
         self.timing = {"request_s": 0.0, "step_s": 0.0, "world_steps": 0}
@@ -83,7 +121,10 @@ class WorldBatch(EnvBase):
         live = np.arange(B) if mask is None else np.flatnonzero(mask)
         drawn_from = self._seeds.bit_generator.state
         seeds = [self._explicit[k] if self._explicit is not None else int(self._seeds.integers(2**62)) for k in live]
-        replies = self.client.reset_many([self.worlds[k] for k in live], seeds)
+        raw = request_across(
+            [(self.clients[self.shard[k]], *self.clients[self.shard[k]].reset_request(self.worlds[k], seed)) for k, seed in zip(live, seeds, strict=True)]
+        )
+        replies = [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in raw]
         ok = np.array([not isinstance(r, Exception) for r in replies], bool)
         rows = np.empty((int(ok.sum()),) + self._obs.shape[1:], np.float32)
         for i, (k, (obs, episode)) in enumerate((k, r) for k, r, good in zip(live, replies, ok, strict=True) if good):
@@ -109,18 +150,36 @@ class WorldBatch(EnvBase):
         live = np.flatnonzero(~self._done)
         if not len(live):
             return live, None, None
-        names = self.worlds if len(live) == len(self.worlds) else [self.worlds[k] for k in live]
         t = time.perf_counter()
-        obs, rew, outcomes = self.client.step_batch(names, self._episodes[live], self._steps[live], actions[live].reshape(-1, width))
+        # One batched request per shard, all sent before any reply is awaited.
+        parts = [live] if len(self.clients) == 1 else [live[self.shard[live] == s] for s in range(len(self.clients))]
+        parts = [(s, part) for s, part in enumerate(parts) if len(part)]
+        requests = []
+        for s, part in parts:
+            names = self.worlds if len(part) == len(self.worlds) else [self.worlds[k] for k in part]
+            requests.append(
+                (self.clients[s], *self.clients[s].step_batch_request(names, self._episodes[part], self._steps[part], actions[part].reshape(-1, width)))
+            )
+        replies = request_across(requests)
         self.timing["request_s"] += time.perf_counter() - t
+        failed = [r for r in replies if isinstance(r, Exception)]
+        if failed:
+            raise failed[0]
+        obs_parts, rew_parts = [], []
+        for (_, part), reply in zip(parts, replies, strict=True):
+            obs, rew, outcomes = self.clients[0].step_reply(reply)
+            if len(outcomes) != len(part):
+                raise ProtocolMismatch(f"a step of {len(part)} worlds was answered for {len(outcomes)}", "malformed")
+            self._steps[part] = outcomes.step
+            self._ended[part, 0], self._ended[part, 1] = outcomes.terminated, outcomes.truncated
+            self._done[part] = outcomes.terminated | outcomes.truncated
+            self.finished.extend((int(part[i]), summary) for i, summary in sorted(outcomes.finished.items()))
+            obs_parts.append(obs.reshape((len(part),) + self._obs.shape[1:]))
+            rew_parts.append(rew.reshape(len(part), -1))
         self.timing["world_steps"] += len(live)
-        if len(outcomes) != len(live):
-            raise ProtocolMismatch(f"a step of {len(live)} worlds was answered for {len(outcomes)}", "malformed")
-        self._steps[live] = outcomes.step
-        self._ended[live, 0], self._ended[live, 1] = outcomes.terminated, outcomes.truncated
-        self._done[live] = outcomes.terminated | outcomes.truncated
-        self.finished.extend((int(live[i]), summary) for i, summary in sorted(outcomes.finished.items()))
-        return live, obs.reshape((len(live),) + self._obs.shape[1:]), rew.reshape(len(live), -1)
+        if len(obs_parts) == 1:
+            return live, obs_parts[0], rew_parts[0]
+        return live, np.concatenate(obs_parts), np.concatenate(rew_parts)
 
     def _observations_after(self, live=(), rows=None):
         """The observations tensor [B, …] once ``rows`` replaced worlds ``live``. The tensor is
@@ -142,7 +201,14 @@ class WorldBatch(EnvBase):
         return {"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()}
 
     def close(self, *, raise_if_closed: bool = True) -> None:
-        release(getattr(self, "client", None), getattr(self, "_daemon", None), getattr(self, "worlds", []))
+        clients, worlds = getattr(self, "clients", []), getattr(self, "worlds", [])
+        shard = getattr(self, "shard", np.zeros(len(worlds), np.int64))
+        for s, c in enumerate(clients):
+            # The private daemon (spawn_daemon, one shard only) goes with the last client.
+            release(c, getattr(self, "_daemon", None) if s == len(clients) - 1 else None, [w for w, k in zip(worlds, shard, strict=False) if k == s])
+        if not clients and getattr(self, "_daemon", None) is not None:
+            self._daemon.stop()
+        self.clients = []
         self._daemon = None
         try:
             super().close(raise_if_closed=raise_if_closed)

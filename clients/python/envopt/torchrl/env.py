@@ -12,6 +12,7 @@ Finished episodes, explicit seeds (``reset_worlds``) and timing: see
 """
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -25,7 +26,10 @@ GROUP = "obstacles"
 
 
 class EnvOptEnv(WorldBatch):
-    """``num_worlds`` worlds of the online scenario with ``obstacles`` obstacles each (tensordict layout: see the module)."""
+    """``num_worlds`` worlds of the online scenario with ``obstacles`` obstacles each (tensordict layout: see the module).
+
+    ``endpoints=[…]`` or ``namespaces=[…]`` spread the worlds over several daemons, stepped at
+    the same time, with the results of one daemon (see :mod:`envopt.torchrl._batch`)."""
 
     def __init__(
         self,
@@ -37,9 +41,11 @@ class EnvOptEnv(WorldBatch):
         config: str = "",
         timeout: float = 10.0,
         device: str | torch.device = "cpu",
+        endpoints: Sequence[str] | None = None,
+        namespaces: Sequence[str] | None = None,
     ) -> None:
         toml = f"[online]\nobstacles = {int(obstacles)}\n{config}"
-        spec = self._open(num_worlds, "trl", "online_continuous", toml, endpoint, namespace, spawn_daemon, timeout, device)
+        spec = self._open(num_worlds, "trl", "online_continuous", toml, endpoint, namespace, spawn_daemon, timeout, device, endpoints, namespaces)
         B, M, D = int(num_worlds), spec["obstacles"], spec["observation"]["width"]
         self.num_obstacles, self.observation_width = M, D
         high = float(spec["action"]["high"])

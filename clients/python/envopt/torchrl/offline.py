@@ -14,6 +14,7 @@ Finished episodes, explicit seeds (``reset_worlds``) and timing: see
 """
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -41,12 +42,14 @@ class OfflineEnvOptEnv(WorldBatch):
         config: str = "",
         timeout: float = 10.0,
         device: str | torch.device = "cpu",
+        endpoints: Sequence[str] | None = None,
+        namespaces: Sequence[str] | None = None,
         offline: str = "",
     ) -> None:
         # ``offline``: more keys of the [offline] table (``TrainConfig.offline_toml``: rounds,
         # guidance); ``config``: further tables ([rewards]).
         toml = f"[offline]\nobstacles = {int(obstacles)}\n{offline}\n{config}"
-        spec = self._open(num_worlds, "trl-off", "offline_grid", toml, endpoint, namespace, spawn_daemon, timeout, device)
+        spec = self._open(num_worlds, "trl-off", "offline_grid", toml, endpoint, namespace, spawn_daemon, timeout, device, endpoints, namespaces)
         g = spec["grid"]  # the design grid and its turn order, from the daemon
         planes, height, width = int(g["planes"]), int(g["height"]), int(g["width"])
         agents = int(spec["agents"])
