@@ -92,6 +92,7 @@ bench: setup build
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/decentralized.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/tls.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/shards.py
+	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/netns_lockstep.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/learning.py
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.

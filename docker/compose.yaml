@@ -8,8 +8,12 @@
 # trained or rolled-out worlds; ENVOPT_WORKERS [10] worker replicas, one per obstacle of the
 # fleet's world; ENVOPT_WORLD [fleet] that world's id; ENVOPT_POLICIES [./policies] a folder
 # holding ENVOPT_POLICY [policy.npz] (python -m envopt.export); ENVOPT_EPISODES [20].
-# TLS is not offered yet (issue 13's next part); on an open network read the README's
-# "Deploying on many hosts" first. Not run in CI (no Docker engine there): make lint checks this
+# TLS (read the README's "TLS, mutual TLS and access control" first): put the certificates and
+# the zenoh files in ENVOPT_CERTS [./certs], mounted at /certs everywhere, then set
+# ENVOPT_LISTEN=tls/0.0.0.0:7447, ENVOPT_DAEMON_CONFIG=/certs/daemon.json5 (e.g. from
+# python -m envopt.acl), ENVOPT_ENDPOINT=tls/daemon:7447 and ENVOPT_ZENOH_CONFIG=/certs/client.json5
+# (envopt.acl.client_config; one per role, the workers' common names as the ACL names them).
+# Without TLS the daemon's port is open to whoever reaches it. Not run in CI (no Docker engine there): make lint checks this
 # file against the Compose Specification's JSON schema. The project name is the folder's
 # (docker) unless -p is given: the schema make lint checks against (May 2021) has no top-level
 # name.
@@ -20,7 +24,14 @@ services:
       context: ..
       dockerfile: docker/daemon.Dockerfile
     image: envopt-daemon
-    command: ["serve", "--listen", "tcp/0.0.0.0:7447"]
+    command:
+      - serve
+      - --listen
+      - "${ENVOPT_LISTEN:-tcp/0.0.0.0:7447}"
+      - --zenoh-config
+      - "${ENVOPT_DAEMON_CONFIG:-/etc/envopt/zenoh.json5}"
+    volumes:
+      - "${ENVOPT_CERTS:-./certs}:/certs:ro"
     restart: unless-stopped
 
   learner:
@@ -36,12 +47,15 @@ services:
       - --obstacles
       - "${ENVOPT_OBSTACLES:-10}"
       - --endpoint
-      - tcp/daemon:7447
+      - "${ENVOPT_ENDPOINT:-tcp/daemon:7447}"
       - --out
       - /runs/online
       - --no-progress
+    environment:
+      ENVOPT_ZENOH_CONFIG: "${ENVOPT_ZENOH_CONFIG:-}"
     volumes:
       - runs:/runs
+      - "${ENVOPT_CERTS:-./certs}:/certs:ro"
     depends_on:
       - daemon
 
@@ -64,12 +78,15 @@ services:
       - --episodes
       - "${ENVOPT_EPISODES:-20}"
       - --endpoint
-      - tcp/daemon:7447
+      - "${ENVOPT_ENDPOINT:-tcp/daemon:7447}"
       - --out
       - /runs/rollout
+    environment:
+      ENVOPT_ZENOH_CONFIG: "${ENVOPT_ZENOH_CONFIG:-}"
     volumes:
       - "${ENVOPT_POLICIES:-./policies}:/policies:ro"
       - runs:/runs
+      - "${ENVOPT_CERTS:-./certs}:/certs:ro"
     depends_on:
       - daemon
 
@@ -85,9 +102,12 @@ services:
       - --obstacle
       - auto
       - --endpoint
-      - tcp/daemon:7447
+      - "${ENVOPT_ENDPOINT:-tcp/daemon:7447}"
+    environment:
+      ENVOPT_ZENOH_CONFIG: "${ENVOPT_ZENOH_CONFIG:-}"
     volumes:
       - "${ENVOPT_POLICIES:-./policies}:/policies:ro"
+      - "${ENVOPT_CERTS:-./certs}:/certs:ro"
     deploy:
       replicas: ${ENVOPT_WORKERS:-10}
     restart: on-failure

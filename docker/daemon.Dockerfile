@@ -18,6 +18,7 @@ FROM debian:bookworm-slim
 RUN groupadd --system --gid 10001 envopt \
     && useradd --system --uid 10001 --gid 10001 --no-create-home --shell /usr/sbin/nologin envopt
 COPY --from=build /src/target/release/envopt /usr/local/bin/envopt
+COPY docker/zenoh.json5 /etc/envopt/zenoh.json5
 USER 10001:10001
 EXPOSE 7447
 ENTRYPOINT ["envopt"]

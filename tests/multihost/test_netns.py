@@ -233,3 +233,56 @@ def test_a_link_outage_is_a_typed_error_and_the_world_carries_on_intact(net, dae
     assert ref.step == r["step"]
     assert np.array_equal(ref.agents, np.asarray(r["agents"], np.float32)), "the agents differ from the loopback run"
     assert np.array_equal(ref.obstacles, np.asarray(r["obstacles"], np.float32)), "the obstacles differ from the loopback run"
+
+
+def test_mutual_tls_across_hosts_hop_by_hop(net, tmp_path):
+    """A TLS daemon in the daemon's namespace and a TLS router in the router's, each with its
+    own certificate from the test's CA; the router connects to the daemon with its own client
+    certificate. The learner, two hops away, works with a certificate of that CA, and is kept
+    out with one from another CA or with plain TCP."""
+    sys.path.insert(0, str(HERE.parent / "security"))
+    import certs
+    from envopt.acl import client_config
+
+    pki = certs.make_pki(tmp_path / "pki")
+    router_cert = certs.make_leaf(pki.folder, pki.ca, "envopt-router", "DNS:envopt-router,IP:10.201.1.1,IP:10.201.2.1")
+    daemon_ep, router_ep = "tls/10.201.0.2:7448", "tls/10.201.1.1:7448"
+    tls = {"root_ca_certificate": str(pki.ca.cert), "enable_mtls": True}
+    daemon_conf = {"transport": {"link": {"tls": {**tls, "listen_certificate": str(pki.daemon.cert), "listen_private_key": str(pki.daemon.key)}}}}
+    router_tls = {**tls, "listen_certificate": str(router_cert.cert), "listen_private_key": str(router_cert.key)}
+    router_conf = {"transport": {"link": {"tls": {**router_tls, "connect_certificate": str(router_cert.cert), "connect_private_key": str(router_cert.key)}}}}
+    files = {}
+    for name, conf in [("daemon", daemon_conf), ("router", router_conf)]:
+        files[name] = tmp_path / f"{name}.json5"
+        files[name].write_text(json.dumps(conf))
+    for name, pair in [("learner", pki.client("learner")), ("rogue", pki.rogue("learner"))]:
+        files[name] = tmp_path / f"{name}.json5"
+        files[name].write_text(json.dumps(client_config(str(pki.ca.cert), str(pair.cert), str(pair.key))))
+    d = net.start("daemon", [str(BIN), "serve", "--listen", daemon_ep, "--zenoh-config", str(files["daemon"]), "--no-state"], "tls-daemon.log")
+    r = net.start("router", [PY, str(HERE / "router.py"), router_ep, daemon_ep, str(files["router"])], "tls-router.log", ready="ready")
+    try:
+        code = (
+            "import sys\n"
+            "from envopt import Client, DaemonUnavailable\n"
+            "ep, conf = sys.argv[1], sys.argv[2] or None\n"
+            "try:\n"
+            "    c = Client(ep, connect_timeout=float(sys.argv[3]), zenoh_config=conf)\n"
+            "except DaemonUnavailable as e:\n"
+            "    print('refused:', e)\n"
+            "    sys.exit(3)\n"
+            "c.create('mh-tls', 'online_continuous', '[online]\\nobstacles = 2\\n')\n"
+            "obs, ep_id = c.reset('mh-tls', 1)\n"
+            "import numpy as np\n"
+            "c.step('mh-tls', ep_id, 0, np.zeros((obs.shape[0], 2), np.float32))\n"
+            "print(c.worlds())\n"
+            "c.close_world('mh-tls')\n"
+        )
+        ok = run("learner", [PY, "-c", code, router_ep, str(files["learner"]), "30"], timeout=90)
+        assert ok.returncode == 0 and "mh-tls" in ok.stdout, ok.stdout + ok.stderr[-2000:]
+        for ep, conf in [(router_ep, str(files["rogue"])), (router_ep.replace("tls/", "tcp/"), "")]:
+            out = run("learner", [PY, "-c", code, ep, conf, "3"], timeout=60)
+            assert out.returncode == 3 and "refused: no envopt daemon" in out.stdout, (ep, out.stdout, out.stderr[-1000:])
+    finally:
+        for p in (r, d):
+            p.terminate()
+            p.wait(10)

@@ -145,8 +145,13 @@ def acl_daemon(pki, tmp_path):
     TLS and the ACL of one learner, the worker of obstacle 0 of ``w0`` and a monitor."""
     ep = tls_endpoint()
     acl = access_control("default", learners=["learner"], workers=[("w0", 0, "worker-w0-0")], monitors=["monitor"])
+    # The test's own observer, beyond the three roles: it may ask anything anywhere, to check
+    # what the daemon did with what the roles sent.
+    acl["rules"].append({"id": "admin", "permission": "allow", "flows": ["ingress", "egress"], "messages": ["query", "reply", "liveliness_query", "liveliness_token"], "key_exprs": ["envopt/**"]})
+    acl["subjects"].append({"id": "admin", "cert_common_names": ["admin"]})
+    acl["policies"].append({"id": "admin-policy", "rules": ["admin"], "subjects": ["admin"]})
     conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))
-    files = {cn: client_file(pki, cn) for cn in ("learner", "worker-w0-0", "monitor")}
+    files = {cn: client_file(pki, cn) for cn in ("learner", "worker-w0-0", "monitor", "admin")}
     d = TlsDaemon(
         write(tmp_path / "acl.json5", conf), ep, tmp_path / "daemon.log", files["learner"],
         "--namespace", "default", "--namespace", "other", "--mode", "lockstep", "--deadline-ms", "200",
@@ -175,6 +180,11 @@ def test_each_role_is_refused_what_its_rules_do_not_allow(acl_daemon):
         # The learner's rules are for its namespace only.
         with pytest.raises(DaemonUnavailable, match="namespace 'other'.*access control"):
             Client(d.endpoint, "other", connect_timeout=3.0, zenoh_config=d.files["learner"])
+        with raw_session(d, "learner") as s:
+            create = P.Frame("", 0, 0, {"kind": "create", "world": "elsewhere", "scenario": "online_continuous"})
+            assert refused(s, P.namespace_ctl("other"), create)
+        with Client(d.endpoint, "other", zenoh_config=d.files["admin"], owner=False) as admin:
+            assert admin.worlds() == [], "the daemon saw the learner's request in another namespace"
         for role in ("worker-w0-0", "monitor"):
             # Neither may reach a control key: the hello already fails, at once, naming ACL.
             t = time.monotonic()
