@@ -147,7 +147,15 @@ def acl_daemon(pki, tmp_path):
     acl = access_control("default", learners=["learner"], workers=[("w0", 0, "worker-w0-0")], monitors=["monitor"])
     # The test's own observer, beyond the three roles: it may ask anything anywhere, to check
     # what the daemon did with what the roles sent.
-    acl["rules"].append({"id": "admin", "permission": "allow", "flows": ["ingress", "egress"], "messages": ["query", "reply", "liveliness_query", "liveliness_token"], "key_exprs": ["envopt/**"]})
+    acl["rules"].append(
+        {
+            "id": "admin",
+            "permission": "allow",
+            "flows": ["ingress", "egress"],
+            "messages": ["query", "reply", "liveliness_query", "liveliness_token"],
+            "key_exprs": ["envopt/**"],
+        }
+    )
     acl["subjects"].append({"id": "admin", "cert_common_names": ["admin"]})
     acl["policies"].append({"id": "admin-policy", "rules": ["admin"], "subjects": ["admin"]})
     conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))

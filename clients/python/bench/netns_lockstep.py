@@ -27,8 +27,8 @@ TESTS = pathlib.Path(__file__).resolve().parents[3] / "tests"
 sys.path[:0] = [str(TESTS), str(TESTS / "multihost")]
 
 import test_netns as mh  # noqa: E402
-from conftest import BIN, PY, online_spec, random_policy_file  # noqa: E402
 
+from conftest import BIN, PY, online_spec, random_policy_file  # noqa: E402
 from envopt.daemon import free_endpoint  # noqa: E402
 
 PROBE = TESTS / "multihost" / "lockstep_probe.py"
@@ -80,7 +80,10 @@ def main() -> int:
                 p.stdin.flush()
                 row = json.loads(p.stdout.readline())
                 got[name] += row["intervals_ms"]
-                print(json.dumps({"round": r, "setup": name, "step_p50_ms": round(float(np.median(row["intervals_ms"])), 3), "defaulted": row["defaulted"]}), flush=True)
+                print(
+                    json.dumps({"round": r, "setup": name, "step_p50_ms": round(float(np.median(row["intervals_ms"])), 3), "defaulted": row["defaulted"]}),
+                    flush=True,
+                )
         for p in probes.values():
             p.stdin.close()
     finally:
