@@ -177,7 +177,7 @@ def _policy(p):
 
 def _state(env, k):
     """Agent positions [n, 2] and obstacles [m, 6] of world ``k`` of a batched env."""
-    s = env.client.state(env.worlds[k])
+    s = env.client_of(k).state(env.worlds[k])
     return s.agents[:, :2].copy(), s.obstacles
 
 

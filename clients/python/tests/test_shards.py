@@ -1,6 +1,7 @@
 """Worlds spread over several daemons: the same seeds and actions give the same observations,
 rewards and episodes as one daemon, and every daemon holds its share of the worlds."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -56,6 +57,10 @@ def test_the_same_seeds_on_one_daemon_and_on_two_give_identical_results(spread):
             b, finished_b = trajectory(spread_env)
             assert_same(a, b)
             assert finished_a == finished_b and len(finished_a) >= 5, (finished_a, finished_b)
+            # The last world lives on the second daemon; its snapshot is the single daemon's.
+            last = single.client_of(4).state(single.worlds[4]), spread_env.client_of(4).state(spread_env.worlds[4])
+            assert spread_env.client_of(4) is spread_env.clients[1]
+            assert np.array_equal(last[0].agents, last[1].agents) and np.array_equal(last[0].obstacles, last[1].obstacles)
         finally:
             single.close()
             spread_env.close()

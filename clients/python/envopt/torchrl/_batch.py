@@ -97,6 +97,10 @@ class WorldBatch(EnvBase):
         )
         return specs[0]
 
+    def client_of(self, k: int):
+        """The client of the daemon that holds world ``k``."""
+        return self.clients[int(self.shard[k])]
+
     def _set_seed(self, seed):
         self._seeds = np.random.default_rng(seed)
 
