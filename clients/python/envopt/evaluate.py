@@ -359,7 +359,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2
     torch.set_num_threads(2)
-    daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
+    try:
+        daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
+    except FileNotFoundError as e:  # --spawn-daemon without a binary
+        print(f"envopt.evaluate: {e}", file=sys.stderr)
+        return 2
     endpoint = daemon.endpoint if daemon else a.endpoint
     try:
         results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario)

@@ -360,7 +360,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
     from .daemon import SpawnedDaemon
 
-    daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
+    try:
+        daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
+    except FileNotFoundError as e:  # --spawn-daemon without a binary
+        print(f"envopt.rollout: {e}", file=sys.stderr)
+        return 2
     endpoint = daemon.endpoint if daemon else a.endpoint
     seeds = [a.seed + k for k in range(a.episodes)]
     launcher = None

@@ -403,7 +403,7 @@ def main(argv=None):
     except (RuntimeError, KeyError) as e:  # load_state_dict: the checkpoint does not fit the settings
         print(f"envopt.train: the checkpoint does not fit these settings: {e}", file=sys.stderr)
         return 2
-    except ValueError as e:
+    except (ValueError, FileNotFoundError) as e:  # FileNotFoundError: --spawn-daemon without a binary
         print(f"envopt.train: {e}", file=sys.stderr)
         return 2
     try:

@@ -126,3 +126,23 @@ def test_a_state_reply_of_the_wrong_shape_is_a_protocol_mismatch():
         WorldState.from_frame(P.Frame("w", 1, 2, {"kind": "state"}, {"agents": agents, "obstacles": np.zeros((3, 5), np.float32)}))
     with pytest.raises(ProtocolMismatch):
         WorldState.from_frame(P.Frame("w", 1, 2, {"kind": "state"}, {"agents": agents}))
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["envopt.train", "--spawn-daemon", "--frames", "160"],
+        ["envopt.evaluate", "--spawn-daemon", "--trials", "1"],
+        ["envopt.rollout", "--spawn-daemon", "--policy", "p.npz", "--obstacles", "3"],
+    ],
+)
+def test_spawn_daemon_without_a_binary_is_one_line_not_a_traceback(argv, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "ENVOPT_BIN": str(tmp_path / "no-envopt")}
+    out = subprocess.run([sys.executable, "-m", *argv], capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    assert out.returncode == 2, out.stderr
+    assert "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0, out.stderr
+    assert "no envopt binary" in out.stderr and "ENVOPT_BIN" in out.stderr, out.stderr

@@ -114,6 +114,44 @@ def test_offline_episode_ends_with_the_navigation_reward(endpoint):
         assert turns == 20  # 2 rounds of 10 obstacles
         reward, info = final
         # SPL + PCTSpeed of the navigation that followed the design rounds.
-        assert 0.0 <= reward <= 2.0 and "episode" in info
+        assert 0.0 <= reward <= 2.0 and "envopt_episode" in info and "episode" not in info, info
     finally:
         env.close()
+
+
+def test_max_cycles_the_aec_form_and_np_random(endpoint):
+    """PettingZoo's ``max_cycles_test``, unmodified, on a module whose ``parallel_env`` and
+    ``env`` reach the test's daemon; ``env`` is the AEC form (``parallel_to_aec``)."""
+    from types import SimpleNamespace
+
+    from pettingzoo.test import api_test, max_cycles_test
+
+    made = []
+
+    def tracked(make):
+        def fn(**kwargs):
+            made.append(make(obstacles=4, endpoint=endpoint, **kwargs))
+            return made[-1]
+
+        return fn
+
+    try:
+        max_cycles_test(SimpleNamespace(parallel_env=tracked(online_v0.parallel_env), env=tracked(online_v0.env)))
+        api_test(tracked(online_v0.env)(max_cycles=30), num_cycles=100)
+        p = tracked(online_v0.parallel_env)(max_cycles=3)
+        p.reset(seed=4)
+        first = p.np_random.integers(1 << 30)
+        p.reset(seed=4)
+        assert p.np_random.integers(1 << 30) == first, "reset(seed) reseeds np_random"
+        for _ in range(3):
+            _, _, terms, truncs, infos = p.step({a: np.zeros(2, np.float32) for a in p.agents})
+        assert all(truncs.values()) and not any(terms.values()) and p.agents == []
+        summary = infos["obstacle_0"]["envopt_episode"]
+        assert summary["steps"] == 3 and "episode" not in infos["obstacle_0"], infos["obstacle_0"]
+    finally:
+        for e in made:
+            e.close()
+    with pytest.raises(ValueError, match="max_cycles"):
+        online_v0.parallel_env(max_cycles=0, endpoint=endpoint)
+    with pytest.raises(ValueError, match="once"):
+        online_v0.parallel_env(max_cycles=5, config="max_steps = 9\n", endpoint=endpoint)

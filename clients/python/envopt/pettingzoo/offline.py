@@ -13,6 +13,7 @@ from pettingzoo import AECEnv
 
 from ..client import DEFAULT_ENDPOINT
 from ..daemon import connect, release
+from . import EPISODE_INFO
 from . import render as R
 
 
@@ -89,7 +90,7 @@ class OfflineAECEnv(AECEnv):
                 self.terminations[a] = bool(outcome["terminated"])
                 self.truncations[a] = bool(outcome["truncated"])
                 if outcome["info"].get("episode"):
-                    self.infos[a] = {"episode": outcome["info"]["episode"]}
+                    self.infos[a] = {EPISODE_INFO: outcome["info"]["episode"]}
         else:
             self.agent_selection = self._mover(self._step_index)
         self._accumulate_rewards()

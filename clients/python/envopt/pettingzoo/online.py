@@ -9,13 +9,16 @@ from pettingzoo import ParallelEnv
 
 from ..client import DEFAULT_ENDPOINT
 from ..daemon import connect, release
+from . import EPISODE_INFO
 from . import render as R
 
 
 class OnlineParallelEnv(ParallelEnv):
     """Obstacles of one world of the daemon at ``endpoint`` (or of a private daemon with
     ``spawn_daemon=True``). ``obstacles`` is the number of obstacles (the paper uses 10..18);
-    ``config`` is extra TOML for the ``[online]`` table."""
+    ``max_cycles`` the episode's length in steps (the scenario's ``max_steps``, 500 by
+    default), after which every agent is truncated; ``config`` is extra TOML for the
+    ``[online]`` table."""
 
     metadata = {"name": "envopt_online_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 10}
 
@@ -28,7 +31,14 @@ class OnlineParallelEnv(ParallelEnv):
         render_mode: str | None = None,
         config: str = "",
         timeout: float = 10.0,
+        max_cycles: int | None = None,
     ) -> None:
+        if max_cycles is not None:
+            if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or not 1 <= max_cycles <= 1_000_000:
+                raise ValueError(f"max_cycles must be an integer in 1..1000000, got {max_cycles!r}")
+            if "max_steps" in config:
+                raise ValueError("give the episode length once: max_cycles, or max_steps in config")
+            config = f"max_steps = {int(max_cycles)}\n{config}"
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
         if not 1 <= int(obstacles) <= 100_000:
@@ -49,6 +59,11 @@ class OnlineParallelEnv(ParallelEnv):
         self._step = 0
         self._seeds = np.random.default_rng()
         self._trails = []
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The generator the episodes' seeds are drawn from (reseeded by ``reset(seed=…)``)."""
+        return self._seeds
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
@@ -84,7 +99,7 @@ class OnlineParallelEnv(ParallelEnv):
         observations = {a: obs[j].copy() for j, a in enumerate(self.possible_agents) if a in agents}
         rew = {a: float(rewards[j]) for j, a in enumerate(self.possible_agents) if a in agents}
         summary = outcome["info"].get("episode")
-        infos = {a: {"blocked": j in blocked, **({"episode": summary} if summary else {})} for j, a in enumerate(self.possible_agents) if a in agents}
+        infos = {a: {"blocked": j in blocked, **({EPISODE_INFO: summary} if summary else {})} for j, a in enumerate(self.possible_agents) if a in agents}
         terminations = {a: done_t for a in agents}
         truncations = {a: done_u for a in agents}
         if self.render_mode == "rgb_array":

@@ -1,5 +1,7 @@
 """``online_v0``: the paper's online scenario (§V-B); the agents are the obstacles."""
 
+from pettingzoo.utils.conversions import parallel_to_aec
+
 from .online import OnlineParallelEnv
 
 
@@ -8,6 +10,12 @@ def parallel_env(**kwargs) -> OnlineParallelEnv:
     return OnlineParallelEnv(**kwargs)
 
 
+def env(**kwargs):
+    """The same environment as an ``AECEnv`` (PettingZoo's ``parallel_to_aec``): the obstacles
+    act in turn, and the world steps once all have acted."""
+    return parallel_to_aec(OnlineParallelEnv(**kwargs))
+
+
 raw_env = OnlineParallelEnv
 
-__all__ = ["parallel_env", "raw_env"]
+__all__ = ["env", "parallel_env", "raw_env"]
