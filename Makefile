@@ -36,7 +36,7 @@ setup: $(SETUP_STAMP)
 $(SETUP_STAMP): clients/python/pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(VENV)/bin/pip install --quiet -e "clients/python[test,torch]"
+	$(VENV)/bin/pip install --quiet -e "clients/python[test,torch,sb3]"
 	touch $@
 
 # Every test, then the runnable examples (so they cannot rot).

@@ -27,6 +27,7 @@ from .client import Client
 from .errors import (
     DaemonUnavailable,
     EnvOptError,
+    ForkedProcess,
     InvalidAction,
     LimitExceeded,
     Overloaded,
@@ -40,6 +41,7 @@ __all__ = [
     "Client",
     "DaemonUnavailable",
     "EnvOptError",
+    "ForkedProcess",
     "InvalidAction",
     "LimitExceeded",
     "Overloaded",

@@ -20,7 +20,7 @@ import zenoh
 from numpy.typing import ArrayLike
 
 from . import protocol as P
-from .errors import DaemonUnavailable, EnvOptError, ProtocolMismatch, Timeout, from_reply
+from .errors import DaemonUnavailable, EnvOptError, ForkedProcess, ProtocolMismatch, Timeout, from_reply
 from .state import WorldState
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -31,6 +31,39 @@ _HOST_PORT_PROTOCOLS = {"tcp", "udp", "tls", "quic", "ws"}
 _RUST_LOCATION = re.compile(r"\s*\bat \S+\.rs:\d+\.?")
 # The payload zenoh puts in the error reply it delivers when a query's own timeout expires.
 _ZENOH_TIMEOUT = b"Timeout"
+
+
+# Whether a zenoh session was opened in this process, and whether this process is a fork of one
+# in which a session had been opened (zenoh's runtime threads are not copied by fork: a
+# session opened or closed in such a child hangs).
+_opened = False
+_forked = False
+# Sessions inherited through fork that their clients let go of: never closed nor collected here.
+_inherited: list = []
+
+
+def _after_fork_in_child() -> None:
+    global _forked
+    _forked = _forked or _opened
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open(conf)``, refused with :class:`ForkedProcess` in a forked child of a process
+    that had opened a session (where zenoh would hang)."""
+    global _opened
+    if _forked:
+        raise ForkedProcess(
+            "this process was forked from one that had opened a zenoh session, and zenoh cannot run in such a child "
+            "(it hangs). Start the processes with the 'forkserver' or 'spawn' method instead: "
+            "multiprocessing.set_start_method('forkserver') before SuperSuit's concat_vec_envs_v1(..., num_cpus=N), "
+            "or SubprocVecEnv(..., start_method='forkserver')"
+        )
+    session = zenoh.open(conf)
+    _opened = True
+    return session
 
 
 def zenoh_reason(error: BaseException | str) -> str:
@@ -117,6 +150,7 @@ class Client:
         self.namespace = namespace
         self.timeout = timeout
         self.session: zenoh.Session | None = None
+        self._pid = os.getpid()
         self.owner: str | None = None
         self._owner_token = None
         if owner is not None and owner is not False and (not isinstance(owner, str) or not P.valid_id(owner)):
@@ -126,7 +160,7 @@ class Client:
         # A client-mode session cannot open while nothing listens: retry until the deadline.
         while self.session is None:
             try:
-                self.session = zenoh.open(conf)
+                self.session = open_session(conf)
             except zenoh.ZError as e:
                 if time.monotonic() >= deadline:
                     raise DaemonUnavailable(f"no envopt daemon at {endpoint} within {connect_timeout} s: {zenoh_reason(e)}") from None
@@ -234,6 +268,11 @@ class Client:
         s = getattr(self, "session", None)
         if s is not None:
             self.session = None
+            if os.getpid() != getattr(self, "_pid", os.getpid()):
+                # Inherited through fork: closing it would hang; it is kept from the collector.
+                _inherited.append((s, self._owner_token))
+                self._owner_token = None
+                return
             self._owner_token = None  # undeclared with the session
             s.close()
 

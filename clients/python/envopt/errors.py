@@ -35,6 +35,12 @@ class LimitExceeded(EnvOptError):
     the message names the limit and its value."""
 
 
+class ForkedProcess(EnvOptError):
+    """This process was forked from one that had opened a zenoh session: zenoh's threads do not
+    survive a fork, and a session opened or closed in the child hangs. Raised instead of the hang;
+    start such processes with the ``forkserver`` or ``spawn`` method."""
+
+
 class Overloaded(EnvOptError):
     """The daemon's request queue is full: retry later, or send fewer requests at a time."""
 

@@ -48,7 +48,7 @@ import numpy as np
 import zenoh
 
 from . import protocol as P
-from .client import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, check_endpoint, zenoh_config, zenoh_reason
+from .client import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, check_endpoint, open_session, zenoh_config, zenoh_reason
 from .errors import EnvOptError
 
 # How often the main loop looks at the stop flag while no observation arrives.
@@ -307,7 +307,7 @@ class Worker:
         waiting = False
         while not self._stop.is_set():
             try:
-                return zenoh.open(conf)
+                return open_session(conf)
             except zenoh.ZError as e:
                 if not waiting:
                     self._say(f"waiting for the daemon at {self.endpoint} ({zenoh_reason(e)})")

@@ -31,6 +31,10 @@ class OfflineAECEnv(AECEnv):
         timeout: float = 10.0,
     ) -> None:
         super().__init__()
+        self._init_args = {
+            "obstacles": obstacles, "endpoint": endpoint, "namespace": namespace, "spawn_daemon": spawn_daemon,
+            "render_mode": render_mode, "config": config, "timeout": timeout,
+        }  # fmt: skip
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
         self.render_mode = render_mode
@@ -45,6 +49,15 @@ class OfflineAECEnv(AECEnv):
         self._action_spaces = {a: spaces.Discrete(5) for a in self.possible_agents}
         self._seeds = np.random.default_rng()
         self.agents = []
+
+    # Pickling (SuperSuit's and SB3's vector envs copy the env that way): a copy keeps the
+    # construction arguments only, and builds its own session and world where it is unpickled,
+    # in the process that uses it. A copy of an env with spawn_daemon=True starts its own daemon.
+    def __getstate__(self) -> dict:
+        return {"init_args": dict(self._init_args)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(**state["init_args"])
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]

@@ -33,6 +33,10 @@ class OnlineParallelEnv(ParallelEnv):
         timeout: float = 10.0,
         max_cycles: int | None = None,
     ) -> None:
+        self._init_args = {
+            "obstacles": obstacles, "endpoint": endpoint, "namespace": namespace, "spawn_daemon": spawn_daemon,
+            "render_mode": render_mode, "config": config, "timeout": timeout, "max_cycles": max_cycles,
+        }  # fmt: skip
         if max_cycles is not None:
             if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or not 1 <= max_cycles <= 1_000_000:
                 raise ValueError(f"max_cycles must be an integer in 1..1000000, got {max_cycles!r}")
@@ -59,6 +63,15 @@ class OnlineParallelEnv(ParallelEnv):
         self._step = 0
         self._seeds = np.random.default_rng()
         self._trails = []
+
+    # Pickling (SuperSuit's and SB3's vector envs copy the env that way): a copy keeps the
+    # construction arguments only, and builds its own session and world where it is unpickled,
+    # in the process that uses it. A copy of an env with spawn_daemon=True starts its own daemon.
+    def __getstate__(self) -> dict:
+        return {"init_args": dict(self._init_args)}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(**state["init_args"])
 
     @property
     def np_random(self) -> np.random.Generator:
