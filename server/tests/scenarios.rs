@@ -430,3 +430,41 @@ fn offline_shaping_pays_the_change_in_corridor_contacts() {
     let err = AnyScenario::new(ScenarioKind::OfflineGrid, &config).err().expect("a negative shaping weight is refused");
     assert!(err.to_string().contains("offline.shaping"), "{err}");
 }
+
+#[test]
+fn observations_and_state_stay_within_the_specs_bound_when_obstacles_drift_away() {
+    // Every obstacle pushed at full speed in +x for a whole episode, against the world's edge:
+    // no observation or state value exceeds the spec's bound.
+    let config = ScenarioConfig::default();
+    let mut s = scenario(ScenarioKind::OnlineContinuous, &config);
+    s.as_dyn_mut().reset(3).unwrap();
+    let AnyScenario::Online(online) = &mut s else { unreachable!() };
+    let bound = online.config.value_bound() as f32;
+    let layout = online.config.observation_layout();
+    let push = Vec2::new(online.config.obstacle_max_speed, 0.0);
+    let (mut worst, mut farthest) = (0.0f32, 0.0f64);
+    while !online.done() {
+        let a = Action::Velocities(vec![push; online.num_obstacles()]);
+        online.step(&a).unwrap();
+        for j in 0..online.num_obstacles() {
+            let mut flat = Vec::new();
+            online.observe(j).to_flat(layout, &mut flat);
+            worst = flat.iter().fold(worst, |m, v| m.max(v.abs()));
+        }
+        let w = online.world();
+        for a in &w.agents {
+            for v in [a.position.x, a.position.y, a.velocity.x, a.velocity.y, a.goal.x, a.goal.y, a.radius] {
+                worst = worst.max(v.abs() as f32);
+            }
+        }
+        for o in &w.obstacles {
+            let c = o.rect.center;
+            farthest = farthest.max(c.x);
+            for v in [c.x, c.y, o.velocity.x, o.velocity.y, o.rect.half_extents.x, o.rect.half_extents.y] {
+                worst = worst.max(v.abs() as f32);
+            }
+        }
+    }
+    assert!(farthest > 9.0, "the obstacles did not reach the +x edge ({farthest} m): the test exercised little");
+    assert!(worst <= bound, "a value of {worst} beyond the bound {bound}");
+}

@@ -155,3 +155,25 @@ def test_max_cycles_the_aec_form_and_np_random(endpoint):
         online_v0.parallel_env(max_cycles=0, endpoint=endpoint)
     with pytest.raises(ValueError, match="once"):
         online_v0.parallel_env(max_cycles=5, config="max_steps = 9\n", endpoint=endpoint)
+
+
+def test_state_and_finite_observation_bounds(endpoint):
+    """PettingZoo's ``state_test``, unmodified; the observation space's bounds are finite (the
+    spec's), so SuperSuit's ``normalize_obs_v0`` takes the env."""
+    from pettingzoo.test import state_test
+
+    envs = [online_v0.env(obstacles=4, endpoint=endpoint, max_cycles=20), online_v0.parallel_env(obstacles=4, endpoint=endpoint, max_cycles=20)]
+    try:
+        state_test(*envs, num_cycles=10)
+        p = envs[1]
+        space = p.observation_space("obstacle_0")
+        assert np.isfinite(space.low).all() and np.isfinite(space.high).all() and (space.high > 10).all()
+        n, m = int(p.spec["agents"]), len(p.possible_agents)
+        assert p.state_space.shape == (7 * n + 6 * m,) and p.state().shape == p.state_space.shape
+        supersuit = pytest.importorskip("supersuit")
+        normalized = supersuit.normalize_obs_v0(p)
+        obs, _ = normalized.reset(seed=2)
+        assert all(((0.0 <= o) & (o <= 1.0)).all() for o in obs.values())
+    finally:
+        for e in envs:
+            e.close()

@@ -209,6 +209,22 @@ impl OnlineConfig {
     pub fn observation_layout(&self) -> ObservationLayout {
         ObservationLayout { max_agents: self.max_observed_agents, max_obstacles: self.max_observed_obstacles }
     }
+
+    /// A bound on the magnitude of every observation value and every state value, from the
+    /// geometry (the spec's `low` = −bound, `high` = bound). Everything starts inside `bounds`;
+    /// in `max_steps` steps nothing moves farther than `reach` (the faster of the two speed
+    /// limits over the episode's time, doubled for displacement by contact). So an absolute
+    /// position is within `extent + reach`, a goal offset within the diagonal plus `reach`, a
+    /// neighbour within the communication radius, and speeds, sizes and masks are smaller.
+    pub fn value_bound(&self) -> f64 {
+        let (lo, hi) = (self.bounds.min, self.bounds.max);
+        let extent = lo.iter().chain(hi.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
+        let diagonal = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
+        let reach =
+            2.0 * f64::from(self.max_steps) * self.time_step * self.agent_max_speed.max(self.obstacle_max_speed);
+        let sizes = self.obstacle_size[0].max(self.obstacle_size[1]) + self.agent_radius;
+        (extent + diagonal + reach + self.communication_radius + sizes + 1.0).ceil()
+    }
 }
 
 pub struct OnlineContinuous {

@@ -452,8 +452,8 @@ fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
                     rows: m,
                     width: c.observation_layout().flat_len() as u32,
                     dtype: DType::F32,
-                    low: None,
-                    high: None,
+                    low: Some(-c.value_bound() as f32),
+                    high: Some(c.value_bound() as f32),
                     discrete: None,
                 },
                 action: SpaceSpec {

@@ -9,6 +9,7 @@ from pettingzoo import ParallelEnv
 
 from ..client import DEFAULT_ENDPOINT
 from ..daemon import connect, release
+from ..state import AGENT_COLUMNS, OBSTACLE_COLUMNS
 from . import EPISODE_INFO
 from . import render as R
 
@@ -57,7 +58,13 @@ class OnlineParallelEnv(ParallelEnv):
         width = self.spec["observation"]["width"]
         high = self.spec["action"]["high"]
         # The same space objects on every call, as PettingZoo asks.
-        self._observation_spaces = {a: spaces.Box(-np.inf, np.inf, (width,), np.float32) for a in self.possible_agents}
+        # Finite bounds from the scenario's geometry (the spec's low/high: SuperSuit's
+        # normalize_obs_v0 needs them); the state shares them.
+        o_low, o_high = self.spec["observation"].get("low"), self.spec["observation"].get("high")
+        o_low, o_high = (-np.inf, np.inf) if o_low is None or o_high is None else (float(o_low), float(o_high))
+        self._observation_spaces = {a: spaces.Box(o_low, o_high, (width,), np.float32) for a in self.possible_agents}
+        n = int(self.spec["agents"])
+        self.state_space = spaces.Box(o_low, o_high, (n * len(AGENT_COLUMNS) + m * len(OBSTACLE_COLUMNS),), np.float32)
         self._action_spaces = {a: spaces.Box(-high, high, (2,), np.float32) for a in self.possible_agents}
         self._episode = 0
         self._step = 0
@@ -120,6 +127,13 @@ class OnlineParallelEnv(ParallelEnv):
         if done_t or done_u:
             self.agents = []
         return observations, rew, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The world's global state, flat: every agent's ``AGENT_COLUMNS`` (x, y, vx, vy,
+        radius, goal x, goal y), then every obstacle's ``OBSTACLE_COLUMNS`` (x, y, vx, vy, half
+        width, half height), from the daemon's snapshot (one request)."""
+        agents, obstacles = self._state()
+        return np.concatenate([agents.reshape(-1), obstacles.reshape(-1)]).astype(np.float32, copy=False)
 
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
         s = self.client.state(self.world)
