@@ -27,6 +27,7 @@ TESTS = pathlib.Path(__file__).resolve().parents[3] / "tests"
 sys.path[:0] = [str(TESTS), str(TESTS / "multihost")]
 
 import test_netns as mh  # noqa: E402
+from _report import quantile_summary  # noqa: E402
 
 from conftest import BIN, PY, online_spec, random_policy_file  # noqa: E402
 from envopt.daemon import free_endpoint  # noqa: E402
@@ -96,13 +97,8 @@ def main() -> int:
             except subprocess.TimeoutExpired:
                 p.kill()
         net.close()
-    q = {name: np.percentile(v, [50, 90]) for name, v in got.items()}
     summary = {"bench": "netns_lockstep", "obstacles": a.obstacles, "steps_each": len(got["loopback"])}
-    for name in ("loopback", "across"):
-        summary[f"{name}_p50_ms"], summary[f"{name}_p90_ms"] = round(float(q[name][0]), 3), round(float(q[name][1]), 3)
-    summary["p50_ratio"] = round(float(q["across"][0] / q["loopback"][0]), 3)
-    summary["p90_ratio"] = round(float(q["across"][1] / q["loopback"][1]), 3)
-    print(json.dumps(summary))
+    print(json.dumps(summary | quantile_summary(got, "loopback", "across")))
     return 0
 
 

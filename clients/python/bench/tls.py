@@ -24,6 +24,7 @@ from envopt.daemon import SpawnedDaemon, free_endpoint
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[3] / "tests" / "security"))
 import certs  # noqa: E402
+from _report import quantile_summary  # noqa: E402
 
 
 def latencies(client: Client, world: str, steps: int) -> list[float]:
@@ -79,13 +80,8 @@ def main() -> int:
                 c.close()
         finally:
             d.stop()
-    q = {name: np.percentile(v, [50, 90]) * 1e3 for name, v in samples.items()}
     summary = {"bench": "tls_vs_tcp_step_latency", "obstacles": a.obstacles, "steps_each": len(samples["tcp"]), "shared_memory": False}
-    for name in ("tcp", "tls"):
-        summary[f"{name}_p50_ms"], summary[f"{name}_p90_ms"] = round(float(q[name][0]), 3), round(float(q[name][1]), 3)
-    summary["p50_ratio"] = round(float(q["tls"][0] / q["tcp"][0]), 3)
-    summary["p90_ratio"] = round(float(q["tls"][1] / q["tcp"][1]), 3)
-    print(json.dumps(summary))
+    print(json.dumps(summary | quantile_summary(samples, "tcp", "tls", scale=1e3)))
     return 0
 
 

@@ -320,7 +320,11 @@ class Client:
     def reset_many(self, worlds: Sequence[str], seeds: Sequence[int]) -> list[tuple[np.ndarray, int] | EnvOptError]:
         """Starts an episode in each world (requests overlapped); returns ``(observations,
         episode)`` per world, or the exception where one failed."""
-        replies = self.request_many([self.reset_request(w, s) for w, s in zip(worlds, seeds, strict=True)])
+        return self.reset_replies(self.request_many([self.reset_request(w, s) for w, s in zip(worlds, seeds, strict=True)]))
+
+    @staticmethod
+    def reset_replies(replies: Sequence[P.Frame | EnvOptError]) -> list[tuple[np.ndarray, int] | EnvOptError]:
+        """``(observations, episode)`` of each reset reply frame, the exception in place of a failed one."""
         return [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in replies]
 
     def reset_request(self, world: str, seed: int) -> tuple[str, P.Frame]:

@@ -125,10 +125,8 @@ class WorldBatch(EnvBase):
         live = np.arange(B) if mask is None else np.flatnonzero(mask)
         drawn_from = self._seeds.bit_generator.state
         seeds = [self._explicit[k] if self._explicit is not None else int(self._seeds.integers(2**62)) for k in live]
-        raw = request_across(
-            [(self.clients[self.shard[k]], *self.clients[self.shard[k]].reset_request(self.worlds[k], seed)) for k, seed in zip(live, seeds, strict=True)]
-        )
-        replies = [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in raw]
+        raw = request_across([(self.client_of(k), *self.client_of(k).reset_request(self.worlds[k], seed)) for k, seed in zip(live, seeds, strict=True)])
+        replies = self.client.reset_replies(raw)
         ok = np.array([not isinstance(r, Exception) for r in replies], bool)
         rows = np.empty((int(ok.sum()),) + self._obs.shape[1:], np.float32)
         for i, (k, (obs, episode)) in enumerate((k, r) for k, r, good in zip(live, replies, ok, strict=True) if good):
