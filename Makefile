@@ -9,7 +9,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SETUP_STAMP := $(VENV)/.envopt-setup
 
-.PHONY: all build setup demo experiments test test-python examples lint bench fixtures fixtures-check clean
+.PHONY: all build setup demo experiments test test-python wheel wheel-check examples lint bench fixtures fixtures-check clean
 
 all: build
 
@@ -33,10 +33,10 @@ experiments: build setup
 # The Python client's virtualenv, with pinned versions; redone only when pyproject.toml changes.
 setup: $(SETUP_STAMP)
 
-$(SETUP_STAMP): clients/python/pyproject.toml
+$(SETUP_STAMP): clients/python/pyproject.toml scripts/dev_venv.py
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(VENV)/bin/pip install --quiet -e "clients/python[test,torch,sb3]"
+	$(PY) scripts/dev_venv.py clients/python test,torch,sb3
 	touch $@
 
 # Every test, then the runnable examples (so they cannot rot).
@@ -44,6 +44,7 @@ test:
 	$(CARGO) test --release --workspace
 	$(MAKE) --no-print-directory examples
 	$(MAKE) --no-print-directory test-python
+	$(MAKE) --no-print-directory wheel-check
 
 # The Python tests start their own daemons from target/release/envopt; tests/ holds the
 # end-to-end ones across processes (daemon binary, worker processes, launcher).
@@ -52,6 +53,24 @@ test-python: setup build
 	ENVOPT_BIN=$(BIN) $(PY) -m pytest -q tests
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/random_rollout.py --spawn
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/render_rollout.py --spawn --out target/frames --every 50
+
+# The envopt-zenoh wheel: the Python package with the daemon binary inside (maturin, bin
+# bindings). It builds the binary alone, without the tests' dev-dependencies, so its feature set
+# differs from `make build`'s and a few crates compile a second time (about 2.5 min here, once);
+# both sets stay in target/.
+WHEEL_DIR := target/wheels
+wheel: setup
+	rm -rf $(WHEEL_DIR)
+	cd clients/python && ../../$(VENV)/bin/maturin build --release --quiet --out ../../$(WHEEL_DIR)
+
+# Installs the wheel into a new, empty venv and checks it from outside the checkout (python -I):
+# import, the wheel's own daemon spawned with no ENVOPT_BIN, a world stepped, no torch.
+WHEEL_VENV := target/wheel-venv
+wheel-check: wheel
+	rm -rf $(WHEEL_VENV)
+	$(PYTHON) -m venv $(WHEEL_VENV)
+	$(WHEEL_VENV)/bin/pip install --quiet --disable-pip-version-check $(WHEEL_DIR)/envopt_zenoh-*.whl
+	cd /tmp && env -u ENVOPT_BIN PATH=/usr/bin:/bin timeout 300 $(CURDIR)/$(WHEEL_VENV)/bin/python -I $(CURDIR)/scripts/check_wheel.py
 
 # The Compose Specification's JSON schema, as docker-compose 1.29.2 (PyPI) ships it: the only
 # copy a package registry carries, fetched at lint time, never committed.
@@ -72,8 +91,8 @@ lint: setup $(COMPOSE_SCHEMA)
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
 	$(VENV)/bin/ruff check clients/python
 	$(VENV)/bin/ruff format --check clients/python
-	$(VENV)/bin/ruff check --config clients/python/pyproject.toml tests
-	$(VENV)/bin/ruff format --check --config clients/python/pyproject.toml tests
+	$(VENV)/bin/ruff check --config clients/python/pyproject.toml tests scripts
+	$(VENV)/bin/ruff format --check --config clients/python/pyproject.toml tests scripts
 
 examples: build
 	$(CARGO) run --release --example online_heuristic -- 14 1

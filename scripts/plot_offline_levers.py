@@ -27,7 +27,7 @@ for name, label in runs:
     rows = list(csv.DictReader(open(os.path.join(HERE, f"{name}.csv"))))
     x = [int(r["frames"]) / 1000 for r in rows]
 
-    def smooth(k):
+    def smooth(k, rows=rows):
         v = [float(r[k]) for r in rows]
         return [sum(v[max(0, i - 9) : i + 1]) / len(v[max(0, i - 9) : i + 1]) for i in range(len(v))]
 

@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import sysconfig
 from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
@@ -16,10 +17,18 @@ if TYPE_CHECKING:
 
 
 def find_binary() -> pathlib.Path:
-    """``$ENVOPT_BIN``, else ``envopt`` on the PATH, else the repository's release build."""
+    """The daemon binary to spawn: ``$ENVOPT_BIN``; else the one the envopt-zenoh wheel installed
+    beside this environment's Python (its scripts folder, or the user scheme's for ``pip install
+    --user``); else ``envopt`` on the PATH; else the checkout's release build (``make build``).
+    The path returned may not exist; :class:`SpawnedDaemon` says what to do then."""
     env = os.environ.get("ENVOPT_BIN")
     if env:
         return pathlib.Path(env)
+    name = "envopt.exe" if sys.platform == "win32" else "envopt"
+    for folder in (sysconfig.get_path("scripts"), sysconfig.get_path("scripts", sysconfig.get_preferred_scheme("user"))):
+        candidate = pathlib.Path(folder) / name
+        if candidate.is_file():
+            return candidate
     on_path = shutil.which("envopt")
     if on_path:
         return pathlib.Path(on_path)
@@ -50,7 +59,9 @@ class SpawnedDaemon:
     def __init__(self, *extra_args: str, binary: str | os.PathLike | None = None, endpoint: str | None = None, log: str | os.PathLike | None = None) -> None:
         binary = pathlib.Path(binary) if binary else find_binary()
         if not binary.exists():
-            raise FileNotFoundError(f"no envopt binary at {binary}: build it (make build) or set ENVOPT_BIN")
+            raise FileNotFoundError(
+                f"no envopt binary at {binary}: install the envopt-zenoh wheel (it carries the daemon), build it (make build, or cargo install --path server), or set ENVOPT_BIN"
+            )
         self.endpoint = endpoint or free_endpoint()
         args = list(extra_args)
         # The first namespace served (``--namespace NS``), which readiness is checked on.

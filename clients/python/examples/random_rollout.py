@@ -7,7 +7,7 @@ import argparse
 
 import numpy as np
 
-from envopt.pettingzoo import online_v0
+from envopt.pettingzoo import EPISODE_INFO, online_v0
 
 
 def main(endpoint, spawn, obstacles, seed):
@@ -20,8 +20,9 @@ def main(endpoint, spawn, obstacles, seed):
             observations, rewards, terminations, truncations, infos = env.step(actions)
             total += sum(rewards.values())
             steps += 1
-        summary = next(iter(infos.values())).get("episode", {})
-        print(f"{steps} steps, total reward {total:.2f}, SPL {summary.get('spl', float('nan')):.3f}, PCTSpeed {summary.get('pct_speed', float('nan')):.3f}")
+        # The last step's info carries the episode's summary (a KeyError here means it did not).
+        summary = next(iter(infos.values()))[EPISODE_INFO]
+        print(f"{steps} steps, total reward {total:.2f}, SPL {summary['spl']:.3f}, PCTSpeed {summary['pct_speed']:.3f}")
     finally:
         env.close()
 
