@@ -41,6 +41,11 @@ class ForkedProcess(EnvOptError):
     start such processes with the ``forkserver`` or ``spawn`` method."""
 
 
+class NoDisplay(EnvOptError):
+    """``render_mode="human"`` where no window can open (no display, or no tkinter). The message
+    names ``render_mode="rgb_array"``, which needs neither."""
+
+
 class Overloaded(EnvOptError):
     """The daemon's request queue is full: retry later, or send fewer requests at a time."""
 

@@ -1,12 +1,14 @@
 """PettingZoo's own conformance tests, unmodified, on the environments."""
 
 import contextlib
+import os
 
 import numpy as np
 import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
 
 from envopt.pettingzoo import offline_v0, online_v0
+from envopt.pettingzoo import render as R
 
 
 @pytest.fixture
@@ -177,3 +179,105 @@ def test_state_and_finite_observation_bounds(endpoint):
     finally:
         for e in envs:
             e.close()
+
+
+@pytest.fixture
+def xvfb(monkeypatch):
+    """A virtual X display (Xvfb, Debian's xvfb) for the window of render_mode="human"; its
+    DISPLAY for the test only."""
+    import shutil
+    import subprocess
+    import time
+
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed (.ci/run installs Debian's xvfb)")
+    for number in range(91, 120):
+        if not os.path.exists(f"/tmp/.X11-unix/X{number}") and not os.path.exists(f"/tmp/.X{number}-lock"):
+            break
+    proc = subprocess.Popen(["Xvfb", f":{number}", "-screen", "0", "800x600x24", "-nolisten", "tcp"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 20
+    while not os.path.exists(f"/tmp/.X11-unix/X{number}"):
+        assert proc.poll() is None and time.monotonic() < deadline, "Xvfb did not start within 20 s"
+        time.sleep(0.05)
+    monkeypatch.setenv("DISPLAY", f":{number}")
+    yield f":{number}"
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+def test_render_test_human_and_rgb_array(endpoint, xvfb):
+    """PettingZoo's ``render_test``, unmodified, on both envs (it opens a "human" env first, so it
+    needs a display: Xvfb here); the window shows the frame that ``rgb_array`` draws."""
+    from pettingzoo.test import render_test
+
+    made = []
+
+    def tracked(make, **fixed):
+        def fn(render_mode=None):
+            made.append(make(endpoint=endpoint, render_mode=render_mode, **fixed))
+            return made[-1]
+
+        return fn
+
+    try:
+        render_test(tracked(online_v0.env, obstacles=4, max_cycles=50))
+        render_test(tracked(offline_v0.env, obstacles=4))
+        human = tracked(online_v0.parallel_env, obstacles=4)("human")
+        human.reset(seed=2)
+        human.step({a: np.full(2, 0.05, np.float32) for a in human.agents})
+        window = human._window._root
+        assert window.winfo_viewable() == 1, "the window is not on the display"
+        # The window holds the frame rgb_array would return (same world, same moment).
+        frame = R.draw(human.spec["bounds"], *human._state(), [np.array([t[i] for t in human._trails]) for i in range(len(human._state()[0]))])
+        photo = human._window._photo
+        ppm = photo.tk.call(photo.name, "data", "-format", "ppm")  # the pixels Tk holds, as PPM
+        header = f"P6\n{frame.shape[1]} {frame.shape[0]}\n255\n".encode()
+        assert ppm.startswith(header), ppm[:20]
+        shown = np.frombuffer(ppm[len(header) :], np.uint8).reshape(frame.shape)
+        assert np.array_equal(shown, frame), f"{int((shown != frame).any(axis=2).sum())} pixels differ"
+    finally:
+        for e in made:
+            e.close()
+
+
+def test_human_render_without_a_display_names_rgb_array(endpoint, monkeypatch, daemon):
+    """No display: a clear NoDisplay naming rgb_array, raised before any world is created."""
+    import envopt
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with envopt.Client(endpoint) as client:
+        before = client.worlds()
+        for make in (online_v0.parallel_env, offline_v0.env):
+            with pytest.raises(envopt.NoDisplay, match='render_mode="rgb_array"'):
+                make(obstacles=4, endpoint=endpoint, render_mode="human")
+        assert client.worlds() == before
+    with pytest.raises(ValueError, match="'human' or 'rgb_array'"):
+        online_v0.parallel_env(obstacles=4, endpoint=endpoint, render_mode="ansi")
+
+
+def test_performance_benchmark_and_offline_max_cycles(endpoint, capsys):
+    """PettingZoo's ``performance_benchmark`` (5 s of random turns each) on both AEC envs, and
+    offline ``max_cycles``: the number of design rounds. (``bombardment_test`` is not run: it
+    checks the return value of ``env.step``, which is ``None`` in PettingZoo's AEC API, against
+    the observation space, so it fails every AEC env.)"""
+    from pettingzoo.test import performance_benchmark
+
+    for env in (online_v0.env(obstacles=4, endpoint=endpoint, max_cycles=50), offline_v0.env(obstacles=4, endpoint=endpoint)):
+        with contextlib.closing(env):
+            performance_benchmark(env)
+    turns = [float(line.split()[0]) for line in capsys.readouterr().out.splitlines() if line.endswith("turns per second")]
+    assert len(turns) == 2 and min(turns) > 10, turns
+    with contextlib.closing(offline_v0.env(obstacles=4, endpoint=endpoint, max_cycles=3)) as env:
+        env.reset(seed=1)
+        moves = 0
+        for _agent in env.agent_iter(max_iter=100):
+            _, _, term, trunc, info = env.last()
+            if term or trunc:
+                env.step(None)
+                continue
+            env.step(0)
+            moves += 1
+        assert moves == 3 * 4 and "envopt_episode" in info, (moves, info)
+    with pytest.raises(ValueError, match="rounds"):
+        offline_v0.env(obstacles=4, endpoint=endpoint, max_cycles=10_001)

@@ -18,7 +18,7 @@ from . import render as R
 
 
 class OfflineAECEnv(AECEnv):
-    metadata = {"name": "envopt_offline_v0", "render_modes": ["rgb_array"], "is_parallelizable": False, "render_fps": 4}
+    metadata = {"name": "envopt_offline_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": False, "render_fps": 4}
 
     def __init__(
         self,
@@ -29,15 +29,25 @@ class OfflineAECEnv(AECEnv):
         render_mode: str | None = None,
         config: str = "",
         timeout: float = 10.0,
+        max_cycles: int | None = None,
     ) -> None:
         super().__init__()
         self._init_args = {
             "obstacles": obstacles, "endpoint": endpoint, "namespace": namespace, "spawn_daemon": spawn_daemon,
-            "render_mode": render_mode, "config": config, "timeout": timeout,
+            "render_mode": render_mode, "config": config, "timeout": timeout, "max_cycles": max_cycles,
         }  # fmt: skip
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
+        # A cycle is one move of every obstacle: the scenario's design rounds.
+        if max_cycles is not None:
+            if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or not 1 <= max_cycles <= 10_000:
+                raise ValueError(f"max_cycles must be an integer in 1..10000 (design rounds), got {max_cycles!r}")
+            if "rounds" in config:
+                raise ValueError("give the number of design rounds once: max_cycles, or rounds in config")
+            config = f"rounds = {int(max_cycles)}\n{config}"
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'human' or 'rgb_array')")
         self.render_mode = render_mode
+        # Opened first: with no display, the error comes before any world is created.
+        self._window = R.Window(self.metadata["name"], self.metadata["render_fps"]) if render_mode == "human" else None
         self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
         self.world = f"pz-{uuid.uuid4().hex[:12]}"
         self.spec = self.client.create(self.world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
@@ -82,6 +92,8 @@ class OfflineAECEnv(AECEnv):
         self.truncations = {a: False for a in self.agents}
         self.infos = {a: {} for a in self.agents}
         self.agent_selection = self._mover(0)
+        if self.render_mode == "human":
+            self.render()
 
     def _mover(self, turn: int) -> str:
         """The agent whose turn ``turn`` is, by the spec's turn order."""
@@ -107,13 +119,22 @@ class OfflineAECEnv(AECEnv):
         else:
             self.agent_selection = self._mover(self._step_index)
         self._accumulate_rewards()
+        if self.render_mode == "human":
+            self.render()
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
         s = self.client.state(self.world)
-        return R.draw(self.spec["bounds"], s.agents, s.obstacles)
+        frame = R.draw(self.spec["bounds"], s.agents, s.obstacles)
+        if self._window is None:
+            return frame
+        self._window.show(frame)
+        return None
 
     def close(self) -> None:
+        if getattr(self, "_window", None) is not None:
+            self._window.close()
+            self._window = None
         release(getattr(self, "client", None), getattr(self, "_daemon", None), [getattr(self, "world", "")])
         self._daemon = None

@@ -21,7 +21,7 @@ class OnlineParallelEnv(ParallelEnv):
     default), after which every agent is truncated; ``config`` is extra TOML for the
     ``[online]`` table."""
 
-    metadata = {"name": "envopt_online_v0", "render_modes": ["rgb_array"], "is_parallelizable": True, "render_fps": 10}
+    metadata = {"name": "envopt_online_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": True, "render_fps": 10}
 
     def __init__(
         self,
@@ -44,11 +44,13 @@ class OnlineParallelEnv(ParallelEnv):
             if "max_steps" in config:
                 raise ValueError("give the episode length once: max_cycles, or max_steps in config")
             config = f"max_steps = {int(max_cycles)}\n{config}"
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'rgb_array')")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'human' or 'rgb_array')")
         if not 1 <= int(obstacles) <= 100_000:
             raise ValueError(f"obstacles must lie in 1..100000, got {obstacles}")
         self.render_mode = render_mode
+        # Opened first: with no display, the error comes before any world is created.
+        self._window = R.Window(self.metadata["name"], self.metadata["render_fps"]) if render_mode == "human" else None
         self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
         self.world = f"pz-{uuid.uuid4().hex[:12]}"
         self.spec = self.client.create(self.world, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")
@@ -102,6 +104,8 @@ class OnlineParallelEnv(ParallelEnv):
         self._step = 0
         self.agents = list(self.possible_agents)
         self._trails = []
+        if self.render_mode == "human":
+            self.render()
         return self._split(obs.copy()), {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, ArrayLike | None]) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict]]:
@@ -122,8 +126,10 @@ class OnlineParallelEnv(ParallelEnv):
         infos = {a: {"blocked": j in blocked, **({EPISODE_INFO: summary} if summary else {})} for j, a in enumerate(self.possible_agents) if a in agents}
         terminations = {a: done_t for a in agents}
         truncations = {a: done_u for a in agents}
-        if self.render_mode == "rgb_array":
+        if self.render_mode is not None:
             self._trails.append(self._state()[0][:, :2].copy())
+        if self.render_mode == "human":
+            self.render()
         if done_t or done_u:
             self.agents = []
         return observations, rew, terminations, truncations, infos
@@ -144,8 +150,15 @@ class OnlineParallelEnv(ParallelEnv):
             return None
         agents, obstacles = self._state()
         trails = [np.array([t[i] for t in self._trails]) for i in range(len(agents))] if self._trails else []
-        return R.draw(self.spec["bounds"], agents, obstacles, trails)
+        frame = R.draw(self.spec["bounds"], agents, obstacles, trails)
+        if self._window is None:
+            return frame
+        self._window.show(frame)
+        return None
 
     def close(self) -> None:
+        if getattr(self, "_window", None) is not None:
+            self._window.close()
+            self._window = None
         release(getattr(self, "client", None), getattr(self, "_daemon", None), [getattr(self, "world", "")])
         self._daemon = None

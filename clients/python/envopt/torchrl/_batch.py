@@ -20,6 +20,7 @@ from torchrl.envs import EnvBase
 from ..client import request_across
 from ..daemon import connect, release
 from ..errors import ProtocolMismatch
+from ..pettingzoo import render as drawing
 
 
 def shards(endpoint: str, namespace: str, endpoints: Sequence[str] | None, namespaces: Sequence[str] | None) -> list[tuple[str, str]]:
@@ -100,6 +101,18 @@ class WorldBatch(EnvBase):
     def client_of(self, k: int):
         """The client of the daemon that holds world ``k``."""
         return self.clients[int(self.shard[k])]
+
+    def render(self, mode: str = "rgb_array", env_index: int = 0, size: int = 400) -> np.ndarray:
+        """World ``env_index`` now, as an RGB array uint8 [H, W, 3] (the longer side ``size``
+        pixels): agents, obstacles and goals, drawn by the PettingZoo envs' ``render`` (one state
+        request). ``mode`` and ``env_index`` as VMAS's ``render``; only ``"rgb_array"``."""
+        if mode != "rgb_array":
+            raise ValueError(f"render mode {mode!r} is not supported (use 'rgb_array')")
+        k = int(env_index)
+        if not 0 <= k < self.batch_size[0]:
+            raise IndexError(f"env_index {env_index} is not a world of the {self.batch_size[0]}")
+        state = self.client_of(k).state(self.worlds[k])
+        return drawing.draw(self.world_spec["bounds"], state.agents, state.obstacles, size=size)
 
     def _set_seed(self, seed):
         self._seeds = np.random.default_rng(seed)
