@@ -22,7 +22,7 @@ import zenoh
 from envopt import Client, DaemonUnavailable
 from envopt import protocol as P
 from envopt.acl import access_control, client_config, daemon_config
-from envopt.daemon import free_endpoint
+from envopt.daemon import SpawnedDaemon, free_endpoint
 
 from conftest import BIN, wait_for
 
@@ -50,31 +50,23 @@ def client_file(pki: certs.Pki, cn: str, rogue: bool = False) -> Path:
     return write(pki.folder / f"client-{cn}{'-rogue' if rogue else ''}.json5", client_config(str(pki.ca.cert), str(pair.cert), str(pair.key)))
 
 
-class TlsDaemon:
-    """``envopt serve --zenoh-config FILE`` listening on a TLS endpoint (and on ``also``)."""
+def tls_daemon(conf: Path, endpoint: str, log: Path, ready_as: Path, *args: str) -> SpawnedDaemon:
+    """``envopt serve --zenoh-config FILE`` on a TLS endpoint, ready once a client with the zenoh
+    file ``ready_as`` is through the hello; its stderr in ``log``."""
+    d = SpawnedDaemon("--zenoh-config", str(conf), *args, binary=BIN, endpoint=endpoint, log=log)
+    d.log = log
+    try:
+        d.wait_ready(zenoh_config=ready_as)
+    except BaseException:
+        d.stop()
+        raise
+    return d
 
-    def __init__(self, conf: Path, endpoint: str, log: Path, ready_as: Path, *args: str) -> None:
-        self.endpoint, self.log = endpoint, log
-        self._log = open(log, "ab")  # noqa: SIM115 (the child's stderr for its life)
-        self.proc = subprocess.Popen([str(BIN), "serve", "--zenoh-config", str(conf), *args], stdout=subprocess.DEVNULL, stderr=self._log)
-        try:
-            with Client(endpoint, connect_timeout=20.0, zenoh_config=ready_as, owner=False):
-                pass
-        except BaseException:
-            self.stop()
-            raise
 
-    def stop(self) -> str:
-        """SIGTERM; returns the daemon's log (its shutdown counters are in it)."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self._log.close()
-        return re.sub(r"\x1b\[[0-9;]*m", "", self.log.read_text())
+def stopped_log(d: SpawnedDaemon) -> str:
+    """SIGTERM; the daemon's log (its shutdown counters are in it), without colours."""
+    d.stop(timeout=10)
+    return re.sub(r"\x1b\[[0-9;]*m", "", d.log.read_text())
 
 
 def counter(log: str, name: str) -> int:
@@ -88,7 +80,7 @@ def test_mutual_tls_lets_a_certified_client_in_and_keeps_every_other_out(pki, tm
     tls = {"root_ca_certificate": str(pki.ca.cert), "listen_certificate": str(pki.daemon.cert), "listen_private_key": str(pki.daemon.key), "enable_mtls": True}
     conf = {"listen": {"endpoints": [ep]}, "transport": {"link": {"tls": tls}}}
     learner = client_file(pki, "learner")
-    d = TlsDaemon(write(tmp_path / "daemon.json5", conf), ep, tmp_path / "daemon.log", learner)
+    d = tls_daemon(write(tmp_path / "daemon.json5", conf), ep, tmp_path / "daemon.log", learner)
     try:
         with Client(ep, zenoh_config=learner) as c:
             c.create("w", "online_continuous", SHORT)
@@ -106,7 +98,7 @@ def test_mutual_tls_lets_a_certified_client_in_and_keeps_every_other_out(pki, tm
                 Client(endpoint, connect_timeout=2.0, zenoh_config=file, owner=False)
             assert time.monotonic() - t < 10, f"{name}: refused, but not promptly"
     finally:
-        log = d.stop()
+        log = stopped_log(d)
     assert "UnknownCA" in log or "CertificateRequired" in log or "certificate" in log.lower(), log[-2000:]
 
 
@@ -160,7 +152,7 @@ def acl_daemon(pki, tmp_path):
     acl["policies"].append({"id": "admin-policy", "rules": ["admin"], "subjects": ["admin"]})
     conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))
     files = {cn: client_file(pki, cn) for cn in ("learner", "worker-w0-0", "monitor", "admin")}
-    d = TlsDaemon(
+    d = tls_daemon(
         write(tmp_path / "acl.json5", conf), ep, tmp_path / "daemon.log", files["learner"],
         "--namespace", "default", "--namespace", "other", "--mode", "lockstep", "--deadline-ms", "200",
     )  # fmt: skip
@@ -240,5 +232,5 @@ def test_each_role_is_refused_what_its_rules_do_not_allow(acl_daemon):
     # Obstacle 0 answered every step itself; obstacle 1's answers were dropped by the router,
     # so the daemon defaulted it at every deadline.
     assert summary["defaulted"] == [0, steps], summary
-    log = d.stop()
+    log = stopped_log(d)
     assert counter(log, "actions") == seen[0], (seen, log[-1500:])

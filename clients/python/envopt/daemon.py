@@ -74,11 +74,12 @@ class SpawnedDaemon:
             preexec_fn=_die_with_parent,
         )
 
-    def wait_ready(self, timeout: float = 20.0) -> None:
-        """Returns once the daemon answers the hello handshake (``DaemonUnavailable`` after ``timeout``)."""
+    def wait_ready(self, timeout: float = 20.0, zenoh_config: str | os.PathLike | None = None) -> None:
+        """Returns once the daemon answers the hello handshake (``DaemonUnavailable`` after
+        ``timeout``); ``zenoh_config``: the client's zenoh file (a TLS daemon's certificates)."""
         from .client import Client
 
-        with Client(self.endpoint, self.namespace, connect_timeout=timeout, owner=False):
+        with Client(self.endpoint, self.namespace, connect_timeout=timeout, zenoh_config=zenoh_config, owner=False):
             pass
 
     def kill(self) -> None:
