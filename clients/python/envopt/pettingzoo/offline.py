@@ -15,6 +15,7 @@ from ..client import DEFAULT_ENDPOINT
 from ..daemon import connect, release
 from . import EPISODE_INFO
 from . import render as R
+from ._args import window_for, with_max_cycles
 
 
 class OfflineAECEnv(AECEnv):
@@ -37,17 +38,9 @@ class OfflineAECEnv(AECEnv):
             "render_mode": render_mode, "config": config, "timeout": timeout, "max_cycles": max_cycles,
         }  # fmt: skip
         # A cycle is one move of every obstacle: the scenario's design rounds.
-        if max_cycles is not None:
-            if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or not 1 <= max_cycles <= 10_000:
-                raise ValueError(f"max_cycles must be an integer in 1..10000 (design rounds), got {max_cycles!r}")
-            if "rounds" in config:
-                raise ValueError("give the number of design rounds once: max_cycles, or rounds in config")
-            config = f"rounds = {int(max_cycles)}\n{config}"
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'human' or 'rgb_array')")
+        config = with_max_cycles(config, max_cycles, "rounds", 10_000, "number of design rounds")
+        self._window = window_for(self.metadata, render_mode)
         self.render_mode = render_mode
-        # Opened first: with no display, the error comes before any world is created.
-        self._window = R.Window(self.metadata["name"], self.metadata["render_fps"]) if render_mode == "human" else None
         self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
         self.world = f"pz-{uuid.uuid4().hex[:12]}"
         self.spec = self.client.create(self.world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")

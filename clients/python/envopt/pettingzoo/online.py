@@ -12,6 +12,7 @@ from ..daemon import connect, release
 from ..state import AGENT_COLUMNS, OBSTACLE_COLUMNS
 from . import EPISODE_INFO
 from . import render as R
+from ._args import window_for, with_max_cycles
 
 
 class OnlineParallelEnv(ParallelEnv):
@@ -38,19 +39,11 @@ class OnlineParallelEnv(ParallelEnv):
             "obstacles": obstacles, "endpoint": endpoint, "namespace": namespace, "spawn_daemon": spawn_daemon,
             "render_mode": render_mode, "config": config, "timeout": timeout, "max_cycles": max_cycles,
         }  # fmt: skip
-        if max_cycles is not None:
-            if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or not 1 <= max_cycles <= 1_000_000:
-                raise ValueError(f"max_cycles must be an integer in 1..1000000, got {max_cycles!r}")
-            if "max_steps" in config:
-                raise ValueError("give the episode length once: max_cycles, or max_steps in config")
-            config = f"max_steps = {int(max_cycles)}\n{config}"
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode {render_mode!r} is not supported (use 'human' or 'rgb_array')")
+        config = with_max_cycles(config, max_cycles, "max_steps", 1_000_000, "episode length")
         if not 1 <= int(obstacles) <= 100_000:
             raise ValueError(f"obstacles must lie in 1..100000, got {obstacles}")
+        self._window = window_for(self.metadata, render_mode)
         self.render_mode = render_mode
-        # Opened first: with no display, the error comes before any world is created.
-        self._window = R.Window(self.metadata["name"], self.metadata["render_fps"]) if render_mode == "human" else None
         self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
         self.world = f"pz-{uuid.uuid4().hex[:12]}"
         self.spec = self.client.create(self.world, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")

@@ -1,0 +1,25 @@
+"""The PettingZoo arguments both envs take the same way: ``max_cycles`` and ``render_mode``."""
+
+import numpy as np
+
+from . import render as R
+
+
+def with_max_cycles(config: str, max_cycles: int | None, key: str, limit: int, meaning: str) -> str:
+    """``config`` (TOML of the scenario's table) with ``key = max_cycles`` put first; a
+    ``ValueError`` for a value outside 1..``limit`` or for ``key`` given in ``config`` as well."""
+    if max_cycles is None:
+        return config
+    if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or not 1 <= max_cycles <= limit:
+        raise ValueError(f"max_cycles must be an integer in 1..{limit} ({meaning}), got {max_cycles!r}")
+    if key in config:
+        raise ValueError(f"give the {meaning} once: max_cycles, or {key} in config")
+    return f"{key} = {int(max_cycles)}\n{config}"
+
+
+def window_for(metadata: dict, render_mode: str | None) -> "R.Window | None":
+    """Checks ``render_mode`` against ``metadata``; for ``"human"`` opens the window now, so that
+    with no display the error (``NoDisplay``) comes before any world is created."""
+    if render_mode not in (None, *metadata["render_modes"]):
+        raise ValueError(f"render_mode {render_mode!r} is not supported (use 'human' or 'rgb_array')")
+    return R.Window(metadata["name"], metadata["render_fps"]) if render_mode == "human" else None
