@@ -18,14 +18,17 @@ if TYPE_CHECKING:
 
 def find_binary() -> pathlib.Path:
     """The daemon binary to spawn: ``$ENVOPT_BIN``; else the one the envopt-zenoh wheel installed
-    beside this environment's Python (its scripts folder, or the user scheme's for ``pip install
-    --user``); else ``envopt`` on the PATH; else the checkout's release build (``make build``).
-    The path returned may not exist; :class:`SpawnedDaemon` says what to do then."""
+    beside this environment's Python (its scripts folder; outside a venv also the user scheme's,
+    for ``pip install --user``); else ``envopt`` on the PATH; else the checkout's release build
+    (``make build``). The path returned may not exist; :class:`SpawnedDaemon` says what to do."""
     env = os.environ.get("ENVOPT_BIN")
     if env:
         return pathlib.Path(env)
     name = "envopt.exe" if sys.platform == "win32" else "envopt"
-    for folder in (sysconfig.get_path("scripts"), sysconfig.get_path("scripts", sysconfig.get_preferred_scheme("user"))):
+    folders = [sysconfig.get_path("scripts")]
+    if sys.prefix == sys.base_prefix:  # a venv's own install never goes to the user scheme
+        folders.append(sysconfig.get_path("scripts", sysconfig.get_preferred_scheme("user")))
+    for folder in folders:
         candidate = pathlib.Path(folder) / name
         if candidate.is_file():
             return candidate

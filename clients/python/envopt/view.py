@@ -27,6 +27,7 @@ Exit status 0 on SIGINT or SIGTERM, 2 for bad arguments (a malformed endpoint, a
 import argparse
 import errno
 import json
+import math
 import queue
 import signal
 import socket
@@ -154,7 +155,7 @@ class Hub:
         now = time.monotonic()
         with self._lock:
             self._listed = set(worlds)
-            for w in list(self._last.keys() | self._raw.keys() | self._bounds.keys()):
+            for w in list(self._last.keys() | self._raw.keys() | self._bounds.keys() | self._episodes.keys() | self._spl.keys()):
                 if w not in self._listed and now - self._pushed.get(w, 0.0) > GONE_S:
                     for d in (self._raw, self._last, self._trails, self._bounds, self._episodes, self._spl, self._pushed):
                         d.pop(w, None)
@@ -209,7 +210,7 @@ class Hub:
         with self._lock:
             worlds = []
             for w, m in decoded:
-                if m is None or w in removed:
+                if m is None or w in removed or w in self._removed:
                     continue
                 m["bounds"] = self._bounds.get(w)
                 self._extend_trail(m)
@@ -292,7 +293,17 @@ class View:
 
     def _broadcast(self) -> None:
         while not self.stop.wait(self.period):
-            self.hub.tick()
+            try:
+                self.hub.tick()
+            except Exception as e:  # noqa: BLE001 (the page must not freeze while showing "live")
+                self._report(e)
+
+    def _report(self, e: Exception) -> None:
+        """An unexpected error in a loop: on the page, and once on stderr; the loop goes on."""
+        message = f"{type(e).__name__}: {e}"
+        if self.hub.error != message:
+            print(f"envopt.view: {message}", file=sys.stderr)
+        self.hub.error = message
 
     def _poll(self) -> None:
         ns, c = self.client.namespace, self.client
@@ -316,7 +327,9 @@ class View:
                             self.hub.set_bounds(w, [float(v) for v in bounds] if isinstance(bounds, list) and len(bounds) == 4 else None)
                         elif isinstance(r, WorldNotFound | ProtocolMismatch):  # not asked again: drawn to fit
                             self.hub.set_bounds(w, None)
-                due = [w for w in self.hub.silent(now) if next_state.get(w, 0.0) <= now][:POLL_BATCH]
+                # The longest-waiting first: with more silent worlds than a batch, every world
+                # gets its turn (in name order, the first batches would take every round).
+                due = sorted((w for w in self.hub.silent(now) if next_state.get(w, 0.0) <= now), key=lambda w: next_state.get(w, 0.0))[:POLL_BATCH]
                 if due:
                     replies = c.request_many([(P.world_ctl(ns, w), P.Frame(w, 0, 0, {"kind": "state"})) for w in due], timeout=2.0)
                     for w, r in zip(due, replies, strict=True):
@@ -328,6 +341,9 @@ class View:
                 self.hub.error = None
             except (EnvOptError, OSError) as e:  # the daemon went away: zenoh reconnects, we retry
                 self.hub.error = f"{type(e).__name__}: {e}"
+                self.stop.wait(1.0)
+            except Exception as e:  # noqa: BLE001 (an unexpected reply must not end the poller)
+                self._report(e)
                 self.stop.wait(1.0)
 
     def close(self) -> None:
@@ -343,6 +359,9 @@ class View:
 
 class _Handler(BaseHTTPRequestHandler):
     server_version = "envopt-view"
+    # Seconds a connection may block a read or a write: a page that stops reading, or a socket
+    # that never sends its request, frees its thread (the stream pings every 10 s).
+    timeout = 15
     protocol_version = "HTTP/1.0"  # one response per connection: the event stream ends with it
 
     def do_GET(self) -> None:  # noqa: N802 (http.server's name)
@@ -438,7 +457,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--port {a.port}: a port in 0..65535")
         if not 0 < a.fps <= 240:
             raise ValueError(f"--fps {a.fps}: in (0, 240]")
-        if not a.connect_timeout > 0:
+        if not (a.connect_timeout > 0 and math.isfinite(a.connect_timeout)):
             raise ValueError(f"--connect-timeout {a.connect_timeout}: positive seconds")
         zenoh_config(a.endpoint, a.zenoh_config)  # a malformed endpoint or file: before anything starts
     except ValueError as e:
@@ -691,10 +710,18 @@ function onMessage(ev) {
 // Banners time out even when their world stops moving.
 setInterval(() => { for (const w of worlds.values()) if (w.ended && w.state && performance.now() - w.ended.at < BANNER_MS + 1000) draw(w); }, 500);
 
-const source = new EventSource("events");
-source.onopen = () => { streaming = true; showStatus(); };
-source.onerror = () => { streaming = false; showStatus(); };
-source.onmessage = onMessage;
+// EventSource retries a dropped stream by itself, but not one refused (503: too many pages):
+// then a new one, every 5 s.
+function connect() {
+  const source = new EventSource("events");
+  source.onopen = () => { streaming = true; showStatus(); };
+  source.onerror = () => {
+    streaming = false; showStatus();
+    if (source.readyState === EventSource.CLOSED) setTimeout(connect, 5000);
+  };
+  source.onmessage = onMessage;
+}
+connect();
 </script>
 </body>
 </html>

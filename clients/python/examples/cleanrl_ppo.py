@@ -83,7 +83,14 @@ def main():
     env = online_v0.parallel_env(obstacles=args.obstacles, max_cycles=args.max_cycles, endpoint=args.endpoint, spawn_daemon=args.spawn)
     envs = ss.pettingzoo_env_to_vec_env_v1(env)
     envs = ss.concat_vec_envs_v1(envs, args.num_envs, num_cpus=0, base_class="gymnasium")
+    try:
+        train(args, envs)
+    finally:
+        envs.close()
+        env.close()  # the original: SuperSuit's vector env holds copies of it
 
+
+def train(args, envs):
     n, obs_space, act_space = envs.num_envs, envs.observation_space, envs.action_space
     low, high = act_space.low, act_space.high
     agent = Agent(obs_space.shape[0], act_space.shape[0], np.maximum(np.abs(obs_space.high), 1e-6), high)
@@ -149,7 +156,6 @@ def main():
             f"update {update}: global_step {global_step}, episodes {len(spls)}, spl {spl}, "
             f"policy_loss {pg_loss.item():.4f}, value_loss {v_loss.item():.4f}, sps {int(global_step / (time.time() - start))}"
         )
-    envs.close()
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 import contextlib
 import os
+import tkinter
 
 import numpy as np
 import pytest
@@ -181,28 +182,68 @@ def test_state_and_finite_observation_bounds(endpoint):
             e.close()
 
 
-@pytest.fixture
-def xvfb(monkeypatch):
-    """A virtual X display (Xvfb, Debian's xvfb) for the window of render_mode="human"; its
-    DISPLAY for the test only."""
+@pytest.fixture(scope="session")
+def xvfb_display():
+    """A virtual X display (Xvfb, Debian's xvfb) for the windows of render_mode="human", for the
+    whole session. It is not stopped by the tests: Tk keeps its connection to a display after its
+    windows are gone, and exits the process (XIO error) if that display dies. Xvfb gets SIGTERM
+    when this process ends (PR_SET_PDEATHSIG)."""
     import shutil
     import subprocess
     import time
+
+    from envopt.daemon import _die_with_parent
 
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed (.ci/run installs Debian's xvfb)")
     for number in range(91, 120):
         if not os.path.exists(f"/tmp/.X11-unix/X{number}") and not os.path.exists(f"/tmp/.X{number}-lock"):
             break
-    proc = subprocess.Popen(["Xvfb", f":{number}", "-screen", "0", "800x600x24", "-nolisten", "tcp"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        ["Xvfb", f":{number}", "-screen", "0", "800x600x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        preexec_fn=_die_with_parent,
+    )
     deadline = time.monotonic() + 20
     while not os.path.exists(f"/tmp/.X11-unix/X{number}"):
         assert proc.poll() is None and time.monotonic() < deadline, "Xvfb did not start within 20 s"
         time.sleep(0.05)
-    monkeypatch.setenv("DISPLAY", f":{number}")
-    yield f":{number}"
-    proc.terminate()
-    proc.wait(timeout=10)
+    return f":{number}"
+
+
+@pytest.fixture
+def xvfb(xvfb_display, monkeypatch):
+    """The session's virtual display as DISPLAY, for one test."""
+    monkeypatch.setenv("DISPLAY", xvfb_display)
+    return xvfb_display
+
+
+def assert_shown(window, frame):
+    """The window's image is ``frame``, pixel for pixel."""
+    photo = window._photo
+    ppm = photo.tk.call(photo.name, "data", "-format", "ppm")  # the pixels Tk holds, as PPM
+    header = f"P6\n{frame.shape[1]} {frame.shape[0]}\n255\n".encode()
+    assert ppm.startswith(header), ppm[:20]
+    shown = np.frombuffer(ppm[len(header) :], np.uint8).reshape(frame.shape)
+    assert np.array_equal(shown, frame), f"{int((shown != frame).any(axis=2).sum())} pixels differ"
+
+
+def test_a_human_env_that_cannot_connect_closes_its_window(xvfb, monkeypatch):
+    import envopt
+    from envopt.daemon import free_endpoint
+
+    opened = []
+
+    class Recorded(R.Window):
+        def __init__(self, *args):
+            super().__init__(*args)
+            opened.append(self)
+
+    monkeypatch.setattr(R, "Window", Recorded)
+    with pytest.raises(envopt.DaemonUnavailable):
+        online_v0.parallel_env(obstacles=4, endpoint=free_endpoint(), render_mode="human", timeout=1.0)
+    assert len(opened) == 1 and opened[0]._root is None, "the window outlived the failed env"
 
 
 def test_render_test_human_and_rgb_array(endpoint, xvfb):
@@ -222,19 +263,24 @@ def test_render_test_human_and_rgb_array(endpoint, xvfb):
     try:
         render_test(tracked(online_v0.env, obstacles=4, max_cycles=50))
         render_test(tracked(offline_v0.env, obstacles=4))
-        human = tracked(online_v0.parallel_env, obstacles=4)("human")
-        human.reset(seed=2)
-        human.step({a: np.full(2, 0.05, np.float32) for a in human.agents})
-        window = human._window._root
-        assert window.winfo_viewable() == 1, "the window is not on the display"
-        # The window holds the frame rgb_array would return (same world, same moment).
-        frame = R.draw(human.spec["bounds"], *human._state(), [np.array([t[i] for t in human._trails]) for i in range(len(human._state()[0]))])
-        photo = human._window._photo
-        ppm = photo.tk.call(photo.name, "data", "-format", "ppm")  # the pixels Tk holds, as PPM
-        header = f"P6\n{frame.shape[1]} {frame.shape[0]}\n255\n".encode()
-        assert ppm.startswith(header), ppm[:20]
-        shown = np.frombuffer(ppm[len(header) :], np.uint8).reshape(frame.shape)
-        assert np.array_equal(shown, frame), f"{int((shown != frame).any(axis=2).sum())} pixels differ"
+        # The window holds the frame rgb_array would return (same world, same moment), after a
+        # step of the online env and after a move of the offline one.
+        online = tracked(online_v0.parallel_env, obstacles=4)("human")
+        online.reset(seed=2)
+        online.step({a: np.full(2, 0.05, np.float32) for a in online.agents})
+        assert online._window._root.winfo_viewable() == 1, "the window is not on the display"
+        agents, obstacles = online._state()
+        assert_shown(online._window, R.draw(online.spec["bounds"], agents, obstacles, [np.array([t[i] for t in online._trails]) for i in range(len(agents))]))
+        offline = tracked(offline_v0.raw_env, obstacles=4)("human")
+        offline.reset(seed=2)
+        for _ in range(3):
+            offline.step(1)
+        s = offline.client.state(offline.world)
+        assert_shown(offline._window, R.draw(offline.spec["bounds"], s.agents, s.obstacles))
+        root = online._window._root
+        online.close()
+        with pytest.raises(tkinter.TclError):
+            root.winfo_exists()  # close() destroyed the window
     finally:
         for e in made:
             e.close()

@@ -1,5 +1,7 @@
 """The PettingZoo arguments both envs take the same way: ``max_cycles`` and ``render_mode``."""
 
+import tomllib
+
 import numpy as np
 
 from . import render as R
@@ -12,7 +14,11 @@ def with_max_cycles(config: str, max_cycles: int | None, key: str, limit: int, m
         return config
     if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or not 1 <= max_cycles <= limit:
         raise ValueError(f"max_cycles must be an integer in 1..{limit} ({meaning}), got {max_cycles!r}")
-    if key in config:
+    try:
+        given = key in tomllib.loads(config)
+    except tomllib.TOMLDecodeError:
+        given = False  # the daemon names what is wrong with the TOML
+    if given:
         raise ValueError(f"give the {meaning} once: max_cycles, or {key} in config")
     return f"{key} = {int(max_cycles)}\n{config}"
 

@@ -41,9 +41,13 @@ class OfflineAECEnv(AECEnv):
         config = with_max_cycles(config, max_cycles, "rounds", 10_000, "number of design rounds")
         self._window = window_for(self.metadata, render_mode)
         self.render_mode = render_mode
-        self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
-        self.world = f"pz-{uuid.uuid4().hex[:12]}"
-        self.spec = self.client.create(self.world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
+        try:
+            self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
+            self.world = f"pz-{uuid.uuid4().hex[:12]}"
+            self.spec = self.client.create(self.world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
+        except BaseException:
+            self.close()  # the window, the session and a private daemon, whichever were opened
+            raise
         m = self.spec["obstacles"]
         self.possible_agents = [f"obstacle_{j}" for j in range(m)]
         g = self.spec["grid"]  # the design grid and its turn order, from the daemon
@@ -119,15 +123,10 @@ class OfflineAECEnv(AECEnv):
         if self.render_mode is None:
             return None
         s = self.client.state(self.world)
-        frame = R.draw(self.spec["bounds"], s.agents, s.obstacles)
-        if self._window is None:
-            return frame
-        self._window.show(frame)
-        return None
+        return R.present(self._window, R.draw(self.spec["bounds"], s.agents, s.obstacles))
 
     def close(self) -> None:
-        if getattr(self, "_window", None) is not None:
-            self._window.close()
-            self._window = None
+        R.close(getattr(self, "_window", None))
+        self._window = None
         release(getattr(self, "client", None), getattr(self, "_daemon", None), [getattr(self, "world", "")])
         self._daemon = None

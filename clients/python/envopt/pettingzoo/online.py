@@ -1,5 +1,6 @@
 """The online scenario as a PettingZoo ``ParallelEnv``: the agents are the obstacles."""
 
+import collections
 import uuid
 
 import numpy as np
@@ -44,9 +45,13 @@ class OnlineParallelEnv(ParallelEnv):
             raise ValueError(f"obstacles must lie in 1..100000, got {obstacles}")
         self._window = window_for(self.metadata, render_mode)
         self.render_mode = render_mode
-        self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
-        self.world = f"pz-{uuid.uuid4().hex[:12]}"
-        self.spec = self.client.create(self.world, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")
+        try:
+            self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
+            self.world = f"pz-{uuid.uuid4().hex[:12]}"
+            self.spec = self.client.create(self.world, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")
+        except BaseException:
+            self.close()  # the window, the session and a private daemon, whichever were opened
+            raise
         m = self.spec["obstacles"]
         self.possible_agents = [f"obstacle_{j}" for j in range(m)]
         self.agents = []
@@ -64,7 +69,7 @@ class OnlineParallelEnv(ParallelEnv):
         self._episode = 0
         self._step = 0
         self._seeds = np.random.default_rng()
-        self._trails = []
+        self._trails = collections.deque(maxlen=R.TRAIL)
 
     # Pickling (SuperSuit's and SB3's vector envs copy the env that way): a copy keeps the
     # construction arguments only, and builds its own session and world where it is unpickled,
@@ -96,7 +101,7 @@ class OnlineParallelEnv(ParallelEnv):
         obs, self._episode = self.client.reset(self.world, episode_seed)
         self._step = 0
         self.agents = list(self.possible_agents)
-        self._trails = []
+        self._trails.clear()
         if self.render_mode == "human":
             self.render()
         return self._split(obs.copy()), {a: {} for a in self.agents}
@@ -120,9 +125,10 @@ class OnlineParallelEnv(ParallelEnv):
         terminations = {a: done_t for a in agents}
         truncations = {a: done_u for a in agents}
         if self.render_mode is not None:
-            self._trails.append(self._state()[0][:, :2].copy())
-        if self.render_mode == "human":
-            self.render()
+            agents, obstacles = self._state()  # one request: the trail's point and the window's frame
+            self._trails.append(agents[:, :2].copy())
+            if self.render_mode == "human":
+                self._render(agents, obstacles)
         if done_t or done_u:
             self.agents = []
         return observations, rew, terminations, truncations, infos
@@ -141,17 +147,14 @@ class OnlineParallelEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
-        agents, obstacles = self._state()
+        return self._render(*self._state())
+
+    def _render(self, agents: np.ndarray, obstacles: np.ndarray) -> np.ndarray | None:
         trails = [np.array([t[i] for t in self._trails]) for i in range(len(agents))] if self._trails else []
-        frame = R.draw(self.spec["bounds"], agents, obstacles, trails)
-        if self._window is None:
-            return frame
-        self._window.show(frame)
-        return None
+        return R.present(self._window, R.draw(self.spec["bounds"], agents, obstacles, trails))
 
     def close(self) -> None:
-        if getattr(self, "_window", None) is not None:
-            self._window.close()
-            self._window = None
+        R.close(getattr(self, "_window", None))
+        self._window = None
         release(getattr(self, "client", None), getattr(self, "_daemon", None), [getattr(self, "world", "")])
         self._daemon = None

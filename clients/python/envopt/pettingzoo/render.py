@@ -11,30 +11,65 @@ from ..errors import NoDisplay
 COLORS = {"background": (250, 250, 250), "obstacle": (120, 120, 130), "agent": (200, 60, 50), "goal": (40, 150, 60), "trail": (240, 170, 60)}
 
 
+# Points of each agent's trail that are drawn (the latest): drawing stays the same cost however
+# long the episode runs.
+TRAIL = 200
+
+
 def draw(bounds: Sequence[float], agents: np.ndarray, obstacles: np.ndarray, trails: Iterable[np.ndarray] = (), size: int = 400) -> np.ndarray:
-    """``agents`` [n, 7] (x, y, vx, vy, r, gx, gy), ``obstacles`` [m, 6] (x, y, vx, vy, hw, hh)."""
+    """``agents`` [n, 7] (x, y, vx, vy, r, gx, gy), ``obstacles`` [m, 6] (x, y, vx, vy, hw, hh).
+    A pixel takes a shape's colour when its centre lies in the shape; each shape touches only
+    the pixels of its bounding box."""
     x0, y0, x1, y1 = bounds
     scale = size / max(x1 - x0, y1 - y0)
     h, w = int(round((y1 - y0) * scale)), int(round((x1 - x0) * scale))
     img = np.empty((h, w, 3), np.uint8)
     img[:] = COLORS["background"]
-    ys, xs = np.mgrid[0:h, 0:w]
-    px = x0 + (xs + 0.5) / scale
-    py = y1 - (ys + 0.5) / scale
+
+    def span(lo: float, hi: float, n: int) -> tuple[int, int]:
+        """The pixels (of n) whose centres, at (i + 0.5) / scale, lie in [lo, hi] (in pixels)."""
+        return max(int(np.ceil(lo - 0.5)), 0), min(int(np.floor(hi - 0.5)) + 1, n)
+
+    def window(cx: float, cy: float, hx: float, hy: float):
+        c0, c1 = span((cx - hx - x0) * scale, (cx + hx - x0) * scale, w)
+        r0, r1 = span((y1 - cy - hy) * scale, (y1 - cy + hy) * scale, h)
+        return (r0, r1, c0, c1) if c0 < c1 and r0 < r1 else None
+
+    def box(cx, cy, hx, hy, color):
+        if (win := window(cx, cy, hx, hy)) is not None:
+            r0, r1, c0, c1 = win
+            img[r0:r1, c0:c1] = color
 
     def disc(cx, cy, r, color):
-        img[(px - cx) ** 2 + (py - cy) ** 2 <= r * r] = color
+        if (win := window(cx, cy, r, r)) is not None:
+            r0, r1, c0, c1 = win
+            px = x0 + (np.arange(c0, c1) + 0.5) / scale
+            py = y1 - (np.arange(r0, r1) + 0.5) / scale
+            img[r0:r1, c0:c1][(px[None, :] - cx) ** 2 + (py[:, None] - cy) ** 2 <= r * r] = color
 
     for o in obstacles:
-        img[(np.abs(px - o[0]) <= o[4]) & (np.abs(py - o[1]) <= o[5])] = COLORS["obstacle"]
+        box(o[0], o[1], o[4], o[5], COLORS["obstacle"])
     for trail in trails:
-        for p in trail:
+        for p in trail[-TRAIL:]:
             disc(p[0], p[1], 0.04, COLORS["trail"])
     for a in agents:
-        g = 0.6 * a[4]
-        img[(np.abs(px - a[5]) <= g) & (np.abs(py - a[6]) <= g)] = COLORS["goal"]
+        box(a[5], a[6], 0.6 * a[4], 0.6 * a[4], COLORS["goal"])
         disc(a[0], a[1], a[4], COLORS["agent"])
     return img
+
+
+def present(window: "Window | None", frame: np.ndarray) -> np.ndarray | None:
+    """What ``render()`` returns: the frame (``rgb_array``), or ``None`` once it is shown in the
+    window (``human``)."""
+    if window is None:
+        return frame
+    window.show(frame)
+    return None
+
+
+def close(window: "Window | None") -> None:
+    if window is not None:
+        window.close()
 
 
 class Window:
