@@ -318,6 +318,39 @@ def test_view_polls_a_daemon_without_the_state_stream(daemon):
     assert status == 0 and "Traceback" not in err, err
 
 
+def test_every_moving_world_is_polled_when_they_outnumber_a_batch(daemon):
+    """80 worlds moving on a ``--no-state`` daemon: more than the poller can ask every 0.2 s
+    (32 a round), so it must take the longest-waiting first, or the first 64 names would take
+    every round and the rest never be shown."""
+    n, obstacles = 80, 2
+    worlds = [f"many{k:03d}" for k in range(n)]
+    view = ViewProcess("--endpoint", daemon.endpoint, "--port", "0")
+    try:
+        with Client(daemon.endpoint) as c:
+            for w in worlds:
+                c.create(w, config=f"[online]\nobstacles = {obstacles}\nmax_steps = 100000\n")
+            episodes = [e for _, e in c.reset_many(worlds, range(n))]
+            steps = [0] * n
+            deadline = time.monotonic() + 30
+
+            def every_world_shown_moving():
+                return all(m["step"] > 0 for m in view.json()["worlds"]) and len(view.json()["worlds"]) == n
+
+            while not every_world_shown_moving():
+                assert time.monotonic() < deadline, f"{sum(m['step'] > 0 for m in view.json()['worlds'])} of {n} worlds shown moving within 30 s"
+                for _ in range(5):
+                    _, _, out = c.step_many(list(zip(worlds, episodes, steps, strict=True)), np.zeros((n * obstacles, 2), np.float32))
+                    steps = [s + 1 for s in steps]
+                    for k in range(n):  # an episode that ended (its agents arrived) starts again
+                        if out[k]["terminated"] or out[k]["truncated"]:
+                            _, episodes[k] = c.reset(worlds[k], 1000 + k)
+                            steps[k] = 0
+                time.sleep(0.05)
+    finally:
+        status, err = view.terminate()
+    assert status == 0 and "Traceback" not in err, err
+
+
 def test_bad_input_is_one_line_and_exit_2():
     for args, message in (
         (["--endpoint", "localhost:7447"], "endpoint 'localhost:7447'"),
