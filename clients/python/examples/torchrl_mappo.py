@@ -94,10 +94,7 @@ def main(a):
     )
     critic = ValueOperator(module=critic_net, in_keys=[("agents", "observation")], out_keys=[("agents", "state_value")])
 
-    # The policy keeps no state between steps: no InitTracker for the collector to add.
-    collector = Collector(
-        env, policy, device=device, storing_device=device, frames_per_batch=frames_per_batch, total_frames=total_frames, auto_register_policy_transforms=False
-    )
+    collector = Collector(env, policy, device=device, storing_device=device, frames_per_batch=frames_per_batch, total_frames=total_frames)
     replay_buffer = ReplayBuffer(storage=LazyTensorStorage(frames_per_batch, device=device), sampler=SamplerWithoutReplacement(), batch_size=minibatch_size)
 
     loss_module = ClipPPOLoss(actor_network=policy, critic_network=critic, clip_epsilon=clip_epsilon, entropy_coeff=entropy_eps, normalize_advantage=False)
