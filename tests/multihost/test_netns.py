@@ -286,3 +286,29 @@ def test_mutual_tls_across_hosts_hop_by_hop(net, tmp_path):
         for p in (r, d):
             p.terminate()
             p.wait(10)
+
+
+def test_the_live_view_follows_a_remote_daemons_world(net, tmp_path):
+    """``python -m envopt.view`` in the learner's namespace, the daemon two hops away behind the
+    router (serving ``--no-state``, so the view asks for the states): the page's data shows the
+    world a stepper in the workers' namespace moves, with its bounds, step after step."""
+    net.start("learner", [PY, "-m", "envopt.view", "--endpoint", LEARNER_EP, "--port", "18047", "--connect-timeout", "20"], "view.log", ready="http://")
+    net.start("workers", [PY, str(HERE / "stepper.py"), WORKER_EP, "mh-view", "3", "40", "5000", str(tmp_path / "stepper.json")], "stepper.log")
+    probe = (
+        "import json, time, urllib.request\n"
+        "deadline, first = time.monotonic() + 60, None\n"
+        "while time.monotonic() < deadline:\n"
+        "    with urllib.request.urlopen('http://127.0.0.1:18047/state.json', timeout=5) as r:\n"
+        "        w = {m['world']: m for m in json.load(r)['worlds']}.get('mh-view')\n"
+        "    if w and w['step'] > 0 and w['bounds']:\n"
+        "        if first is None:\n"
+        "            first = w['step']\n"
+        "        elif w['step'] > first:\n"
+        "            print(json.dumps({'first': first, 'later': w['step'], 'bounds': w['bounds'], 'obstacles': len(w['obstacles'])}))\n"
+        "            break\n"
+        "    time.sleep(0.3)\n"
+    )
+    out = run("learner", [PY, "-c", probe], timeout=90)
+    assert out.returncode == 0 and out.stdout.strip(), (out.stderr, (net.tmp / "view.log").read_text()[-1500:])
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen["later"] > seen["first"] > 0 and seen["obstacles"] == 3 and len(seen["bounds"]) == 4, seen
