@@ -28,14 +28,20 @@ CONF = pathlib.Path(__file__).resolve().parent / "conf"
 
 
 @dataclasses.dataclass
-class OnlineConfig:
-    """``conf/online.yaml``: the keys of :class:`envopt.torchrl.EnvOptEnv` that a task sets."""
+class _Daemon:
+    """The keys both tasks share: where the daemon is, and the obstacles per world."""
 
     endpoint: str = DEFAULT_ENDPOINT
     namespace: str = "default"
     spawn_daemon: bool = False
     timeout: float = 10.0
     obstacles: int = 10
+
+
+@dataclasses.dataclass
+class OnlineConfig(_Daemon):
+    """``conf/online.yaml``: the keys of :class:`envopt.torchrl.EnvOptEnv` that a task sets."""
+
     # The episode's length in steps (also BenchMARL's evaluation rollout length).
     max_steps: int = 500
     # More TOML for the world (e.g. "[rewards]\n..."), appended to the [online] table.
@@ -43,14 +49,9 @@ class OnlineConfig:
 
 
 @dataclasses.dataclass
-class OfflineConfig:
+class OfflineConfig(_Daemon):
     """``conf/offline.yaml``: the keys of :class:`envopt.torchrl.OfflineEnvOptEnv` that a task sets."""
 
-    endpoint: str = DEFAULT_ENDPOINT
-    namespace: str = "default"
-    spawn_daemon: bool = False
-    timeout: float = 10.0
-    obstacles: int = 10
     # More keys of the [offline] table (rounds, guidance, corridor_plane) and further tables.
     offline: str = ""
     config: str = ""

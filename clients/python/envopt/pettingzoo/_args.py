@@ -1,9 +1,11 @@
 """The PettingZoo arguments both envs take the same way: ``max_cycles`` and ``render_mode``."""
 
 import tomllib
+import uuid
 
 import numpy as np
 
+from ..daemon import connect
 from . import render as R
 
 
@@ -29,3 +31,15 @@ def window_for(metadata: dict, render_mode: str | None) -> "R.Window | None":
     if render_mode not in (None, *metadata["render_modes"]):
         raise ValueError(f"render_mode {render_mode!r} is not supported (use 'human' or 'rgb_array')")
     return R.Window(metadata["name"], metadata["render_fps"]) if render_mode == "human" else None
+
+
+def open_world(env, endpoint: str, namespace: str, spawn_daemon: bool, timeout: float, scenario: str, toml: str) -> dict:
+    """Connects ``env`` (its ``client``, private ``_daemon`` and ``world``) and creates its world;
+    returns the spec. On failure ``env.close()`` releases whatever was opened (its window too)."""
+    try:
+        env.client, env._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
+        env.world = f"pz-{uuid.uuid4().hex[:12]}"
+        return env.client.create(env.world, scenario, toml)
+    except BaseException:
+        env.close()
+        raise

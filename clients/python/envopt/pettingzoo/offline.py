@@ -5,17 +5,15 @@ each agent's start and goal plane; layout in protocol/README.md), the same for a
 turn the daemon runs the agents' navigation and every obstacle receives SPL + PCTSpeed.
 """
 
-import uuid
-
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 
 from ..client import DEFAULT_ENDPOINT
-from ..daemon import connect, release
+from ..daemon import release
 from . import EPISODE_INFO
 from . import render as R
-from ._args import window_for, with_max_cycles
+from ._args import open_world, window_for, with_max_cycles
 
 
 class OfflineAECEnv(AECEnv):
@@ -41,13 +39,7 @@ class OfflineAECEnv(AECEnv):
         config = with_max_cycles(config, max_cycles, "rounds", 10_000, "number of design rounds")
         self._window = window_for(self.metadata, render_mode)
         self.render_mode = render_mode
-        try:
-            self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
-            self.world = f"pz-{uuid.uuid4().hex[:12]}"
-            self.spec = self.client.create(self.world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
-        except BaseException:
-            self.close()  # the window, the session and a private daemon, whichever were opened
-            raise
+        self.spec = open_world(self, endpoint, namespace, spawn_daemon, timeout, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
         m = self.spec["obstacles"]
         self.possible_agents = [f"obstacle_{j}" for j in range(m)]
         g = self.spec["grid"]  # the design grid and its turn order, from the daemon

@@ -1,7 +1,6 @@
 """The online scenario as a PettingZoo ``ParallelEnv``: the agents are the obstacles."""
 
 import collections
-import uuid
 
 import numpy as np
 from gymnasium import spaces
@@ -9,11 +8,11 @@ from numpy.typing import ArrayLike
 from pettingzoo import ParallelEnv
 
 from ..client import DEFAULT_ENDPOINT
-from ..daemon import connect, release
+from ..daemon import release
 from ..state import AGENT_COLUMNS, OBSTACLE_COLUMNS
 from . import EPISODE_INFO
 from . import render as R
-from ._args import window_for, with_max_cycles
+from ._args import open_world, window_for, with_max_cycles
 
 
 class OnlineParallelEnv(ParallelEnv):
@@ -45,13 +44,7 @@ class OnlineParallelEnv(ParallelEnv):
             raise ValueError(f"obstacles must lie in 1..100000, got {obstacles}")
         self._window = window_for(self.metadata, render_mode)
         self.render_mode = render_mode
-        try:
-            self.client, self._daemon = connect(endpoint, namespace, spawn_daemon, timeout)
-            self.world = f"pz-{uuid.uuid4().hex[:12]}"
-            self.spec = self.client.create(self.world, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")
-        except BaseException:
-            self.close()  # the window, the session and a private daemon, whichever were opened
-            raise
+        self.spec = open_world(self, endpoint, namespace, spawn_daemon, timeout, "online_continuous", f"[online]\nobstacles = {int(obstacles)}\n{config}")
         m = self.spec["obstacles"]
         self.possible_agents = [f"obstacle_{j}" for j in range(m)]
         self.agents = []
