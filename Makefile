@@ -9,7 +9,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SETUP_STAMP := $(VENV)/.envopt-setup
 
-.PHONY: all build setup demo experiments test test-python benchmarl-venv wheel wheel-check examples lint bench fixtures fixtures-check clean
+.PHONY: all build setup demo experiments test test-python benchmarl-overlay wheel wheel-check examples lint bench fixtures fixtures-check clean
 
 all: build
 
@@ -46,19 +46,18 @@ test:
 	$(MAKE) --no-print-directory test-python
 	$(MAKE) --no-print-directory wheel-check
 
-# BenchMARL 1.5.2 wants torchrl<0.12: its own venv (torchrl 0.11.1, the `benchmarl` extra),
-# rebuilt only when pyproject.toml or its script change. About 7 GB, about 5 minutes once.
-BENCHMARL_VENV := target/benchmarl-venv
-BPY := $(BENCHMARL_VENV)/bin/python
-benchmarl-venv:
-	BENCHMARL_VENV=$(BENCHMARL_VENV) PYTHON=$(PYTHON) scripts/benchmarl_venv.sh
+# BenchMARL 1.5.2 wants torchrl<0.12: the `benchmarl` extra (torchrl 0.11.1), laid over .venv's
+# torch in its own folder (153 MB, about 10 s; redone only when the extra changes).
+BENCHMARL_OVERLAY := target/benchmarl-overlay
+benchmarl-overlay: setup
+	scripts/benchmarl_overlay.sh $(BENCHMARL_OVERLAY) $(PY)
 
 # The Python tests start their own daemons from target/release/envopt; tests/ holds the
 # end-to-end ones across processes (daemon binary, worker processes, launcher). The TorchRL
 # envs, the recipe, learning and BenchMARL run again on torchrl 0.11 (the range's other end).
-test-python: setup build benchmarl-venv
+test-python: setup build benchmarl-overlay
 	$(PY) -m pytest -q clients/python/tests
-	ENVOPT_BIN=$(BIN) $(BPY) -m pytest -q clients/python/tests/test_torchrl.py clients/python/tests/test_torchrl_mappo.py clients/python/tests/test_learning.py clients/python/tests/test_models.py clients/python/tests/test_policy.py clients/python/tests/test_benchmarl.py
+	PYTHONPATH=$(BENCHMARL_OVERLAY) ENVOPT_BIN=$(BIN) $(PY) -m pytest -q clients/python/tests/test_torchrl.py clients/python/tests/test_torchrl_mappo.py clients/python/tests/test_learning.py clients/python/tests/test_models.py clients/python/tests/test_policy.py clients/python/tests/test_benchmarl.py
 	ENVOPT_BIN=$(BIN) $(PY) -m pytest -q tests
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/random_rollout.py --spawn
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/render_rollout.py --spawn --out target/frames --every 50

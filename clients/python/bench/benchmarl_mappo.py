@@ -1,9 +1,11 @@
 """A BenchMARL MAPPO run on an envopt task, with BenchMARL's CSV logger; writes the per-iteration
-curve as one CSV (and a PNG with --png). Needs BenchMARL (scripts/benchmarl_venv.sh builds a
-venv with it). docs/benchmarl/ holds the curve of:
+curve as one CSV (and a PNG with --png). Needs BenchMARL: scripts/benchmarl_overlay.sh lays it
+over .venv, then
 
-    ENVOPT_BIN=target/release/envopt target/benchmarl-venv/bin/python clients/python/bench/benchmarl_mappo.py \
+    PYTHONPATH=target/benchmarl-overlay ENVOPT_BIN=target/release/envopt .venv/bin/python clients/python/bench/benchmarl_mappo.py \
         --spawn --frames 60000 --csv docs/benchmarl/mappo_online.csv
+
+(docs/benchmarl/ holds such a curve, made in a separate venv with torch 2.10: see its README.)
 
 (--png needs matplotlib: the main venv draws it from the CSV with --plot-only). The last line
 printed is a JSON summary: frames, iterations, wall time, first and last rewards.

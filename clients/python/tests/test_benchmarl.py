@@ -1,7 +1,7 @@
 """BenchMARL: envopt's tasks (envopt.benchmarl) load their YAML, build envs whose specs BenchMARL
 reads, and a short MAPPO experiment runs on each against daemons of its own. Skipped where
 BenchMARL is not installed (the main venv: BenchMARL 1.5.2 wants torchrl<0.12); `make test`
-runs it in target/benchmarl-venv (scripts/benchmarl_venv.sh)."""
+runs it with target/benchmarl-overlay (scripts/benchmarl_overlay.sh) on the path."""
 
 import json
 import math
