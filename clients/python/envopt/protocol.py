@@ -273,6 +273,11 @@ def state_key(ns, world):
     return f"envopt/{ns}/{world}/state"
 
 
+def episode_key(ns, world):
+    """Where the daemon puts a world's episode summary at each episode's end; ``"*"`` for any."""
+    return f"envopt/{ns}/{world}/episode"
+
+
 def daemon_token(ns):
     return f"envopt/{ns}/daemon"
 

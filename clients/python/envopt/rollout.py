@@ -119,7 +119,7 @@ class Launcher:
                 )
             s = self.client.session
             self._declared = [
-                s.declare_subscriber(f"envopt/{namespace}/{self.world}/episode", lambda x: self._events.put(("episode", x.payload.to_bytes()))),
+                s.declare_subscriber(P.episode_key(namespace, self.world), lambda x: self._events.put(("episode", x.payload.to_bytes()))),
                 s.declare_subscriber(f"envopt/{namespace}/{self.world}/events", lambda x: self._events.put(("event", x.payload.to_bytes()))),
                 # With history: the daemon's token is there already, and only a subscriber that saw
                 # it is told when it goes.

@@ -280,8 +280,8 @@ class View:
         ns = client.namespace
         s = client.session
         self._subs = [
-            s.declare_subscriber(f"envopt/{ns}/*/state", hub.on_state),
-            s.declare_subscriber(f"envopt/{ns}/*/episode", hub.on_episode),
+            s.declare_subscriber(P.state_key(ns, "*"), hub.on_state),
+            s.declare_subscriber(P.episode_key(ns, "*"), hub.on_episode),
             s.liveliness().declare_subscriber(P.daemon_token(ns), hub.on_daemon, history=True),
         ]
         self._threads = [

@@ -99,6 +99,7 @@ class EnvOptEnv(WorldBatch):
         # order (the default and ALL_IN_ONE_GROUP), whose tensors are the batch's, not copies.
         index = {g: np.array([self.agent_names_to_indices_map[a] for a in agents], np.int64) for g, agents in groups.items()}
         whole = len(groups) == 1 and np.array_equal(next(iter(index.values())), np.arange(M))
+        self._whole = whole
         self._rows = {g: None if whole else i for g, i in index.items()}
         self._index = {g: None if whole else torch.as_tensor(i, device=device) for g, i in index.items()}
         high = float(spec["action"]["high"])
@@ -131,7 +132,7 @@ class EnvOptEnv(WorldBatch):
     def _step(self, tensordict: TensorDict) -> TensorDict:
         t0 = time.perf_counter()
         B, M = self.batch_size[0], self.num_obstacles
-        if len(self._rows) == 1 and next(iter(self._rows.values())) is None:
+        if self._whole:
             actions = tensordict.get((next(iter(self._rows)), "action")).detach().cpu().numpy().astype(np.float32, copy=False).reshape(B, M, 2)
         else:
             actions = np.empty((B, M, 2), np.float32)
