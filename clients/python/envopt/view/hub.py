@@ -40,10 +40,10 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 import numpy as np
 import zenoh
 
-from . import protocol as P
-from .client import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, Client, zenoh_config, zenoh_reason
-from .errors import EnvOptError, ProtocolMismatch, WorldNotFound
-from .state import WorldState
+from .. import protocol as P
+from ..client import DEFAULT_ENDPOINT, ZENOH_CONFIG_ENV, Client, zenoh_config, zenoh_reason
+from ..errors import EnvOptError, ProtocolMismatch, WorldNotFound
+from ..state import WorldState
 
 _DELETE = zenoh.SampleKind.DELETE
 DEFAULT_PORT = 8047
