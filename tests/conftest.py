@@ -93,8 +93,8 @@ def random_checkpoint(path: pathlib.Path, spec: dict, seed: int = 0, layers: int
     """A training checkpoint as ``envopt.train`` writes it (needs torch), with random weights,
     the actor's head included (it starts at zero), decisions held for 3 steps."""
     import torch
-    from envopt import config as C
-    from envopt.policy import CHECKPOINT_FORMAT, build_networks
+    from envopt.learn import config as C
+    from envopt.learn.checkpoint import CHECKPOINT_FORMAT, build_networks
 
     config = C.defaults("online").update({"layers": layers, "hidden": hidden, "action_repeat": 3}, "test").validate()
     torch.manual_seed(seed)

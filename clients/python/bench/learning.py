@@ -34,8 +34,8 @@ import warnings
 
 warnings.filterwarnings("ignore")
 
-from envopt import config as C  # noqa: E402
-from envopt import evaluate as E  # noqa: E402
+from envopt.learn import config as C  # noqa: E402
+from envopt.learn import evaluate as E  # noqa: E402
 from envopt.daemon import SpawnedDaemon  # noqa: E402
 from envopt.train import Trainer  # noqa: E402
 

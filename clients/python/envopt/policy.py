@@ -5,8 +5,8 @@ file: one float32 array per weight, named as in the actor's ``state_dict``, and 
 ``__meta__`` holding UTF-8 JSON (format ``envopt-policy-1``, the layout, the feature scales, the
 action bound, ``action_repeat``, the world spec it was trained on). :class:`PolicyFile` loads it
 and computes the deterministic action of the online actor, ``high * tanh(loc)`` (the location of
-the tanh-normal, as :mod:`envopt.evaluate` acts), with the same arithmetic as
-:class:`envopt.models.GNN`:
+the tanh-normal, as :mod:`envopt.learn.evaluate` acts), with the same arithmetic as
+:class:`envopt.learn.models.GNN`:
 
 - :meth:`PolicyFile.first_layer`: an obstacle's own observation → its hidden state (layer 1);
 - :meth:`PolicyFile.layer`: layer l = 2..K, its state and its neighbours' states → its new state
@@ -16,8 +16,10 @@ the tanh-normal, as :mod:`envopt.evaluate` acts), with the same arithmetic as
   positions in the observations; :meth:`PolicyFile.act_local`: one obstacle alone (K = 1).
 
 The policy decides once every ``action_repeat`` simulation steps and holds the action in between,
-as it was trained. Importing this module does not import torch; only :func:`load_checkpoint`,
-:func:`build_networks` and :meth:`PolicyFile.from_checkpoint` need it.
+as it was trained. The row layout comes from :mod:`envopt.layout` (re-exported here). Importing
+this module does not import torch; only :meth:`PolicyFile.from_checkpoint` needs it, and
+``load_checkpoint``, ``build_networks`` and ``CHECKPOINT_FORMAT``, which stay importable from
+here but live in :mod:`envopt.learn.checkpoint`.
 """
 
 import json
@@ -28,82 +30,22 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .layout import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
+
 FORMAT = "envopt-policy-1"
-CHECKPOINT_FORMAT = "envopt-checkpoint-1"
 META = "__meta__"
-# The observation layout of envopt.models (own features, per agent, per obstacle, per neighbour).
-OWN, AGENT, OBSTACLE, NEIGHBOUR = 6, 8, 6, 9
+# Checkpoints are read by envopt.learn.checkpoint (torch); these names stay importable from here.
+_FROM_CHECKPOINT = ("CHECKPOINT_FORMAT", "build_networks", "load_checkpoint")
 
 
-def split_rows(obs, max_agents: int, max_obstacles: int):
-    """The parts of flat observation rows [..., D], numpy arrays and torch tensors alike (slices
-    and reshapes only): own [..., 6], agents [..., A, 8], agent mask [..., A], obstacles
-    [..., O, 6], obstacle mask [..., O]. The one place that knows the daemon's row layout."""
-    lead, k = obs.shape[:-1], OWN
-    agents = obs[..., k : k + max_agents * AGENT].reshape(*lead, max_agents, AGENT)
-    k += max_agents * AGENT
-    agent_mask = obs[..., k : k + max_agents]
-    k += max_agents
-    obstacles = obs[..., k : k + max_obstacles * OBSTACLE].reshape(*lead, max_obstacles, OBSTACLE)
-    k += max_obstacles * OBSTACLE
-    return obs[..., :OWN], agents, agent_mask, obstacles, obs[..., k : k + max_obstacles]
+def __getattr__(name: str) -> Any:
+    """``CHECKPOINT_FORMAT``, ``build_networks`` and ``load_checkpoint``, from
+    :mod:`envopt.learn.checkpoint` when first asked for (importing this module imports no torch)."""
+    if name in _FROM_CHECKPOINT:
+        from .learn import checkpoint
 
-
-def within_graph(scaled_offsets, keep: int):
-    """Who hears whom, numpy arrays and torch tensors alike: offsets [..., M, M, 2] = (p_j − p_i) /
-    radius → bool [..., M, M], j within the radius of i (|offset|² ≤ 1), not i itself, and among
-    the ``keep`` nearest (ties by index): the obstacles the daemon lists in i's observation."""
-    d2 = (scaled_offsets**2).sum(-1)
-    m = d2.shape[-1]
-    if hasattr(d2, "masked_fill"):  # torch
-        import torch
-
-        eye = torch.eye(m, dtype=torch.bool, device=d2.device)
-        within = (d2 <= 1.0) & ~eye
-        if m - 1 <= keep:
-            return within
-        order = torch.argsort(d2.masked_fill(~within, float("inf")), dim=-1, stable=True)
-        rank = torch.argsort(order, dim=-1, stable=True)
-    else:
-        within = (d2 <= 1.0) & ~np.eye(m, dtype=bool)
-        if m - 1 <= keep:
-            return within
-        order = np.argsort(np.where(within, d2, np.inf), axis=-1, kind="stable")
-        rank = np.argsort(order, axis=-1, kind="stable")
-    return within & (rank < keep)
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict:
-    """A training checkpoint (``envopt-checkpoint-1``) as a dict; FileNotFoundError or ValueError."""
-    import torch
-
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except FileNotFoundError:
-        raise FileNotFoundError(f"no checkpoint at {path}") from None
-    except Exception as e:
-        raise ValueError(f"{path} is not a readable envopt checkpoint: {e}") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not an envopt checkpoint (format {state.get('format') if isinstance(state, dict) else type(state).__name__})")
-    return state
-
-
-def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
-    """The policy and critic networks (plain torch modules) of a :class:`~envopt.config.TrainConfig` for a world spec."""
-    from .models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales
-
-    if config.scenario == "online":
-        layout, scales = Layout.from_spec(spec), Scales.from_spec(spec)
-        policy = GNNActor(layout, scales, config.hidden, config.layers)
-        critic = GNNCritic(layout, scales, config.hidden, config.layers, central=config.critic == "central")
-        return policy, critic
-    grid = spec.get("grid") or {}
-    planes = int(grid.get("planes", 4))  # specs before the per-agent planes had 4
-    cells = int(spec["observation"]["width"]) // planes
-    size = int(round(cells**0.5))
-    if size * size * planes != int(spec["observation"]["width"]):
-        raise ValueError(f"the offline observation ({spec['observation']['width']} values) is not {planes} square planes")
-    return CNNDesigner(planes, size), CNNDesigner(planes, size)
+        return getattr(checkpoint, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _edge_shapes(prefix: str, node: int, edge: int, hidden: int) -> dict[str, tuple[int, ...]]:
@@ -249,30 +191,12 @@ class PolicyFile:
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike) -> Self:
-        """The actor of a training checkpoint (needs torch). ValueError for an offline (CNN) one."""
-        from . import config as C
+        """The actor of a training checkpoint (needs torch: :func:`envopt.learn.checkpoint.actor_export`).
+        ValueError for an offline (CNN) one."""
+        from .learn.checkpoint import actor_export
 
-        state = load_checkpoint(path)
-        config = C.TrainConfig.saved(state["config"], os.fspath(path))
-        if config.scenario != "online":
-            raise ValueError(f"{path} is a checkpoint of the {config.scenario} scenario (the CNN designer): only online (GNN) policies export")
-        actor, _ = build_networks(config, state["world_spec"])
-        actor.load_state_dict(state["policy"])  # the checkpoint must fit its own settings
-        layout, scales = actor.gnn.layout, actor.gnn.scales
-        meta = {
-            "format": FORMAT,
-            "scenario": config.scenario,
-            "layers": config.layers,
-            "hidden": config.hidden,
-            "action_repeat": config.action_repeat,
-            "high": float(state["world_spec"]["action"]["high"]),
-            "layout": {"max_agents": layout.max_agents, "max_obstacles": layout.max_obstacles, "width": layout.width},
-            "scales": {"radius": scales.radius, "speed": scales.speed, "center": list(scales.center), "extent": scales.extent},
-            "world_spec": state["world_spec"],
-            "frames": int(state.get("frames", 0)),
-        }
-        weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
-        return cls(weights, meta, os.fspath(path))
+        weights, meta = actor_export(path)
+        return cls(weights, {"format": FORMAT, **meta}, os.fspath(path))
 
     # -- properties -----------------------------------------------------------------------------
 

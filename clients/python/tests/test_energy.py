@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("torch")
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
-from envopt import energy  # noqa: E402
+from envopt.learn import energy  # noqa: E402
 
 
 def row(seed, spl, travel):

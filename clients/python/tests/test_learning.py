@@ -12,8 +12,8 @@ warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
-from envopt import config as C  # noqa: E402
-from envopt import evaluate as E  # noqa: E402
+from envopt.learn import config as C  # noqa: E402
+from envopt.learn import evaluate as E  # noqa: E402
 from envopt.train import Trainer, load_checkpoint, main, save_atomic  # noqa: E402
 
 
@@ -237,7 +237,7 @@ def test_evaluation_is_deterministic(daemon, tmp_path):
     # The figures and the report from these results and the small run.
     import json
 
-    from envopt import report
+    from envopt.learn import report
 
     out = tmp_path / "eval"
     out.mkdir()

@@ -6,7 +6,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from envopt.models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales, distribution, split_observation  # noqa: E402
+from envopt.learn.models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales, distribution, split_observation  # noqa: E402
 
 LAYOUT = Layout()
 MAX_AGENTS, MAX_OBSTACLES = LAYOUT.max_agents, LAYOUT.max_obstacles

@@ -73,8 +73,8 @@ def write_checkpoint(path, spec, layers, hidden=16, seed=0, scenario="online"):
     """A checkpoint as ``envopt.train`` writes it, with random weights (the actor's head, zero
     at initialization, drawn too so that the actions are not all zero)."""
     torch = pytest.importorskip("torch")
-    from envopt import config as C
-    from envopt.policy import build_networks
+    from envopt.learn import config as C
+    from envopt.learn.checkpoint import build_networks
 
     config = C.defaults(scenario).update({"layers": layers, "hidden": hidden} if scenario == "online" else {}, "test")
     if scenario == "online":
@@ -94,7 +94,7 @@ def torch_actions(actor, obs, high):
     """The online actor's deterministic action, as training and evaluation compute it."""
     import torch
 
-    from envopt.models import distribution
+    from envopt.learn.models import distribution
 
     with torch.no_grad():
         loc, scale = actor(torch.as_tensor(obs))
@@ -182,7 +182,7 @@ def test_the_graph_is_the_observations_neighbour_lists():
 
     np.testing.assert_array_equal(within_graph(torch.as_tensor(offsets / 2.0), policy.max_obstacles).numpy(), from_ids.astype(bool))
     # The torch actor trained on that graph acts as the numpy policy on crowded rows.
-    from envopt.models import GNNActor, Layout, Scales
+    from envopt.learn.models import GNNActor, Layout, Scales
 
     actor = GNNActor(Layout(4, 8), Scales(2.0, 0.1, (5.0, 5.0), 5.0), hidden=policy.hidden, layers=2)
     actor.load_state_dict({k: torch.as_tensor(v) for k, v in policy.weights.items()})

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from envopt import seeds
+from envopt.learn import seeds
 
 
 def row(seed, spl, pct):

@@ -34,9 +34,9 @@ import torch
 from numpy.typing import ArrayLike
 from torch import nn
 
-# The observation row's layout comes from the torch-free policy module, the one place that knows
+# The observation row's layout comes from the torch-free layout module, the one place that knows
 # it (NEIGHBOUR: dx, dy, vx, vy, 4 type-specific values, is_agent).
-from .policy import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
+from ..layout import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
 
 
 @dataclass(frozen=True)

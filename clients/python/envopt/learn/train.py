@@ -1,0 +1,425 @@
+"""PPO training of the obstacle policies with TorchRL.
+
+    python -m envopt.train --scenario online --obstacles 10 [--energy-saving] [--frames N] [--out DIR]
+    python -m envopt.train --resume DIR/checkpoint.pt [--frames N]
+
+Online: the GNN policy (``envopt.models``) acts for every obstacle of B worlds stepped in one
+request (``envopt.torchrl.EnvOptEnv``), collected by TorchRL's ``Collector``; advantages by GAE;
+TorchRL's ``ClipPPOLoss``. Offline: the CNN designer on the batched offline env. Each obstacle's
+reward is the daemon's: the team reward plus β times its local penalty (paper Eq. 3), with the
+speed penalty under ``--energy-saving``.
+
+Writes ``metrics.csv`` (one row per iteration), TensorBoard events when ``tensorboard`` is
+installed, and ``checkpoint.pt`` (atomically: a temporary file renamed over the old one) every
+``--checkpoint-every`` iterations and at the end. ``--resume`` continues the iteration and frame
+counts, the optimizer and the random generators from a checkpoint.
+"""
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+import warnings
+
+import numpy as np
+import torch
+
+warnings.filterwarnings("ignore", message=".*PettingZoo.*")
+warnings.filterwarnings("ignore", message=".*advantage normalization.*")
+warnings.filterwarnings("ignore", message=".*missing transforms required by the policy.*")
+
+from tensordict.nn import TensorDictModule  # noqa: E402
+from torchrl.collectors import Collector  # noqa: E402
+from torchrl.envs import Compose, FrameSkipTransform, RewardScaling, TransformedEnv  # noqa: E402
+from torchrl.modules import ProbabilisticActor, TanhNormal  # noqa: E402
+from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
+
+from ..client import DEFAULT_ENDPOINT  # noqa: E402
+from ..errors import EnvOptError  # noqa: E402
+from . import config as C  # noqa: E402
+from .checkpoint import build_networks, load_checkpoint  # noqa: E402, F401 (both also re-exported for callers of envopt.train)
+
+GROUP = "obstacles"
+# ``reward``: the mean reward the learner saw per decision (after ``reward_scale``, summed over the
+# ``action_repeat`` steps of a decision); spl, pct_speed, success_rate, obstacle_travel: means over
+# the episodes that ended in the iteration (stochastic policy). Each episode counts once, when it
+# ends, so the first iterations see the short, successful ones only and an iteration lags the
+# policy by up to an episode: a trend, not a result (envopt.evaluate runs every trial to its end).
+METRICS = [
+    "iteration",
+    "frames",
+    "sim_steps",
+    "seconds",
+    "fps",
+    "reward",
+    "episodes",
+    "spl",
+    "pct_speed",
+    "success_rate",
+    "obstacle_travel",
+    "loss_objective",
+    "loss_critic",
+    "loss_entropy",
+    "collect_s",
+    "request_s",
+    "env_s",
+    "train_s",
+]
+
+
+class Trainer:
+    """Builds env, networks, collector and loss from a :class:`~envopt.config.TrainConfig`."""
+
+    def __init__(self, config, endpoint=DEFAULT_ENDPOINT, spawn_daemon=False, state=None):
+        self.config = config.validate()
+        torch.set_num_threads(config.threads)
+        torch.manual_seed(config.seed)
+        if config.scenario == "online":
+            from ..torchrl import EnvOptEnv
+
+            self.base_env = EnvOptEnv(
+                num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml()
+            )
+        else:
+            from ..torchrl import OfflineEnvOptEnv
+
+            self.base_env = OfflineEnvOptEnv(
+                num_worlds=config.worlds,
+                obstacles=config.obstacles,
+                endpoint=endpoint,
+                spawn_daemon=spawn_daemon,
+                config=config.rewards_toml(),
+                offline=config.offline_toml(),
+            )
+        self.env = self.base_env
+        try:
+            transforms = []
+            if config.action_repeat > 1:
+                transforms.append(FrameSkipTransform(config.action_repeat))
+            if config.reward_scale != 1.0:
+                transforms.append(RewardScaling(0.0, config.reward_scale, in_keys=[self.base_env.reward_key]))
+            if transforms:
+                self.env = TransformedEnv(self.base_env, Compose(*transforms))
+            self.env.set_seed(config.seed)
+            self.policy, self.critic = build_networks(config, self.base_env.world_spec)
+            self.actor = make_actor(config, self.base_env.world_spec, self.policy)
+            self.value = make_value(config, self.critic)
+            self.loss = make_loss(config, self.actor, self.value)
+            self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.lr, fused=True)
+            self.iteration, self.frames, self.seconds, self.sim_steps = 0, 0, 0.0, 0
+            if state is not None:
+                self.load_state(state)
+            self.collector = Collector(self.env, self.actor, frames_per_batch=config.worlds * config.steps_per_batch, total_frames=-1)
+        except BaseException:
+            self.base_env.close()
+            raise
+
+    # -- checkpoints --------------------------------------------------------------------------
+
+    def state(self):
+        return {
+            "format": "envopt-checkpoint-1",
+            "config": self.config.as_dict(),
+            "world_spec": self.base_env.world_spec,
+            "policy": self.policy.state_dict(),
+            "critic": self.critic.state_dict(),
+            "optimizer": self.optim.state_dict(),
+            "iteration": self.iteration,
+            "frames": self.frames,
+            "sim_steps": self.sim_steps,
+            "seconds": self.seconds,
+            "torch_rng": torch.get_rng_state(),
+            "episode_seeds": self.base_env._seeds.bit_generator.state,
+        }
+
+    def load_state(self, state):
+        self.policy.load_state_dict(state["policy"])
+        self.critic.load_state_dict(state["critic"])
+        self.optim.load_state_dict(state["optimizer"])
+        self.iteration, self.frames, self.seconds = state["iteration"], state["frames"], state["seconds"]
+        # Checkpoints written before world-steps were counted: the upper bound.
+        self.sim_steps = state.get("sim_steps", self.frames * self.config.action_repeat)
+        torch.set_rng_state(state["torch_rng"])
+        self.base_env._seeds.bit_generator.state = state["episode_seeds"]
+
+    def save(self, path):
+        save_atomic(self.state(), path)
+
+    # -- the loop -----------------------------------------------------------------------------
+
+    def train(self, frames=None, out=None, progress=True, log=None):
+        """Trains until ``frames`` world-steps in all (default: the config's); returns the rows logged."""
+        cfg = self.config
+        frames = cfg.frames if frames is None else frames
+        out = cfg.out if out is None else out
+        os.makedirs(out, exist_ok=True)
+        with open(os.path.join(out, "config.json"), "w") as fh:
+            json.dump(cfg.as_dict(), fh, indent=1)
+        rows, writer = [], _tensorboard(out)
+        deadline = time.monotonic() + cfg.max_minutes * 60 if cfg.max_minutes > 0 else None
+        bar = _progress(frames, self.frames, progress)
+        csv_path = os.path.join(out, "metrics.csv")
+        new_csv = not os.path.exists(csv_path) or self.iteration == 0
+        if not new_csv:
+            _keep_rows_up_to(csv_path, self.iteration)
+        with open(csv_path, "w" if new_csv else "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=METRICS)
+            if new_csv:
+                w.writeheader()
+            it = iter(self.collector)
+            while self.frames < frames and (deadline is None or time.monotonic() < deadline):
+                timing = dict(getattr(self.base_env, "timing", {}))
+                t0 = time.perf_counter()
+                data = next(it)
+                t1 = time.perf_counter()
+                losses = self.update(data)
+                t2 = time.perf_counter()
+                self.collector.update_policy_weights_()
+                self.iteration += 1
+                self.frames += data.numel()
+                # Simulated world-steps: fewer than frames × action_repeat when an episode ends
+                # inside a held decision.
+                self.sim_steps += getattr(self.base_env, "timing", {}).get("world_steps", 0) - timing.get("world_steps", 0)
+                self.seconds += t2 - t0
+                row = self.row(data, losses, t1 - t0, t2 - t1, timing)
+                rows.append(row)
+                w.writerow(row)
+                fh.flush()
+                if writer is not None:
+                    for k, v in row.items():
+                        if k not in ("iteration", "frames") and v == v:
+                            writer.add_scalar(k, v, self.frames)
+                if bar is not None:
+                    bar.update(data.numel())
+                    bar.set_postfix(fps=f"{row['fps']:.0f}", reward=f"{row['reward']:.3f}", spl=f"{row['spl']:.3f}")
+                if log is not None:
+                    log(row)
+                if self.iteration % cfg.checkpoint_every == 0:
+                    self.save(os.path.join(out, "checkpoint.pt"))
+        self.save(os.path.join(out, "checkpoint.pt"))
+        if bar is not None:
+            bar.close()
+        if writer is not None:
+            writer.close()
+        return rows
+
+    def update(self, data):
+        cfg = self.config
+        if cfg.scenario == "online":
+            shape = data.get(("next", GROUP, "reward")).shape
+            for key in ("done", "terminated"):
+                data.set(("next", GROUP, key), data.get(("next", key)).unsqueeze(-1).expand(shape))
+        with torch.no_grad():
+            self.loss.value_estimator(data, params=self.loss.critic_network_params, target_params=self.loss.target_critic_network_params)
+        # Only what the loss reads from a minibatch: indexing then copies 5 entries, not 16.
+        keys = self.loss.tensor_keys
+        needed = dict.fromkeys([*self.actor.in_keys, *self.value.in_keys, keys.action, keys.sample_log_prob, keys.advantage, keys.value_target])
+        flat = data.select(*needed).reshape(-1)
+        size = min(cfg.minibatch, flat.numel())
+        sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
+        n = 0
+        for _ in range(cfg.epochs):
+            order = torch.randperm(flat.numel())
+            for start in range(0, flat.numel() - size + 1, size):
+                mb = flat[order[start : start + size]]
+                lv = self.loss(mb)
+                total = sum(v for k, v in lv.items() if k.startswith("loss_"))
+                self.optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+                self.optim.step()
+                for k in sums:
+                    if k in lv.keys():
+                        sums[k] += float(lv[k].detach())
+                n += 1
+        return {k: v / max(n, 1) for k, v in sums.items()}
+
+    def row(self, data, losses, collect_s, train_s, timing_before):
+        reward_key = ("next", GROUP, "reward") if self.config.scenario == "online" else ("next", "reward")
+        episodes = [s for _, s in self.base_env.finished]
+        self.base_env.finished.clear()
+
+        def mean(key):
+            return float(np.mean([e[key] for e in episodes])) if episodes else float("nan")
+
+        timing = getattr(self.base_env, "timing", {})
+        spent = {k: timing[k] - timing_before.get(k, 0.0) for k in timing}
+        return {
+            "iteration": self.iteration,
+            "frames": self.frames,
+            "sim_steps": self.sim_steps,
+            "seconds": round(self.seconds, 3),
+            "fps": data.numel() / max(collect_s + train_s, 1e-9),
+            "reward": float(data.get(reward_key).mean()),
+            "episodes": len(episodes),
+            "spl": mean("spl"),
+            "pct_speed": mean("pct_speed"),
+            "success_rate": mean("success_rate"),
+            "obstacle_travel": mean("obstacle_travel"),
+            **losses,
+            "collect_s": round(collect_s, 4),
+            "request_s": round(spent.get("request_s", float("nan")), 4),
+            "env_s": round(spent.get("step_s", float("nan")), 4),
+            "train_s": round(train_s, 4),
+        }
+
+    def close(self):
+        try:
+            self.collector.shutdown()
+        except Exception:
+            pass
+        self.base_env.close()
+
+
+class _First(torch.nn.Module):
+    def __init__(self, net, index):
+        super().__init__()
+        self.net, self.index = net, index
+
+    def forward(self, x):
+        return self.net(x)[self.index]
+
+
+def make_actor(config, spec, policy):
+    if config.scenario == "online":
+        high = float(spec["action"]["high"])
+        module = TensorDictModule(policy, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")])
+        return ProbabilisticActor(
+            module,
+            in_keys=[(GROUP, "loc"), (GROUP, "scale")],
+            out_keys=[(GROUP, "action")],
+            distribution_class=TanhNormal,
+            distribution_kwargs={"low": -high, "high": high},
+            return_log_prob=True,
+            log_prob_key=(GROUP, "action_log_prob"),
+        )
+    from torch.distributions import Categorical as Cat
+
+    module = TensorDictModule(_First(policy, 0), in_keys=["observation"], out_keys=["logits"])
+    return ProbabilisticActor(module, in_keys=["logits"], out_keys=["action"], distribution_class=Cat, return_log_prob=True, log_prob_key="action_log_prob")
+
+
+def make_value(config, critic):
+    if config.scenario == "online":
+        return TensorDictModule(critic, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+    return TensorDictModule(_First(critic, 1), in_keys=["observation"], out_keys=["state_value"])
+
+
+def make_loss(config, actor, value):
+    loss = ClipPPOLoss(actor_network=actor, critic_network=value, clip_epsilon=config.clip_epsilon, entropy_coeff=config.entropy_coef, normalize_advantage=True)
+    if config.scenario == "online":
+        loss.set_keys(
+            reward=(GROUP, "reward"),
+            action=(GROUP, "action"),
+            sample_log_prob=(GROUP, "action_log_prob"),
+            value=(GROUP, "state_value"),
+            done=(GROUP, "done"),
+            terminated=(GROUP, "terminated"),
+        )
+    else:
+        loss.set_keys(sample_log_prob="action_log_prob")
+    # Without vmap: the GNN's sparse message pass (an edge list from the masks) has a
+    # data-dependent size, which vmap cannot batch; the critic then runs once on the batch and
+    # once on the next observations, the same values.
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=config.gamma, lmbda=config.lmbda, deactivate_vmap=True)
+    return loss
+
+
+def _keep_rows_up_to(path, iteration):
+    """Drops rows logged after ``iteration`` (a run stopped between checkpoints), so that a
+    resumed run does not log them twice."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    kept = [r for r in rows if int(r["iteration"]) <= iteration]
+    if len(kept) != len(rows) or (rows and list(rows[0]) != METRICS):
+        with open(path + ".tmp", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=METRICS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(kept)
+        os.replace(path + ".tmp", path)
+
+
+def save_atomic(state, path):
+    """Writes ``state`` to ``path`` through a temporary file in the same folder and a rename, so
+    a crash leaves either the old checkpoint or the new one, never a torn file."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        torch.save(state, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _tensorboard(out):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except Exception:  # tensorboard is optional
+        return None
+    return SummaryWriter(out)
+
+
+def _progress(total, initial, enabled):
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, initial=initial, unit="frame", dynamic_ncols=True, file=sys.stderr)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m envopt.train", description="PPO training of the envopt obstacle policies (TorchRL).")
+    C.add_arguments(p)
+    p.add_argument("--resume", help="checkpoint to continue from (its settings, overridden by flags given)")
+    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"daemon endpoint (default: {DEFAULT_ENDPOINT})")
+    p.add_argument("--spawn-daemon", action="store_true", help="start a private daemon from the built envopt binary")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    state = None
+    try:
+        if args.resume:
+            state = load_checkpoint(args.resume)
+            base = C.TrainConfig.saved(state["config"], args.resume)
+            config = C.from_arguments(args, base)
+            if config.scenario != base.scenario:
+                raise ValueError(f"{args.resume} holds a {base.scenario} policy; it cannot resume as {config.scenario}")
+            if args.out is None:
+                config.out = os.path.dirname(os.path.abspath(args.resume))
+        else:
+            config = C.from_arguments(args)
+    except (ValueError, OSError) as e:
+        print(f"envopt.train: {e}", file=sys.stderr)
+        return 2
+    try:
+        trainer = Trainer(config, args.endpoint, args.spawn_daemon, state)
+    except EnvOptError as e:
+        print(f"envopt.train: {type(e).__name__}: {e}", file=sys.stderr)
+        return 1
+    except (RuntimeError, KeyError) as e:  # load_state_dict: the checkpoint does not fit the settings
+        print(f"envopt.train: the checkpoint does not fit these settings: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, FileNotFoundError) as e:  # FileNotFoundError: --spawn-daemon without a binary
+        print(f"envopt.train: {e}", file=sys.stderr)
+        return 2
+    try:
+        rows = trainer.train(progress=not args.no_progress)
+    except KeyboardInterrupt:
+        trainer.save(os.path.join(config.out, "checkpoint.pt"))
+        print(f"interrupted; checkpoint at {os.path.join(config.out, 'checkpoint.pt')}", file=sys.stderr)
+        return 130
+    finally:
+        trainer.close()
+    last = rows[-1] if rows else {}
+    print(
+        f"trained {trainer.frames} frames in {trainer.seconds:.0f} s; last SPL {last.get('spl', float('nan')):.3f}; checkpoint {os.path.join(config.out, 'checkpoint.pt')}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
