@@ -101,6 +101,14 @@ lint: setup $(COMPOSE_SCHEMA)
 	$(VENV)/bin/ruff format --check clients/python
 	$(VENV)/bin/ruff check --config clients/python/pyproject.toml tests scripts
 	$(VENV)/bin/ruff format --check --config clients/python/pyproject.toml tests scripts
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r docs/requirements.txt && NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir target/site
+
+# The documentation site (docs/, mkdocs.yml), served with live reload on http://127.0.0.1:8000/;
+# `make lint` builds it with warnings as errors. Phony here, as docs/ is also a folder.
+.PHONY: docs
+docs: setup
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r docs/requirements.txt
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs serve
 
 examples: build
 	$(CARGO) run --release --example online_heuristic -- 14 1
