@@ -34,9 +34,9 @@ import warnings
 
 warnings.filterwarnings("ignore")
 
+from envopt.daemon import SpawnedDaemon  # noqa: E402
 from envopt.learn import config as C  # noqa: E402
 from envopt.learn import evaluate as E  # noqa: E402
-from envopt.daemon import SpawnedDaemon  # noqa: E402
 from envopt.train import Trainer  # noqa: E402
 
 # The last commit before the update's code was made faster (sparse first layer, minibatches of

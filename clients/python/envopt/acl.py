@@ -35,6 +35,8 @@ import json
 import sys
 from collections.abc import Iterable, Sequence
 
+from . import connection
+
 _ALL = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
 
 
@@ -104,7 +106,7 @@ def _worker(text: str) -> tuple[str, int, str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.acl", description="Print a daemon zenoh configuration with access control for three roles.")
-    p.add_argument("--namespace", default="default")
+    connection.add_arguments(p, endpoint=False)
     p.add_argument("--learner", action="append", default=[], metavar="CN", help="a learner's certificate common name (repeatable)")
     p.add_argument("--worker", action="append", default=[], type=_worker, metavar="WORLD:J:CN", help="the worker of obstacle J of WORLD (repeatable)")
     p.add_argument("--monitor", action="append", default=[], metavar="CN", help="a monitor's certificate common name (repeatable)")

@@ -153,8 +153,8 @@ class Client:
         self._pid = os.getpid()
         self.owner: str | None = None
         self._owner_token = None
-        if owner is not None and owner is not False and (not isinstance(owner, str) or not P.valid_id(owner)):
-            raise ValueError(f"owner {owner!r}: 1-64 ASCII letters, digits, '-', '_' or '.'")
+        if owner is not None and owner is not False and (error := P.id_error("owner", owner)) is not None:
+            raise ValueError(error)
         conf = _config(endpoint, zenoh_config)  # a malformed endpoint is a ValueError, not a missing daemon
         deadline = time.monotonic() + connect_timeout
         # A client-mode session cannot open while nothing listens: retry until the deadline.

@@ -8,7 +8,6 @@ no per-element Python loops.
 
 import json
 import math
-import re
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -287,9 +286,56 @@ def owner_token(ns, owner, session):
     return f"envopt/{ns}/owner/{owner}/{session}"
 
 
-_ID = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+def worker_token(ns, world, obstacle):
+    """The liveliness token obstacle ``obstacle``'s worker declares while it runs; ``"*"`` for any."""
+    return f"envopt/{ns}/{world}/worker/{obstacle}"
 
 
-def valid_id(s: str) -> bool:
-    """Whether ``s`` is a valid namespace, world or owner id."""
-    return bool(_ID.fullmatch(s))
+def claim_token(ns, world, obstacle, zid):
+    """The liveliness token of a claim on ``obstacle`` (``--obstacle auto``) by the session ``zid``;
+    ``"*"`` for any."""
+    return f"envopt/{ns}/{world}/claim/{obstacle}/{zid}"
+
+
+# Ids, as protocol/src/keys.rs checks them: 1-64 ASCII letters, digits, '-', '_' and '.', so that
+# nothing zenoh treats specially (`*`, `$`, `/`, `?`, `#`, whitespace) gets into a key; a world id
+# is also none of the names a namespace-level key uses.
+MAX_ID_LEN = 64
+RESERVED_WORLD_IDS = ("ctl", "daemon", "owner")
+_ID_KINDS = ("namespace", "world", "owner")
+
+
+def id_rule(what: str) -> str:
+    """The rule a ``what`` id (``"namespace"``, ``"world"`` or ``"owner"``) follows, for messages."""
+    if what not in _ID_KINDS:
+        raise ValueError(f"id kind {what!r}: one of {_ID_KINDS}")
+    rule = f"1-{MAX_ID_LEN} ASCII letters, digits, '-', '_' or '.'"
+    if what != "world":
+        return rule
+    *first, last = RESERVED_WORLD_IDS
+    return f"{rule}, not {', '.join(map(repr, first))} or {last!r}"
+
+
+def id_error(what: str, value: object) -> str | None:
+    """Why ``value`` is not a valid ``what`` id, or None if it is: exactly what ``keys.rs``'s
+    ``namespace``, ``world`` and ``owner`` refuse (empty, longer than 64, a character other than an
+    ASCII letter, digit, '-', '_' or '.'; for a world, also a reserved id)."""
+    rule = id_rule(what)
+    ok = isinstance(value, str) and 1 <= len(value) <= MAX_ID_LEN and all(c.isascii() and (c.isalnum() or c in "-_.") for c in value)
+    if not ok or (what == "world" and value in RESERVED_WORLD_IDS):
+        return f"{what} {value!r}: {rule}"
+    return None
+
+
+def valid_id(s: object, what: str = "namespace") -> bool:
+    """Whether ``s`` is a valid ``what`` id (a namespace's and an owner's rule are the same; a world
+    id also refuses :data:`RESERVED_WORLD_IDS`)."""
+    return id_error(what, s) is None
+
+
+def check_id(what: str, value: str) -> str:
+    """``value`` if it is a valid ``what`` id; ``ValueError`` naming it otherwise."""
+    error = id_error(what, value)
+    if error is not None:
+        raise ValueError(error)
+    return value

@@ -134,6 +134,7 @@ def test_a_state_reply_of_the_wrong_shape_is_a_protocol_mismatch():
         ["envopt.train", "--spawn-daemon", "--frames", "160"],
         ["envopt.evaluate", "--spawn-daemon", "--trials", "1"],
         ["envopt.rollout", "--spawn-daemon", "--policy", "p.npz", "--obstacles", "3"],
+        ["envopt.energy", "--spawn-daemon", "--frames", "160"],
     ],
 )
 def test_spawn_daemon_without_a_binary_is_one_line_not_a_traceback(argv, tmp_path):

@@ -110,3 +110,57 @@ def test_decoded_arrays_view_the_received_buffer():
     assert set(f.arrays) == {"observations", "rewards", "episode", "step", "done", "state_hash", "overlaps", "counts", "blocked", "arrived"}
     for name, a in f.arrays.items():
         assert np.shares_memory(a, received), f"{name} was copied out of the received buffer"
+
+
+# The cases of protocol/src/keys.rs's own tests (`refuses_wildcards_and_reserved_characters`),
+# copied as they are there: change them together, so that the Python and the Rust id checks
+# cannot drift apart.
+KEYS_RS_REFUSED = ["", "a*", "a/b", "$x", "q?", "h#", "a b", "**", "ü"]
+KEYS_RS_RESERVED_WORLD = "ctl"
+KEYS_RS_TOO_LONG_NAMESPACE = "x" * 65
+KEYS_RS_VALID_WORLD = "w-1_a.b"
+
+
+@pytest.mark.parametrize("bad", KEYS_RS_REFUSED)
+def test_ids_refused_as_keys_rs_refuses_them(bad):
+    for what in ("namespace", "world"):
+        assert not P.valid_id(bad, what), (what, bad)
+        with pytest.raises(ValueError, match=f"^{what} "):
+            P.check_id(what, bad)
+
+
+def test_ids_as_keys_rs_checks_them():
+    assert not P.valid_id(KEYS_RS_RESERVED_WORLD, "world")
+    assert not P.valid_id(KEYS_RS_TOO_LONG_NAMESPACE, "namespace")
+    assert P.check_id("world", KEYS_RS_VALID_WORLD) == KEYS_RS_VALID_WORLD
+    # The rules around those cases, as keys.rs has them: every reserved world id is refused as a
+    # world and only there (a namespace or an owner may be called ctl); 64 characters are allowed.
+    assert P.RESERVED_WORLD_IDS == ("ctl", "daemon", "owner")
+    for reserved in P.RESERVED_WORLD_IDS:
+        assert not P.valid_id(reserved, "world")
+        assert P.valid_id(reserved, "namespace") and P.valid_id(reserved, "owner")
+    assert P.valid_id("x" * 64, "world") and not P.valid_id("x" * 65, "world") and not P.valid_id("x" * 65, "owner")
+    assert P.check_id("world", "ctl-1") == "ctl-1"
+    with pytest.raises(ValueError, match=r"^world 'daemon': 1-64 ASCII letters, digits, '-', '_' or '\.', not 'ctl', 'daemon' or 'owner'$"):
+        P.check_id("world", "daemon")
+    with pytest.raises(ValueError, match="id kind"):
+        P.valid_id("w", "worlds")
+    assert not P.valid_id(None) and not P.valid_id(3, "owner")
+
+
+def test_the_copied_cases_are_still_those_of_keys_rs():
+    """The copy above against keys.rs itself: a case or a reserved id added on one side only fails here."""
+    keys_rs = pathlib.Path(__file__).resolve().parents[3] / "protocol" / "src" / "keys.rs"
+    if not keys_rs.exists():
+        pytest.skip(f"{keys_rs} is not here (not a checkout)")
+    import re
+
+    text = keys_rs.read_text()
+    cases = re.search(r"for bad in \[(.*?)\]", text).group(1)
+    assert re.findall(r'"((?:[^"\\]|\\.)*)"', cases) == KEYS_RS_REFUSED
+    reserved = re.search(r"RESERVED_WORLD_IDS: \[&str; \d+\] = \[(.*?)\];", text).group(1)
+    assert tuple(re.findall(r'"([^"]*)"', reserved)) == P.RESERVED_WORLD_IDS
+    assert int(re.search(r"MAX_ID_LEN: usize = (\d+);", text).group(1)) == P.MAX_ID_LEN
+    assert f'world("{KEYS_RS_RESERVED_WORLD}").is_err()' in text
+    assert 'namespace(&"x".repeat(65)).is_err()' in text and len(KEYS_RS_TOO_LONG_NAMESPACE) == 65
+    assert f'world("{KEYS_RS_VALID_WORLD}"), Ok("{KEYS_RS_VALID_WORLD}")' in text

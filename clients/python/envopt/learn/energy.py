@@ -23,7 +23,7 @@ import warnings
 
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
-from ..client import DEFAULT_ENDPOINT  # noqa: E402
+from .. import connection  # noqa: E402
 from ..results import interval, paired, paired_episodes, summarize  # noqa: E402
 from . import config as C  # noqa: E402
 
@@ -157,8 +157,7 @@ def main(argv=None) -> int:
     p.add_argument("--config", help="TOML file of base training settings (as envopt.train's)")
     p.add_argument("--train-only", action="store_true", help="train the weights, evaluate nothing")
     p.add_argument("--out", default="runs/energy_sweep")
-    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
-    p.add_argument("--spawn-daemon", action="store_true")
+    connection.add_arguments(p, namespace=False, spawn_daemon=True, spawn_help=None)
     a = p.parse_args(argv)
     from .evaluate import parse_counts
 
@@ -174,18 +173,17 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as e:
         print(f"envopt.energy: {e}", file=sys.stderr)
         return 2
-    from ..daemon import SpawnedDaemon
-
-    daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
-    endpoint = daemon.endpoint if daemon else a.endpoint
+    conn = connection.connect(a, "envopt.energy")
+    if conn is None:
+        return 2
+    endpoint = conn.endpoint
     try:
         train(weights, a.frames, a.seed, a.out, endpoint, base)
         if a.train_only:
             return 0
         rows = evaluate(weights, counts, a.trials, a.eval_seed, a.out, endpoint)
     finally:
-        if daemon:
-            daemon.stop()
+        conn.close()
     analysis = analyse(rows)
     os.makedirs(a.out, exist_ok=True)
     md = table(analysis)

@@ -35,8 +35,8 @@ import torch
 
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
-from ..client import DEFAULT_ENDPOINT  # noqa: E402
-from ..daemon import SpawnedDaemon, find_binary  # noqa: E402
+from .. import connection  # noqa: E402
+from ..daemon import find_binary  # noqa: E402
 from ..policy import PolicyFile  # noqa: E402
 from ..results import KEYS, Episode, Results, Summary, paired_results, paired_table, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
 from ..results import episode_row as _episode  # noqa: E402
@@ -336,8 +336,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--controllers", default=",".join(CONTROLLERS), help="baselines (default: all five)")
     p.add_argument("--out", default="eval", help="folder for results and figures (default: eval)")
     p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT)
-    p.add_argument("--spawn-daemon", action="store_true", help="start a private daemon from the built envopt binary")
+    connection.add_arguments(p, namespace=False, spawn_daemon=True)
     a = p.parse_args(argv)
     try:
         counts = parse_counts(a.obstacles)
@@ -359,12 +358,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2
     torch.set_num_threads(2)
-    try:
-        daemon = SpawnedDaemon("--no-state") if a.spawn_daemon else None
-    except FileNotFoundError as e:  # --spawn-daemon without a binary
-        print(f"envopt.evaluate: {e}", file=sys.stderr)
+    conn = connection.connect(a, "envopt.evaluate")
+    if conn is None:
         return 2
-    endpoint = daemon.endpoint if daemon else a.endpoint
+    endpoint = conn.endpoint
     try:
         results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario)
         os.makedirs(a.out, exist_ok=True)
@@ -396,8 +393,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for path in figures(results, a.out, scenario, traj, a.energy_at if a.energy_checkpoint else None):
                 print(f"wrote {path}")
     finally:
-        if daemon:
-            daemon.stop()
+        conn.close()
     return 0
 
 

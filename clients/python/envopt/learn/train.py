@@ -36,6 +36,7 @@ from torchrl.envs import Compose, FrameSkipTransform, RewardScaling, Transformed
 from torchrl.modules import ProbabilisticActor, TanhNormal  # noqa: E402
 from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
+from .. import connection  # noqa: E402
 from ..client import DEFAULT_ENDPOINT  # noqa: E402
 from ..errors import EnvOptError  # noqa: E402
 from . import config as C  # noqa: E402
@@ -376,8 +377,7 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m envopt.train", description="PPO training of the envopt obstacle policies (TorchRL).")
     C.add_arguments(p)
     p.add_argument("--resume", help="checkpoint to continue from (its settings, overridden by flags given)")
-    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help=f"daemon endpoint (default: {DEFAULT_ENDPOINT})")
-    p.add_argument("--spawn-daemon", action="store_true", help="start a private daemon from the built envopt binary")
+    connection.add_arguments(p, namespace=False, spawn_daemon=True, endpoint_help=f"daemon endpoint (default: {DEFAULT_ENDPOINT})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     state = None

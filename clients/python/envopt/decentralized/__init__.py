@@ -1,0 +1,14 @@
+"""Decentralized rollouts: one process per obstacle, numpy and zenoh only (no torch).
+
+- ``worker``: one obstacle's policy file as its own process (``python -m envopt.worker``):
+  observations in, actions out, message passing for K > 1, ``--obstacle auto`` claims.
+- ``mailbox``: the neighbours' messages of a communication round, by round and sender.
+- ``faults``: injected faults (dropped and delayed actions), for measuring what they do.
+- ``launcher``: :class:`~envopt.decentralized.launcher.Launcher` (a world and its workers,
+  episode by episode) and the centralized reference, used by ``rollout`` and ``sweep``.
+- ``rollout``: ``python -m envopt.rollout``, one rollout, or the sweep with ``--sweep``.
+- ``sweep``: the same trials under each realtime period and each injected fault.
+
+``envopt/worker.py``, ``rollout.py`` and ``sweep.py`` at the package's top level are aliases
+that keep the commands and the names callers import from there.
+"""

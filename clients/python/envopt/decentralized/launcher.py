@@ -1,0 +1,267 @@
+"""The launcher of a decentralized rollout, and the centralized reference it is compared with;
+used by :mod:`envopt.decentralized.rollout` and :mod:`envopt.decentralized.sweep`.
+
+:class:`Launcher` creates one world, starts one :mod:`envopt.decentralized.worker` per obstacle
+(``multiprocessing`` with the spawn start method: a fresh interpreter and its own zenoh session
+each), or waits for workers started elsewhere, until every worker's liveliness token is present;
+then :meth:`Launcher.episode` resets the world with a seed and waits for the episode's summary on
+``…/episode``. :func:`centralized` runs the same policy file in this one process, stepping the
+world through its control key.
+"""
+
+import multiprocessing
+import os
+import queue
+import time
+import uuid
+from collections.abc import Sequence
+
+import numpy as np
+import zenoh
+
+from .. import protocol as P
+from ..client import DEFAULT_ENDPOINT, Client
+from ..errors import DaemonUnavailable, EnvOptError
+from ..policy import PolicyFile
+from ..protocol import worker_token
+from ..results import episode_row
+from .worker import ROUND_MS, run_in_process
+
+
+def online_config(obstacles: int) -> str:
+    """The world config of ``envopt.evaluate``'s online trials (rewards do not change the motion)."""
+    return f"[online]\nobstacles = {int(obstacles)}\n"
+
+
+def _episode_row(summary: dict, late: int = 0) -> dict:
+    """An ``envopt.evaluate`` episode row, with the steps the daemon stepped an obstacle without
+    an action of its own (``defaulted``: in all, and ``defaulted_by_obstacle``) and the actions
+    it refused as stale (``late``)."""
+    out = episode_row(summary)
+    out["steps"] = int(summary["steps"])
+    by_obstacle = [int(d) for d in summary.get("defaulted", [])]
+    out["defaulted"], out["defaulted_by_obstacle"], out["late"] = sum(by_obstacle), by_obstacle, int(late)
+    return out
+
+
+def round_deadline_ms(layers: int, mode: str, deadline_ms: int | None, period_ms: int | None) -> float:
+    """How long a worker waits for its neighbours in one communication round: the default
+    (``worker.ROUND_MS``), but in realtime all K − 1 rounds within half a period, and in lockstep
+    within half the step deadline (the daemon's defaults: 50 and 500 ms)."""
+    budget = (period_ms or 50) if mode == "realtime" else (deadline_ms or 500)
+    return min(float(ROUND_MS), budget / 2 / max(layers - 1, 1))
+
+
+class Launcher:
+    """A world of ``obstacles`` obstacles and one worker process per obstacle: spawned here, or,
+    with ``spawn_workers=False``, started by the user anywhere that reaches the router (the
+    launcher waits ``start_timeout`` for their liveliness tokens)."""
+
+    def __init__(
+        self,
+        policy_path: str,
+        obstacles: int,
+        endpoint: str = DEFAULT_ENDPOINT,
+        namespace: str = "default",
+        mode: str = "lockstep",
+        deadline_ms: int | None = None,
+        period_ms: int | None = None,
+        timeout: float = 10.0,
+        start_timeout: float = 120.0,
+        config: str = "",
+        worker_options: dict | None = None,
+        world: str | None = None,
+        spawn_workers: bool = True,
+        log=None,
+    ) -> None:
+        if mode not in ("lockstep", "realtime"):
+            raise ValueError(f"mode {mode!r}: lockstep or realtime")
+        if obstacles < 1:
+            raise ValueError(f"--obstacles must be positive, got {obstacles}")
+        self.policy_path, self.policy = str(policy_path), PolicyFile.load(policy_path)
+        self.obstacles, self.endpoint, self.namespace, self.mode = int(obstacles), endpoint, namespace, mode
+        self.client = Client(endpoint, namespace, timeout=timeout)
+        self.world = P.check_id("world", world) if world is not None else f"ro-{uuid.uuid4().hex[:10]}"
+        self.spawn_workers, self.log = bool(spawn_workers), log
+        self.reports = None
+        self.worker_options = dict(worker_options or {})
+        if self.policy.layers > 1 and "round_ms" not in self.worker_options:
+            self.worker_options["round_ms"] = round_deadline_ms(self.policy.layers, mode, deadline_ms, period_ms)
+        self.workers: list = []
+        self._events: queue.SimpleQueue = queue.SimpleQueue()
+        try:
+            self._create_args = (self.world, "online_continuous", online_config(obstacles) + config, mode, deadline_ms, period_ms)
+            self.spec = self.client.create(*self._create_args)
+            if int(self.spec["observation"]["width"]) != self.policy.width:
+                raise ValueError(
+                    f"the policy reads observations of width {self.policy.width}, the world sends {self.spec['observation']['width']} (another layout)"
+                )
+            s = self.client.session
+            self._declared = [
+                s.declare_subscriber(P.episode_key(namespace, self.world), lambda x: self._events.put(("episode", x.payload.to_bytes()))),
+                s.declare_subscriber(f"envopt/{namespace}/{self.world}/events", lambda x: self._events.put(("event", x.payload.to_bytes()))),
+                # With history: the daemon's token is there already, and only a subscriber that saw
+                # it is told when it goes.
+                s.liveliness().declare_subscriber(P.daemon_token(namespace), self._on_daemon, history=True),
+            ]
+            if self.spawn_workers:
+                self._start_workers(start_timeout)
+            else:
+                self._await_workers(start_timeout)
+        except BaseException:
+            self.close()
+            raise
+
+    def _on_daemon(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self._events.put(("daemon_gone", b""))
+
+    def _start_workers(self, timeout: float) -> None:
+        # One BLAS thread per worker: M workers with a thread per core each would only compete.
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+        self._ctx = multiprocessing.get_context("spawn")
+        self.reports = self._ctx.Queue()
+        self.workers = [self._spawn(j) for j in range(self.obstacles)]
+        deadline = time.monotonic() + timeout
+        while (present := self.present()) < self.obstacles:
+            dead = [j for j, p in enumerate(self.workers) if p.exitcode is not None]
+            if dead:
+                raise RuntimeError(f"workers {dead} exited (status {[self.workers[j].exitcode for j in dead]}) before the rollout began")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{present} of {self.obstacles} workers were up after {timeout} s")
+            time.sleep(0.05)
+
+    def worker_command(self, j: int) -> str:
+        """The command line that starts obstacle ``j``'s worker on another machine."""
+        extra = "".join(f" --{k.replace('_', '-')} {v}" for k, v in self.worker_options.items())
+        return f"python -m envopt.worker --policy {self.policy_path} --world {self.world} --obstacle {j} --endpoint {self.endpoint} --namespace {self.namespace}{extra}"
+
+    def _await_workers(self, timeout: float) -> None:
+        if self.log is not None:
+            print(f"envopt.rollout: world {self.world} is up; waiting {timeout:.0f} s for its {self.obstacles} workers:", file=self.log, flush=True)
+            for j in range(self.obstacles):
+                print(f"  {self.worker_command(j)}", file=self.log, flush=True)
+        deadline = time.monotonic() + timeout
+        while (present := self.present()) < self.obstacles:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{present} of {self.obstacles} workers of world {self.world} were up after {timeout} s")
+            time.sleep(0.1)
+
+    def recover(self, timeout: float = 60.0) -> None:
+        """After the daemon went away: waits for it (or its successor on the same endpoint) and
+        creates the world again under the same name. The workers follow by themselves: zenoh
+        reconnects their sessions and their subscriptions name the same keys."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                self.client._wait_for_daemon(max(deadline - time.monotonic(), 0.5))
+                self.client.create(*self._create_args)
+                break
+            except EnvOptError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        while not self._events.empty():  # the old daemon's last words
+            self._events.get_nowait()
+        wait_until = time.monotonic() + timeout
+        while self.present() < self.obstacles:
+            if time.monotonic() > wait_until:
+                raise TimeoutError(f"{self.present()} of {self.obstacles} workers came back within {timeout} s")
+            time.sleep(0.05)
+
+    def _spawn(self, j: int):
+        p = self._ctx.Process(
+            target=run_in_process, args=(self.policy_path, self.world, j, self.endpoint, self.namespace, self.reports, self.worker_options), daemon=True
+        )
+        p.start()
+        return p
+
+    def restart_worker(self, j: int) -> None:
+        """Starts obstacle ``j``'s worker again (after it died or was killed)."""
+        if not self.spawn_workers:
+            raise RuntimeError("this launcher does not run the workers: restart it where it runs")
+        old = self.workers[j]
+        if old.is_alive():
+            old.terminate()
+        old.join(5.0)
+        self.workers[j] = self._spawn(j)
+
+    def present(self) -> int:
+        """How many workers' liveliness tokens the router knows."""
+        replies = self.client.session.liveliness().get(worker_token(self.namespace, self.world, "*"), timeout=1.0)
+        return len({str(r.ok.key_expr) for r in replies if r.ok is not None})
+
+    def episode(self, seed: int, timeout: float | None = None) -> dict:
+        """Runs one episode from ``seed``; its row (metrics, defaulted and late decisions)."""
+        _, episode = self.client.reset(self.world, seed)
+        spec = self.spec
+        if timeout is None:  # every step at its deadline, and then some
+            per_step = max(float(spec.get("time_step", 0.1)), 0.5) + 0.5
+            timeout = 30.0 + int(spec["max_steps"]) * per_step
+        deadline = time.monotonic() + timeout
+        late = 0
+        while True:
+            try:
+                kind, payload = self._events.get(timeout=min(max(deadline - time.monotonic(), 0.0), 0.5))
+            except queue.Empty:
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"episode {episode} of {self.world} did not end within {timeout:.0f} s") from None
+                continue
+            if kind == "daemon_gone":
+                raise DaemonUnavailable(f"the daemon at {self.endpoint} went away during episode {episode}")
+            f = P.decode(payload)
+            if f.episode != episode:
+                continue  # a message of an earlier episode
+            if kind == "event":
+                # The event's fields sit in the body: {"kind": "event", "event": "rejected", "code": …}.
+                if f.body.get("event") == "rejected" and f.body.get("code") == "stale_message":
+                    late += 1
+            elif kind == "episode":
+                return _episode_row(f.body["summary"], late)
+
+    def close(self) -> None:
+        for p in self.workers:
+            if p.is_alive():
+                p.terminate()  # SIGTERM: the worker exits 0 within a second
+        for p in self.workers:
+            p.join(5.0)
+            if p.is_alive():
+                p.kill()
+                p.join(5.0)
+        self.workers = []
+        c = getattr(self, "client", None)
+        if c is not None:
+            try:
+                c.close_world(self.world, timeout=2.0)
+            except EnvOptError:
+                pass
+            self._declared = []
+            c.close()
+            self.client = None
+
+
+def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "") -> list[dict]:
+    """The same policy in one process: every ``action_repeat`` steps the world's actions from its
+    observation rows as the workers compute them (``PolicyFile.deployed_actions``), held in between."""
+    client = Client(endpoint, namespace)
+    world = f"rc-{uuid.uuid4().hex[:10]}"
+    rows = []
+    try:
+        spec = client.create(world, "online_continuous", online_config(obstacles) + config)
+        m = int(spec["obstacles"])
+        for seed in seeds:
+            obs, episode = client.reset(world, seed)
+            step, actions = 0, np.zeros((m, 2), np.float32)
+            while True:
+                if step % policy.action_repeat == 0:
+                    actions = policy.deployed_actions(obs)
+                obs, _, outcome = client.step(world, episode, step, actions)
+                step = outcome["step"]
+                if outcome["terminated"] or outcome["truncated"]:
+                    rows.append(_episode_row(outcome["info"]["episode"]))
+                    break
+        client.close_world(world)
+    finally:
+        client.close()
+    return rows

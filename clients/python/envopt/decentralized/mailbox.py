@@ -1,0 +1,68 @@
+"""The neighbours' messages of a worker's communication rounds (K > 1): filled by the subscriber's
+thread, waited on by the worker's (see :mod:`envopt.decentralized.worker`)."""
+
+import threading
+import time
+
+import numpy as np
+
+from .. import protocol as P
+
+# Messages older than this (wall clock) are forgotten.
+_KEEP_S = 5.0
+
+
+class Mailbox:
+    """The neighbours' messages, by (episode, step, layer) and sender, filled by the subscriber's
+    thread and waited on by the worker's."""
+
+    def __init__(self, me: int, hidden: int, layers: int) -> None:
+        self.me, self.hidden, self.layers = me, hidden, layers
+        self._cv = threading.Condition()
+        self._got: dict[tuple[int, int, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self._when: dict[tuple[int, int, int], float] = {}
+        self._awaited: tuple[tuple[int, int, int], set[int]] | None = None
+        self.refused = 0
+
+    def put(self, payload: bytes) -> None:
+        try:
+            f = P.decode(payload)
+            sender, layer = int(f.body["obstacle"]), int(f.body["layer"])
+            h, pos = f.arrays["hidden"], f.arrays["position"]
+            if f.kind != "message" or h.shape != (self.hidden,) or pos.shape != (2,) or not 1 <= layer < self.layers:
+                raise ValueError(f"{f.kind} {f.body} hidden {h.shape} position {pos.shape}")
+            if not (np.isfinite(h).all() and np.isfinite(pos).all()):
+                raise ValueError("non-finite values")
+        except (P.DecodeError, KeyError, TypeError, ValueError):
+            self.refused += 1
+            return
+        if sender == self.me:
+            return
+        key = (f.episode, f.step, layer)
+        with self._cv:
+            got = self._got.setdefault(key, {})
+            got[sender] = (h, pos)
+            self._when.setdefault(key, time.monotonic())
+            # Wake the waiter once, when what it waits for is complete (each wake-up costs a
+            # context switch and the GIL's hand-over; on 2 cores with many workers that adds up).
+            if self._awaited is not None and self._awaited[0] == key and self._awaited[1] <= got.keys():
+                self._cv.notify_all()
+
+    def wait(self, key: tuple[int, int, int], senders: set[int], deadline: float) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """The messages of ``senders`` for ``key`` that came before ``deadline`` (monotonic)."""
+        with self._cv:
+            self._awaited = (key, senders)
+            while not senders <= self._got.get(key, {}).keys():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cv.wait(left)
+            self._awaited = None
+            got = self._got.get(key, {})
+            return {k: got[k] for k in senders if k in got}
+
+    def forget_old(self) -> None:
+        cut = time.monotonic() - _KEEP_S
+        with self._cv:
+            for key in [k for k, t in self._when.items() if t < cut]:
+                del self._got[key], self._when[key]
