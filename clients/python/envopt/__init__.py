@@ -2,25 +2,66 @@
 
 Layout
 ------
-- ``protocol``: frames (prefix, JSON header, little-endian arrays) and key expressions, the
-  same as the Rust crate ``envopt-protocol`` (see ``protocol/README.md``).
+The folder tells what a module needs: everything at the top level and in ``pettingzoo``,
+``decentralized`` and ``view`` runs on the base install (numpy, zenoh, Gymnasium, PettingZoo);
+``learn``, ``torchrl`` and ``benchmarl`` need torch. ``tests/test_layout.py`` holds the package
+to this list, to import circles (none, lazy imports included) and to the torch-free top level.
+
+The client (torch-free):
+
+- ``protocol``: frames (prefix, JSON header, little-endian arrays), key expressions and the id
+  check, the same as the Rust crate ``envopt-protocol`` (see ``protocol/README.md``).
 - ``errors``: typed exceptions carrying the daemon's error code and message.
 - ``client``: :class:`Client`, one zenoh session to a daemon, requests with deadlines.
 - ``state``: :class:`WorldState`, a world's agents and obstacles (``Client.state``).
 - ``daemon``: a private ``envopt serve`` child process (``spawn_daemon=True``, tests).
-- ``pettingzoo``: PettingZoo environments over the daemon: ``online_v0`` (``ParallelEnv``)
-  and ``offline_v0`` (``AECEnv``) re-export ``online`` and ``offline``; ``render`` draws a
-  state as an RGB array.
-- ``torchrl`` (needs the ``torch`` extra): batched TorchRL environments, ``env``
-  (:class:`EnvOptEnv`, online) and ``offline`` (:class:`OfflineEnvOptEnv`) over ``_batch``,
-  the worlds' shared bookkeeping.
-- ``models``: the GNN actor and critic (online) and the CNN designer (offline), plain torch.
-- ``config``: the training settings, their defaults, TOML and command-line overrides.
-- ``policy``: :class:`PolicyFile`, the online actor in numpy alone (no torch); checkpoint loading.
-- ``export``: a checkpoint's online actor to a torch-free ``.npz`` (``python -m envopt.export``).
-- ``train``: PPO training (``python -m envopt.train``), checkpoints.
-- ``evaluate``: the paper's evaluation protocol, tables and figures (``python -m envopt.evaluate``).
-- ``report``: the demo's ``REPORT.md`` from a run and an evaluation (``python -m envopt.report``).
+- ``connection``: the connection flags every command shares (``--endpoint``, ``--namespace``,
+  ``--zenoh-config``, ``--spawn-daemon``) and the private daemon of ``--spawn-daemon``.
+- ``acl``: a daemon's zenoh configuration with access control for three roles (``python -m envopt.acl``).
+- ``results``: episode rows, their summaries and the Markdown tables (numpy only).
+- ``layout``: the online observation row's layout, read by the policy and the torch models.
+- ``policy``: :class:`PolicyFile`, the online actor in numpy alone (no torch).
+
+Environments (torch-free):
+
+- ``pettingzoo``: PettingZoo environments over the daemon: ``pettingzoo.online_v0``
+  (``ParallelEnv``) and ``pettingzoo.offline_v0`` (``AECEnv``) re-export ``pettingzoo.online``
+  and ``pettingzoo.offline``; ``pettingzoo.render`` draws a state as an RGB array;
+  ``pettingzoo._args`` holds the arguments both take the same way.
+
+Decentralized rollouts (torch-free):
+
+- ``decentralized``: one process per obstacle. ``decentralized.worker``: one obstacle's policy
+  as its own process; ``decentralized.mailbox``: the neighbours' messages of a round;
+  ``decentralized.faults``: injected faults (dropped, delayed actions);
+  ``decentralized.launcher``: :class:`Launcher` (a world and its workers) and the centralized
+  reference; ``decentralized.rollout``: the rollout command; ``decentralized.sweep``: the same
+  trials under realtime periods and injected faults.
+
+The live view (torch-free):
+
+- ``view``: the daemon's worlds in the browser (``python -m envopt.view``): ``view.hub`` (what
+  the pages are shown), ``view.poller`` (subscriptions, poller, broadcaster), ``view.server``
+  (HTTP), ``view.cli`` (flags and exit codes), ``view.__main__``; the page in ``view/static/``.
+
+Learning (needs the ``torch`` extra):
+
+- ``learn`` (needs torch): ``learn.models`` (the GNN actor and critic, the CNN designer),
+  ``learn.config`` (the training settings), ``learn.checkpoint`` (reading checkpoints, their
+  networks, the actor of a policy file), ``learn.train`` (PPO), ``learn.evaluate`` (the paper's
+  protocol, tables and figures), ``learn.export`` (a checkpoint to a policy file),
+  ``learn.report`` (the demo's ``REPORT.md``), ``learn.energy`` (the energy-saving sweep),
+  ``learn.seeds`` (the spread over training seeds).
+- ``torchrl`` (needs torch): batched TorchRL environments, ``torchrl.env``
+  (:class:`EnvOptEnv`, online) and ``torchrl.offline`` (:class:`OfflineEnvOptEnv`) over
+  ``torchrl._batch``, the worlds' shared bookkeeping.
+- ``benchmarl`` (needs torch and BenchMARL): the BenchMARL tasks (``benchmarl.task``) and the
+  offline designer as a group of one (``benchmarl.designer``).
+
+Commands: ``python -m envopt.<name>`` for ``worker``, ``rollout`` (the aliases ``worker``,
+``rollout`` and ``sweep`` re-export ``decentralized``), ``train``, ``evaluate``, ``export``,
+``report``, ``energy`` and ``seeds`` (aliases that re-export ``learn``: they need torch where
+their module does), ``acl`` and ``view``.
 """
 
 from .client import Client
