@@ -589,10 +589,10 @@ fn replay(a: ReplayArgs, out: &mut dyn Write) -> Result<(), CliError> {
         None => None,
     };
     let sink = trajectory.as_mut().map(|w| w as &mut dyn Write);
-    let replayed = crate::record::replay(&bytes, sink).map_err(|e| match e {
-        crate::record::ReplayError::Unreadable(m) => CliError::Input(SimError::config(a.file.display().to_string(), m)),
-        crate::record::ReplayError::Differs { .. } => CliError::Replay(e.to_string()),
-        crate::record::ReplayError::Io(io) => {
+    let replayed = crate::replay::replay(&bytes, sink).map_err(|e| match e {
+        crate::replay::ReplayError::Unreadable(m) => CliError::Input(SimError::config(a.file.display().to_string(), m)),
+        crate::replay::ReplayError::Differs { .. } => CliError::Replay(e.to_string()),
+        crate::replay::ReplayError::Io(io) => {
             file("writing the trajectory", a.trajectory.as_deref().unwrap_or(&a.file), io)
         }
     })?;

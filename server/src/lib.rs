@@ -7,7 +7,7 @@
 //! - [`controllers`]: non-learned obstacle controllers: none, random, heuristic, heuristic_paper, constructive.
 //! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
 //! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
-//! - [`record`]: recorded daemon episodes (`serve --record`) and their bit-exact replay.
+//! - [`replay`]: the bit-exact replay of an episode the daemon recorded (`serve --record`).
 //! - [`service`]: the zenoh daemon `envopt serve` (wire types in the `envopt-protocol` crate).
 //! - [`client`]: a small client of the daemon (tests, benches, examples).
 //! - [`cli`]: the `envopt` command line.
@@ -17,7 +17,7 @@ pub mod client;
 pub mod completeness;
 pub mod controllers;
 pub mod metrics;
-pub mod record;
+pub mod replay;
 pub mod runner;
 pub mod scenarios;
 pub mod service;

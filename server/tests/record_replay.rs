@@ -2,7 +2,7 @@
 //! that differs names the step; checked on the registry itself (the process-level case, a
 //! lockstep episode with a killed worker, is in the top-level `tests/test_decentralized.py`).
 
-use envopt::record::{replay, ReplayError};
+use envopt::replay::{replay, ReplayError};
 use envopt::service::registry::{Registry, WorldDefaults};
 use envopt::service::request::Scope;
 use envopt::service::Limits;

@@ -11,10 +11,10 @@
 //!   0.1 m margin), the regions and the other obstacles, nearest first; obstacles then drive to
 //!   their targets within their speed and acceleration limits, braking to stop on them.
 
-use super::heuristic::CORRIDOR_MARGIN;
-use super::{Controller, ControllerKind};
+use super::controller::Controller;
+use super::kind::ControllerKind;
+use crate::scenarios::corridor::Corridor;
 use crate::scenarios::{Action, AnyScenario, Cell, GridMove, OfflineGrid, OnlineContinuous, Scenario};
-use crate::sim::geometry::capsule_hits_rect;
 use crate::sim::{Rect, Vec2};
 
 /// Spacing of candidate target positions online (m).
@@ -50,12 +50,16 @@ pub struct ConstructiveController {
 pub fn offline_layout(s: &OfflineGrid) -> (Vec<Cell>, ConstructiveReport) {
     let (w, h) = (s.config.width, s.config.height);
     let r_hat = s.world().agents.iter().map(|a| a.radius).fold(0.0, f64::max);
+    // The proof's corridors of width 2r̂, between cell centres: no margin on the grid.
+    let corridors: Vec<Corridor> = s
+        .starts()
+        .iter()
+        .zip(s.goals())
+        .map(|(&a, &b)| Corridor { from: s.cell_center(a), to: s.cell_center(b), half_width: r_hat })
+        .collect();
     let in_corridor = |c: Cell| {
         let rect = s.cell_rect(c);
-        s.starts()
-            .iter()
-            .zip(s.goals())
-            .any(|(&a, &b)| capsule_hits_rect(s.cell_center(a), s.cell_center(b), r_hat, &rect))
+        corridors.iter().any(|k| k.meets(&rect))
     };
     let mut layout: Vec<Cell> = s.obstacle_cells().to_vec();
     let mut report = ConstructiveReport::default();
@@ -79,9 +83,9 @@ pub fn offline_layout(s: &OfflineGrid) -> (Vec<Cell>, ConstructiveReport) {
 pub fn online_targets(s: &OnlineContinuous) -> (Vec<Vec2>, ConstructiveReport) {
     let world = s.world();
     let c = &s.config;
-    let r_hat = world.agents.iter().map(|a| a.radius).fold(0.0, f64::max) + CORRIDOR_MARGIN;
-    let corridors: Vec<(Vec2, Vec2)> = world.agents.iter().map(|a| (a.start, a.goal)).collect();
-    let in_corridor = |r: &Rect| corridors.iter().any(|&(a, b)| capsule_hits_rect(a, b, r_hat, r));
+    let r_hat = world.agents.iter().map(|a| a.radius).fold(0.0, f64::max);
+    let corridors: Vec<Corridor> = world.agents.iter().map(|a| Corridor::of_agent(a.start, a.goal, r_hat)).collect();
+    let in_corridor = |r: &Rect| corridors.iter().any(|k| k.meets(r));
     let regions = [c.start_region.rect(), c.goal_region.rect()];
     let bounds = c.bounds.rect();
     let mut targets: Vec<Vec2> = world.obstacles.iter().map(|o| o.rect.center).collect();

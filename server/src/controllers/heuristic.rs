@@ -25,10 +25,11 @@ use rand::seq::IndexedRandom;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{controller_rng, Controller, ControllerKind};
+use super::controller::{controller_rng, Controller};
+use super::kind::ControllerKind;
+use crate::scenarios::corridor::Corridor;
 use crate::scenarios::grid_path::{shortest_path, Occupied};
 use crate::scenarios::{Action, AnyScenario, Cell, GridMove, OfflineGrid, OnlineContinuous, Scenario};
-use crate::sim::geometry::capsule_hits_rect;
 use crate::sim::Vec2;
 
 /// Extra cost of crossing an obstacle cell, in tenths of a cell (a cell step costs 10). A
@@ -36,8 +37,6 @@ use crate::sim::Vec2;
 /// while a shortest path crosses fewer than 20 obstacles — always on the paper's 8×8 grid,
 /// whose paths are at most 14 cells long.
 const CROSSING_TIE_BREAK: u32 = 1;
-/// Corridor margin beyond the agent's radius (m).
-pub const CORRIDOR_MARGIN: f64 = 0.1;
 /// Offsets below this count as "centred on the path" (m).
 const CENTRED: f64 = 0.05;
 
@@ -92,11 +91,11 @@ impl HeuristicController {
         let mut out = Vec::with_capacity(world.obstacles.len());
         for o in &world.obstacles {
             let mut away = Vec2::zeros();
-            for a in world.agents.iter().filter(|a| !a.arrived()) {
-                let line = a.goal - a.position;
-                if line.norm() < 1e-9 || !capsule_hits_rect(a.position, a.goal, a.radius + CORRIDOR_MARGIN, &o.rect) {
+            for a in &world.agents {
+                if !Corridor::ahead_of(a).is_some_and(|c| c.meets(&o.rect)) {
                     continue;
                 }
+                let line = a.goal - a.position;
                 let normal = Vec2::new(-line.y, line.x).normalize();
                 let offset = (o.rect.center - a.position).dot(&normal);
                 let side = if offset.abs() < CENTRED {
@@ -117,10 +116,8 @@ impl HeuristicController {
 }
 
 /// Whether obstacle rectangle `rect` meets some travelling agent's straight-line corridor.
-fn blocks_a_corridor(world: &crate::sim::World, rect: &crate::sim::geometry::Rect) -> bool {
-    world.agents.iter().filter(|a| !a.arrived()).any(|a| {
-        (a.goal - a.position).norm() >= 1e-9 && capsule_hits_rect(a.position, a.goal, a.radius + CORRIDOR_MARGIN, rect)
-    })
+fn blocks_a_corridor(world: &crate::sim::World, rect: &crate::sim::Rect) -> bool {
+    world.agents.iter().filter_map(Corridor::ahead_of).any(|c| c.meets(rect))
 }
 
 /// The paper's heuristic read literally (see the module): a blocking obstacle moves away in a

@@ -1,6 +1,7 @@
 //! The unmodified environment: obstacles never move.
 
-use super::{Controller, ControllerKind};
+use super::controller::Controller;
+use super::kind::ControllerKind;
 use crate::scenarios::{Action, AnyScenario, GridMove, Scenario};
 use crate::sim::Vec2;
 

@@ -4,7 +4,8 @@
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::{controller_rng, Controller, ControllerKind};
+use super::controller::{controller_rng, Controller};
+use super::kind::ControllerKind;
 use crate::scenarios::{Action, AnyScenario, GridMove, Scenario};
 use crate::sim::Vec2;
 

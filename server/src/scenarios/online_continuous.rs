@@ -19,9 +19,12 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::checks::{count_in_range, non_negative, positive, MAX_BODIES, MAX_THREADS};
+use super::kind::ScenarioKind;
 use super::observation::{observe, LocalObservation, ObservationLayout};
 use super::placement::{discs_in_region, rects_in_region, Region};
-use super::{count_in_range, Action, RewardConfig, Scenario, ScenarioKind, Transition, MAX_BODIES, MAX_THREADS};
+use super::rewards::RewardConfig;
+use super::scenario::{Action, Scenario, Transition};
 use crate::completeness::Regions;
 use crate::metrics::EpisodeMetrics;
 use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, StepReport, Vec2, World, WorldConfig};
@@ -106,22 +109,6 @@ impl Default for OnlineConfig {
             starts: None,
             goals: None,
         }
-    }
-}
-
-pub(crate) fn positive(field: &str, v: f64) -> Result<(), SimError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(SimError::config(field, format!("must be a positive finite number, got {v}")))
-    }
-}
-
-pub(crate) fn non_negative(field: &str, v: f64) -> Result<(), SimError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(SimError::config(field, format!("must be a finite number >= 0, got {v}")))
     }
 }
 

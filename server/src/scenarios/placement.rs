@@ -110,7 +110,7 @@ impl Region {
 
     /// Fails unless the region is finite and non-empty.
     pub fn validate(&self, field: &str) -> Result<(), SimError> {
-        let ok = self.min.iter().chain(&self.max).all(|v| v.is_finite() && v.abs() <= super::MAX_COORDINATE)
+        let ok = self.min.iter().chain(&self.max).all(|v| v.is_finite() && v.abs() <= super::checks::MAX_COORDINATE)
             && self.max[0] > self.min[0]
             && self.max[1] > self.min[1];
         if ok {
@@ -120,7 +120,7 @@ impl Region {
                 field,
                 format!(
                     "needs min < max with |coordinates| <= {:e}, got min {:?} max {:?}",
-                    super::MAX_COORDINATE,
+                    super::checks::MAX_COORDINATE,
                     self.min,
                     self.max
                 ),

@@ -18,6 +18,7 @@
 
 pub mod decentralized;
 pub mod limits;
+pub mod recording;
 pub mod registry;
 pub mod request;
 pub mod world_entry;
@@ -34,6 +35,7 @@ use zenoh::qos::{CongestionControl, Priority};
 
 use crate::scenarios::ScenarioConfig;
 pub use limits::Limits;
+pub use registry::DEFAULT_LEASE_GRACE;
 use registry::{OnAction, Registry, WorldDefaults};
 use request::{Publication, Reply, RequestError, Scope};
 
@@ -67,7 +69,7 @@ pub struct ServeConfig {
     pub shared_memory: bool,
     /// What one client may ask (default: see [`Limits`]).
     pub limits: Limits,
-    /// `--record DIR`: one file per finished episode (see [`crate::record`]).
+    /// `--record DIR`: one file per finished episode (see [`recording`]).
     pub record: Option<std::path::PathBuf>,
 }
 
@@ -103,10 +105,6 @@ pub enum ServeError {
 fn zerr(e: impl std::fmt::Display) -> ServeError {
     ServeError::Zenoh(user_message(&e))
 }
-
-/// How long a world outlives its owner's last token by default: three times zenoh's
-/// transport lease (10 s), after which zenoh has declared a silent link dead.
-pub const DEFAULT_LEASE_GRACE: Duration = Duration::from_secs(30);
 
 /// Where the daemon listens when neither `--listen` nor the zenoh file says.
 pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";

@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use super::decentralized::{Accepted, Decentral};
 use super::limits::Limits;
+use super::recording;
 use super::request::{Publication, Reply, RequestError, Scope};
 use super::world_entry::{LastStep, WorldEntry, WorldStep};
 use crate::scenarios::{ScenarioConfig, ScenarioKind};
@@ -31,6 +32,10 @@ pub enum OnAction {
     /// The world has every action of its step (lockstep): step it.
     Ready,
 }
+
+/// How long a world outlives its owner's last token by default: three times zenoh's
+/// transport lease (10 s), after which zenoh has declared a silent link dead.
+pub const DEFAULT_LEASE_GRACE: Duration = Duration::from_secs(30);
 
 /// Capabilities announced in the hello reply.
 pub const CAPABILITIES: [&str; 4] = ["batch_step", "lockstep", "realtime", "state"];
@@ -143,7 +148,7 @@ impl Registry {
             cancel: Arc::default(),
             record: false,
             recordings: Vec::new(),
-            lease_grace: super::DEFAULT_LEASE_GRACE,
+            lease_grace: DEFAULT_LEASE_GRACE,
             owners_present: BTreeSet::new(),
             expired: 0,
         }
@@ -177,8 +182,8 @@ impl Registry {
     fn collect_recording(&mut self, world: &str) {
         if let Some(e) = self.worlds.get_mut(world) {
             if let Some(r) = e.finished_recording.take() {
-                let name = crate::record::path(std::path::Path::new(""), &self.namespace, world, e.episode);
-                self.recordings.push((name, crate::record::frame(&self.namespace, e, &r)));
+                let name = recording::file_name(&self.namespace, world, e.episode);
+                self.recordings.push((name, recording::frame(&self.namespace, e, &r)));
             }
         }
     }

@@ -1,6 +1,6 @@
 //! Contact resolution and overlap counting of the world's step (phase 2).
 
-use super::World;
+use super::state::World;
 use crate::sim::geometry::{disc_disc_penetration, disc_rect_penetration, rect_rect_penetration, Rect, Vec2};
 
 /// How far bodies can have moved in a step (bounds the overlap queries on the old grids).

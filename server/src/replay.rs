@@ -1,47 +1,13 @@
-//! Recorded episodes: what `envopt serve --record DIR` writes, one file per finished episode, and
-//! what `envopt replay FILE` re-simulates.
-//!
-//! A recording is one frame of the wire format (`protocol/README.md`), body `recording`: the
-//! scenario, its whole config as TOML, the seed, the mode and the namespace, with the world and
-//! episode in the header. Its arrays are every action the world applied, defaults included
-//! (`actions` f32 [steps, rows, width]), and the state hash after each (`state_hash` u64
-//! [steps]). The actions are the f32 values as they arrived, so the replay applies exactly what
-//! the daemon applied; Python reads a recording with `envopt.protocol.decode`.
+//! `envopt replay FILE`: re-simulates an episode recorded by `envopt serve --record DIR` (the
+//! format is in [`crate::service::recording`]) and checks every state hash bit for bit.
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
 
-use envopt_protocol::{decode, encode, Array, Body, DType, Frame, Mode};
+use envopt_protocol::{decode, Body, DType, Mode};
 
 use crate::runner::{JsonlRecorder, Recorder};
 use crate::scenarios::{ScenarioConfig, ScenarioKind};
-use crate::service::world_entry::{Recording, RequestError, WorldEntry};
-
-/// File name extension of recordings.
-pub const EXTENSION: &str = "eorec";
-
-/// The file of a finished episode of `e` (the entry's current episode).
-pub fn frame(namespace: &str, e: &WorldEntry, r: &Recording) -> Frame {
-    let (rows, width) = (e.spec.action.rows, e.spec.action.width);
-    let steps = r.hashes.len() as u32;
-    let config = toml::to_string(&e.config).expect("configs serialise");
-    let hashes: Vec<u8> = r.hashes.iter().flat_map(|h| h.to_le_bytes()).collect();
-    let body = Body::Recording {
-        scenario: e.kind.name().into(),
-        config,
-        seed: r.seed,
-        mode: e.mode,
-        namespace: namespace.into(),
-    };
-    Frame::new(&e.id, e.episode, steps as u64, body)
-        .with(Array::f32("actions", &[steps, rows, width], &r.actions))
-        .with(Array { name: "state_hash".into(), dtype: DType::U64, shape: vec![steps], data: hashes })
-}
-
-/// Where [`frame`] goes in `dir`: `<namespace>.<world>.<episode, 6 digits>.eorec`.
-pub fn path(dir: &Path, namespace: &str, world: &str, episode: u64) -> PathBuf {
-    dir.join(format!("{namespace}.{world}.{episode:06}.{EXTENSION}"))
-}
+use crate::service::world_entry::{RequestError, WorldEntry};
 
 /// Why a replay stopped.
 #[derive(Debug, thiserror::Error)]
@@ -144,11 +110,4 @@ pub fn replay(bytes: &[u8], trajectory: Option<&mut dyn Write>) -> Result<Replay
         pct_speed: m.pct_speed,
         success_rate: m.success_rate,
     })
-}
-
-/// Writes a recording's file (creating nothing but the file).
-pub fn write(dir: &Path, namespace: &str, e: &WorldEntry, r: &Recording) -> std::io::Result<PathBuf> {
-    let p = path(dir, namespace, &e.id, e.episode);
-    std::fs::write(&p, encode(&frame(namespace, e, r)))?;
-    Ok(p)
 }
