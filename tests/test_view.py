@@ -27,7 +27,7 @@ from conftest import BIN, PY, wait_for
 
 CHROMIUM = shutil.which("chromium")
 WORLD = "live"
-# The page's first agent colours (view.py's PALETTE), as RGB.
+# The page's first agent colours (PALETTE in envopt/view/static/view.js), as RGB.
 AGENT_COLOURS = [(0xD6, 0x27, 0x28), (0x1F, 0x77, 0xB4), (0x2C, 0xA0, 0x2C), (0x94, 0x67, 0xBD)]
 OBSTACLE_FILL = (0x8D, 0x96, 0xA0)
 

@@ -1,7 +1,7 @@
-"""``python -m envopt.view``: runs :func:`envopt.view.hub.main` and exits with its status."""
+"""``python -m envopt.view``: runs :func:`envopt.view.cli.main` and exits with its status."""
 
 import sys
 
-from .hub import main
+from .cli import main
 
 sys.exit(main())
