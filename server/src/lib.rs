@@ -1,16 +1,26 @@
 //! envopt: environment optimization for multi-agent navigation.
 //!
 //! # Layout
-//! - [`sim`]: the world — geometry, agents, obstacles, ORCA, spatial index, the two-phase step.
-//!   No I/O, no async.
-//! - [`scenarios`]: the paper's offline grid and online continuous scenarios behind one trait.
-//! - [`controllers`]: non-learned obstacle controllers: none, random, heuristic, heuristic_paper, constructive.
-//! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
-//! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
+//! Dependencies point down this list only (no module imports one above it).
+//! - [`cli`]: the `envopt` command line, one file per subcommand (`cli/simulate.rs`,
+//!   `cli/compare.rs`, `cli/check.rs`, `cli/defaults.rs`, `cli/serve.rs`, `cli/replay.rs`).
 //! - [`replay`]: the bit-exact replay of an episode the daemon recorded (`serve --record`).
-//! - [`service`]: the zenoh daemon `envopt serve` (wire types in the `envopt-protocol` crate).
-//! - [`client`]: a small client of the daemon (tests, benches, examples).
-//! - [`cli`]: the `envopt` command line.
+//! - [`service`]: the zenoh daemon `envopt serve` (wire types in the `envopt-protocol` crate):
+//!   `daemon.rs` (the [`service::Daemon`]), `config.rs`, `namespace.rs` (one namespace's loop),
+//!   `ingress.rs`, `owners.rs`, `counters.rs`, `recording.rs`, `world_entry.rs`,
+//!   `decentralized.rs` (the lockstep/realtime state machine), and `registry/` (requests,
+//!   actions and ticks into replies and publications: `handle.rs`, `admission.rs`, `leases.rs`,
+//!   `batch_step.rs`, `actions.rs`, `publications.rs`, `worlds.rs`).
+//! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
+//! - [`controllers`]: non-learned obstacle controllers, one file each (none, random, heuristic
+//!   with heuristic_paper, constructive), with `kind.rs` and the `controller.rs` trait.
+//! - [`scenarios`]: the paper's offline grid and online continuous scenarios behind one trait
+//!   (`scenario.rs`), with their configs, rewards, checks and the agents' corridor.
+//! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
+//! - [`sim`]: the world — geometry, agents, obstacles, ORCA, spatial index, the two-phase step
+//!   (`sim/world/`: state, step, plan, contacts). No I/O, no async.
+//! - [`client`]: a small client of the daemon (tests, benches, examples); it uses none of the
+//!   above.
 
 pub mod cli;
 pub mod client;

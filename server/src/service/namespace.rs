@@ -1,0 +1,206 @@
+//! One namespace's loop: it owns the namespace's registry, takes what arrives from its queue one
+//! at a time, runs the due deadlines and ticks, replies, writes recordings and hands
+//! publications to the publisher.
+
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Instant;
+
+use envopt_protocol::{decode, encode, Body, ErrorCode};
+use tokio::sync::{mpsc, watch};
+use tracing::{debug, warn};
+
+use super::counters::Shared;
+use super::ingress::Incoming;
+use super::owners::OwnerTable;
+use super::registry::{OnAction, Registry};
+use super::request::{Publication, Reply, RequestError, Scope};
+
+/// One namespace: its registry and the loop that owns it.
+pub(super) struct Namespace {
+    pub(super) registry: Registry,
+    pub(super) owners: Arc<OwnerTable>,
+    pub(super) rx: mpsc::Receiver<Incoming>,
+    /// Declared for its matching status only (puts go to each world's own key): states are
+    /// built and sent only while somebody subscribes.
+    pub(super) state_interest: Option<zenoh::pubsub::Publisher<'static>>,
+}
+
+/// What every namespace loop shares with the daemon.
+pub(super) struct LoopContext {
+    pub(super) stop: watch::Receiver<bool>,
+    pub(super) publish: mpsc::Sender<Publication>,
+    pub(super) shared: Arc<Shared>,
+    pub(super) isolate: bool,
+    pub(super) record: Option<Arc<std::path::PathBuf>>,
+}
+
+impl LoopContext {
+    /// Runs the registry's (possibly long) work: off the runtime's worker when namespaces must
+    /// not wait for each other.
+    fn compute<R>(&self, work: impl FnOnce() -> R) -> R {
+        let multi = tokio::runtime::Handle::try_current()
+            .is_ok_and(|h| h.runtime_flavor() == tokio::runtime::RuntimeFlavor::MultiThread);
+        if self.isolate && multi {
+            tokio::task::block_in_place(work)
+        } else {
+            work()
+        }
+    }
+
+    /// Writes the episodes the registry finished recording (a few tens of KB each; a failed
+    /// write is logged and counted, and the daemon goes on).
+    fn write_recordings(&self, registry: &mut Registry) {
+        let Some(dir) = &self.record else { return };
+        for (name, frame) in registry.recordings.drain(..) {
+            let path = dir.join(name);
+            match std::fs::write(&path, encode(&frame)) {
+                Ok(()) => {
+                    self.shared.recorded.fetch_add(1, Ordering::Relaxed);
+                    debug!(path = %path.display(), "recorded");
+                }
+                Err(e) => {
+                    self.shared.unrecorded.fetch_add(1, Ordering::Relaxed);
+                    warn!(path = %path.display(), error = %e, "recording not written");
+                }
+            }
+        }
+    }
+
+    async fn enqueue(&self, publications: Vec<Publication>) {
+        for p in publications {
+            if matches!(p.frame.header.body, Body::State {}) {
+                self.shared.states.fetch_add(1, Ordering::Relaxed);
+            }
+            if p.droppable {
+                let _ = self.publish.try_send(p);
+            } else if self.publish.send(p).await.is_err() {
+                warn!("publisher stopped");
+            }
+        }
+    }
+}
+
+impl Namespace {
+    pub(super) async fn run(mut self, mut ctx: LoopContext) -> Namespace {
+        loop {
+            // Due deadlines and ticks once per turn, then one request or action: neither a
+            // stream of requests nor a crowd of realtime worlds can starve the other.
+            let now = Instant::now();
+            if self.registry.next_due().is_some_and(|t| t <= now) {
+                self.refresh_state_interest().await;
+                let publications = ctx.compute(|| self.registry.on_timer(now));
+                ctx.write_recordings(&mut self.registry);
+                ctx.enqueue(publications).await;
+            }
+            let due = self.registry.next_due();
+            let sleep = async {
+                match due {
+                    Some(t) => tokio::time::sleep_until(tokio::time::Instant::from_std(t)).await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                biased;
+                _ = ctx.stop.changed() => break,
+                incoming = self.rx.recv() => match incoming {
+                    Some(incoming) => self.handle(incoming, &ctx).await,
+                    None => break,
+                },
+                () = self.owners.changed.notified() => {
+                    self.registry.update_leases(self.owners.present(), Instant::now());
+                }
+                _ = sleep => {}
+            }
+        }
+        self
+    }
+
+    async fn handle(&mut self, incoming: Incoming, ctx: &LoopContext) {
+        ctx.shared.release(incoming.bytes());
+        match incoming {
+            Incoming::Query { scope, query, .. } => {
+                ctx.shared.requests.fetch_add(1, Ordering::Relaxed);
+                self.refresh_state_interest().await;
+                let registry = &mut self.registry;
+                let (reply, publications) = ctx.compute(|| handle_query(registry, &scope, &query));
+                let bytes = if !envopt_protocol::codec::within_limits(&reply.bytes) {
+                    ctx.shared.errors.fetch_add(1, Ordering::Relaxed);
+                    let message = format!(
+                        "the reply would take {} bytes, beyond the frame limits: use smaller batches",
+                        reply.bytes.len()
+                    );
+                    encode(&RequestError::new(ErrorCode::TooLarge, message).frame(
+                        &reply.world,
+                        reply.episode,
+                        reply.step,
+                    ))
+                } else {
+                    if reply.error.is_some() {
+                        ctx.shared.errors.fetch_add(1, Ordering::Relaxed);
+                    }
+                    reply.bytes
+                };
+                // A reply travels with the query's congestion control: clients send their
+                // requests with Block (see the client examples).
+                if let Err(e) = query.reply(query.key_expr().clone(), bytes).await {
+                    warn!(error = %e, "reply failed");
+                }
+                drop(query);
+                ctx.write_recordings(&mut self.registry);
+                ctx.enqueue(publications).await;
+            }
+            Incoming::Action { world, obstacle, payload } => {
+                ctx.shared.actions.fetch_add(1, Ordering::Relaxed);
+                let publications = match self.registry.on_action(&world, &obstacle, &payload) {
+                    OnAction::Publish(p) => p,
+                    OnAction::Ready => {
+                        self.refresh_state_interest().await;
+                        let registry = &mut self.registry;
+                        ctx.compute(|| registry.decentral_step(&world, Instant::now()))
+                    }
+                };
+                ctx.write_recordings(&mut self.registry);
+                ctx.enqueue(publications).await;
+            }
+        }
+    }
+
+    /// Whether anybody subscribes to the namespace's states, asked just before a request, an
+    /// action or a timer is handled. A subscriber declared before a request on the same session
+    /// is routed before it, so its states are never missed; the question is a routing-table
+    /// lookup.
+    async fn refresh_state_interest(&mut self) {
+        if let Some(p) = &self.state_interest {
+            self.registry.state_wanted = p.matching_status().await.map(|m| m.matching()).unwrap_or(true);
+        }
+    }
+}
+
+/// Decodes and handles one query: exactly one reply frame.
+fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Query) -> (Reply, Vec<Publication>) {
+    let world = scope.world();
+    let error = |code, message: String| (RequestError::new(code, message).frame(world, 0, 0).into(), Vec::new());
+    let Some(payload) = query.payload() else {
+        return error(ErrorCode::Malformed, "the request has no payload".into());
+    };
+    let bytes = payload.to_bytes();
+    let frame = match decode(&bytes) {
+        Ok(f) => f,
+        Err(envopt_protocol::DecodeError::VersionMismatch { peer, ours }) => {
+            return error(
+                ErrorCode::VersionMismatch,
+                format!("protocol version mismatch: client speaks {peer}, daemon speaks {ours}"),
+            );
+        }
+        Err(e) => return error(ErrorCode::Malformed, e.to_string()),
+    };
+    let kind = frame.header.body.kind();
+    let (reply, publications) = registry.handle(scope, frame);
+    if let Some(e) = &reply.error {
+        warn!(namespace = %registry.namespace, world = %world, request = kind, code = ?e.code, "{}", e.message);
+    } else {
+        debug!(namespace = %registry.namespace, world = %reply.world, episode = reply.episode, step = reply.step, request = kind, "handled");
+    }
+    (reply, publications)
+}

@@ -1,0 +1,63 @@
+//! What a world publishes after a reset or step: its state, a finished episode's summary, each
+//! obstacle's observation (decentralized modes) and rejected actions.
+
+use envopt_protocol::{keys, Array, Body, Event, Frame, Mode};
+
+use super::worlds::Registry;
+use crate::service::request::{Publication, RequestError};
+use crate::service::world_entry::WorldEntry;
+
+impl Registry {
+    /// State (and, when an episode ended, its summary) of a world after a reset or step.
+    pub fn after_step(&self, world: &str, finished: Option<envopt_protocol::EpisodeSummary>) -> Vec<Publication> {
+        let Some(e) = self.worlds.get(world) else { return Vec::new() };
+        let mut out = Vec::new();
+        if self.publish_state && self.state_wanted {
+            out.push(Publication { key: keys::state(&self.namespace, world), frame: state_frame(e), droppable: true });
+        }
+        if let Some(summary) = finished {
+            out.push(Publication {
+                key: keys::episode(&self.namespace, world),
+                frame: Frame::new(world, e.episode, e.step_index(), Body::Episode { summary }),
+                droppable: false,
+            });
+        }
+        out
+    }
+}
+
+/// The world's state message (published on `…/state`, and the reply to a state request).
+pub(super) fn state_frame(e: &WorldEntry) -> Frame {
+    let [agents, obstacles] = e.state_arrays();
+    Frame::new(&e.id, e.episode, e.step_index(), Body::State {}).with(agents).with(obstacles)
+}
+
+/// Every obstacle's observation message after a reset or step (decentralized modes).
+pub(super) fn observation_publications(ns: &str, e: &WorldEntry) -> Vec<Publication> {
+    let droppable = e.mode == Mode::Realtime;
+    (0..e.spec.obstacles)
+        .map(|j| {
+            let (row, neighbours) = e.local_observation(j as usize);
+            Publication {
+                key: keys::observation(ns, &e.id, j),
+                frame: Frame::new(&e.id, e.episode, e.step_index(), Body::Observation { obstacle: j })
+                    .with(Array::f32("observation", &[row.len() as u32], &row))
+                    .with(Array::u32("neighbours", &[neighbours.len() as u32], &neighbours)),
+                droppable,
+            }
+        })
+        .collect()
+}
+
+pub(super) fn rejected(ns: &str, world: &str, episode: u64, step: u64, obstacle: u32, e: RequestError) -> Publication {
+    Publication {
+        key: keys::events(ns, world),
+        frame: Frame::new(
+            world,
+            episode,
+            step,
+            Body::Event(Event::Rejected { obstacle, code: e.code, message: e.message }),
+        ),
+        droppable: false,
+    }
+}
