@@ -9,22 +9,20 @@
 //!   the maximum, with T_i the step at which agent i arrived (the episode length if it did not).
 //! - Collisions: agent–agent and agent–obstacle overlapping pairs summed over steps, and
 //!   obstacle moves that were stopped.
+//!
+//! An episode's metrics are the wire's [`EpisodeSummary`], one type from the simulator to the
+//! daemon's `…/episode` messages and the CLI's `--json` lines: [`from_world`] fills every metric,
+//! the caller the `seed`, and the daemon the decentralized-only `defaulted`. A new metric is one
+//! field of `EpisodeSummary` and its line in [`from_world`]; `simulate` and `compare` average
+//! every metric field ([`metric_fields`]) without further edits.
 
-use serde::{Deserialize, Serialize};
+pub use envopt_protocol::EpisodeSummary;
 
 use crate::sim::World;
 
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeMetrics {
-    pub success_rate: f64,
-    pub spl: f64,
-    pub pct_speed: f64,
-    pub agent_collisions: u64,
-    pub agent_obstacle_collisions: u64,
-    pub obstacle_collisions: u64,
-    pub obstacle_travel: f64,
-    pub steps: u32,
-}
+/// Fields of [`EpisodeSummary`] that are not metrics of the episode: its identity and the
+/// decentralized modes' per-obstacle defaulted steps.
+pub const NOT_METRICS: [&str; 2] = ["seed", "defaulted"];
 
 /// SPL of one agent: S · l / max(p, l).
 pub fn spl_term(success: bool, shortest: f64, travelled: f64) -> f64 {
@@ -47,27 +45,40 @@ pub fn pct_speed_term(travelled: f64, steps: u32, time_step: f64, max_speed: f64
     (travelled / (steps as f64 * time_step)) / max_speed
 }
 
-impl EpisodeMetrics {
-    /// Metrics of `world` after `steps` navigation steps.
-    pub fn from_world(world: &World, steps: u32) -> Self {
-        let n = world.agents.len().max(1) as f64;
-        let dt = world.config.time_step;
-        let mut m = EpisodeMetrics { steps, ..Default::default() };
-        // A count over N, not a sum of 1/N: six of six agents make exactly 1, not 0.999….
-        let arrived = world.agents.iter().filter(|a| a.arrived()).count();
-        m.success_rate = arrived as f64 / n;
-        for a in &world.agents {
-            let success = a.arrived();
-            let shortest = (a.goal - a.start).norm();
-            m.spl += spl_term(success, shortest, a.path_length) / n;
-            m.pct_speed += pct_speed_term(a.path_length, a.arrived_at.unwrap_or(steps), dt, a.max_speed) / n;
-        }
-        m.agent_collisions = world.counters.agent_agent_overlaps;
-        m.agent_obstacle_collisions = world.counters.agent_obstacle_overlaps;
-        m.obstacle_collisions = world.counters.blocked_moves;
-        m.obstacle_travel = sum(world.obstacles.iter().map(|o| o.travel));
-        m
+/// Metrics of `world` after `steps` navigation steps (`seed` 0 and no `defaulted` steps: the
+/// caller's to fill).
+pub fn from_world(world: &World, steps: u32) -> EpisodeSummary {
+    let n = world.agents.len().max(1) as f64;
+    let dt = world.config.time_step;
+    let mut m = EpisodeSummary { steps, ..Default::default() };
+    // A count over N, not a sum of 1/N: six of six agents make exactly 1, not 0.999….
+    let arrived = world.agents.iter().filter(|a| a.arrived()).count();
+    m.success_rate = arrived as f64 / n;
+    for a in &world.agents {
+        let success = a.arrived();
+        let shortest = (a.goal - a.start).norm();
+        m.spl += spl_term(success, shortest, a.path_length) / n;
+        m.pct_speed += pct_speed_term(a.path_length, a.arrived_at.unwrap_or(steps), dt, a.max_speed) / n;
     }
+    m.agent_collisions = world.counters.agent_agent_overlaps;
+    m.agent_obstacle_collisions = world.counters.agent_obstacle_overlaps;
+    m.obstacle_collisions = world.counters.blocked_moves;
+    m.obstacle_travel = sum(world.obstacles.iter().map(|o| o.travel));
+    m
+}
+
+/// The summary's metrics by field name, every field but [`NOT_METRICS`], in the summary's JSON
+/// key order (sorted): what `simulate` and `compare` average. A value that JSON cannot hold
+/// (NaN) is NaN here.
+pub fn metric_fields(s: &EpisodeSummary) -> Vec<(String, f64)> {
+    let serde_json::Value::Object(fields) = serde_json::to_value(s).expect("summaries serialise") else {
+        unreachable!("a summary serialises as an object")
+    };
+    fields
+        .into_iter()
+        .filter(|(k, _)| !NOT_METRICS.contains(&k.as_str()))
+        .map(|(k, v)| (k, v.as_f64().unwrap_or(f64::NAN)))
+        .collect()
 }
 
 /// A sum that starts from +0.0: `Iterator::sum` of f64 starts from −0.0 (the IEEE identity),
@@ -113,6 +124,39 @@ mod tests {
     }
 
     #[test]
+    fn every_metric_field_is_averaged() {
+        let s = EpisodeSummary {
+            seed: 7,
+            success_rate: 0.5,
+            spl: 0.25,
+            pct_speed: 0.75,
+            agent_collisions: 1,
+            agent_obstacle_collisions: 2,
+            obstacle_collisions: 3,
+            obstacle_travel: 4.5,
+            steps: 6,
+            defaulted: vec![9],
+        };
+        let fields = metric_fields(&s);
+        let expected = [
+            ("agent_collisions", 1.0),
+            ("agent_obstacle_collisions", 2.0),
+            ("obstacle_collisions", 3.0),
+            ("obstacle_travel", 4.5),
+            ("pct_speed", 0.75),
+            ("spl", 0.25),
+            ("steps", 6.0),
+            ("success_rate", 0.5),
+        ];
+        let fields: Vec<(&str, f64)> = fields.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        assert_eq!(fields, expected);
+        // Every field of the summary is a metric or named as not one.
+        let serde_json::Value::Object(all) = serde_json::to_value(&s).unwrap() else { unreachable!() };
+        assert_eq!(all.len(), expected.len() + NOT_METRICS.len());
+        assert!(NOT_METRICS.iter().all(|k| all.contains_key(*k)));
+    }
+
+    #[test]
     fn mean_std_by_hand() {
         let (m, s) = mean_std(&[1.0, 3.0]);
         assert_eq!((m, s), (2.0, 1.0));
@@ -140,7 +184,7 @@ mod world_tests {
             w.step(&[]).unwrap();
             assert!(w.step_index <= 60);
         }
-        let m = EpisodeMetrics::from_world(&w, w.step_index);
+        let m = from_world(&w, w.step_index);
         assert_eq!(w.agents[0].arrived_at, Some(40));
         assert!((w.agents[0].path_length - 4.0).abs() < 1e-9, "{}", w.agents[0].path_length);
         assert!((m.spl - 1.0).abs() < 1e-9 && (m.pct_speed - 1.0).abs() < 1e-9, "{m:?}");
@@ -160,7 +204,7 @@ mod world_tests {
         for _ in 0..100 {
             w.step(&[]).unwrap();
         }
-        let m = EpisodeMetrics::from_world(&w, 100);
+        let m = from_world(&w, 100);
         assert_eq!(m.success_rate, 0.5);
         assert!((m.spl - 0.5).abs() < 1e-9, "{m:?}");
         // Agent 0: 2 m in 20 steps → 1.0; agent 1 pushed against the wall: 1.8 m in 100 steps.

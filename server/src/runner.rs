@@ -16,7 +16,7 @@ use std::io::Write;
 use serde_json::json;
 
 use crate::controllers::Controller;
-use crate::metrics::EpisodeMetrics;
+use crate::metrics::EpisodeSummary;
 use crate::scenarios::offline_grid::Phase;
 use crate::scenarios::{Action, AnyScenario};
 use crate::sim::{SimError, World};
@@ -104,14 +104,15 @@ fn phase_name(s: &AnyScenario) -> &'static str {
     }
 }
 
-/// Resets `scenario` with `seed` and runs one episode to its end under `controller`.
+/// Resets `scenario` with `seed` and runs one episode to its end under `controller`; returns
+/// its summary, seed included.
 pub fn run_episode<'r>(
     scenario: &mut AnyScenario,
     controller: &mut dyn Controller,
     episode: u32,
     seed: u64,
     mut recorder: Option<&mut (dyn Recorder + 'r)>,
-) -> Result<EpisodeMetrics, RunError> {
+) -> Result<EpisodeSummary, RunError> {
     scenario.as_dyn_mut().reset(seed)?;
     controller.reset(scenario, seed);
     if let Some(r) = recorder.as_deref_mut() {
@@ -131,5 +132,5 @@ pub fn run_episode<'r>(
     if let Some(r) = recorder {
         r.end()?;
     }
-    Ok(scenario.as_dyn().metrics())
+    Ok(EpisodeSummary { seed, ..scenario.as_dyn().metrics() })
 }

@@ -5,7 +5,7 @@ use serde_json::json;
 
 use super::error::CliError;
 use crate::controllers::ControllerKind;
-use crate::metrics::{mean_std, EpisodeMetrics};
+use crate::metrics::{mean_std, metric_fields, EpisodeSummary};
 use crate::runner::{run_episode, Recorder};
 use crate::scenarios::{AnyScenario, ScenarioConfig, ScenarioKind};
 use crate::sim::SimError;
@@ -18,30 +18,27 @@ pub(super) fn check_episodes(episodes: u32) -> Result<(), CliError> {
     Ok(())
 }
 
-pub(super) fn metrics_json(m: &EpisodeMetrics) -> serde_json::Value {
-    serde_json::to_value(m).expect("metrics serialise")
+/// One episode's `--json` line: its summary without `defaulted`, which only decentralized
+/// worlds of the daemon fill (the lines have never carried it).
+pub(super) fn metrics_json(m: &EpisodeSummary) -> serde_json::Value {
+    let mut v = serde_json::to_value(m).expect("metrics serialise");
+    if let Some(fields) = v.as_object_mut() {
+        fields.remove("defaulted");
+    }
+    v
 }
 
-/// Mean ± std of every metric over episodes, as `<field>_mean` / `<field>_std`.
-pub fn summary_json(scenario: ScenarioKind, controller: ControllerKind, all: &[EpisodeMetrics]) -> serde_json::Value {
+/// Mean ± std of every metric over episodes, as `<field>_mean` / `<field>_std` (every field of
+/// the summary but the seed and `defaulted`: [`metric_fields`]).
+pub fn summary_json(scenario: ScenarioKind, controller: ControllerKind, all: &[EpisodeSummary]) -> serde_json::Value {
     let mut obj = serde_json::Map::new();
     obj.insert("summary".into(), json!(true));
     obj.insert("scenario".into(), json!(scenario.name()));
     obj.insert("controller".into(), json!(controller.name()));
     obj.insert("episodes".into(), json!(all.len()));
-    type Getter = fn(&EpisodeMetrics) -> f64;
-    let fields: [(&str, Getter); 8] = [
-        ("success_rate", |m| m.success_rate),
-        ("spl", |m| m.spl),
-        ("pct_speed", |m| m.pct_speed),
-        ("agent_collisions", |m| m.agent_collisions as f64),
-        ("agent_obstacle_collisions", |m| m.agent_obstacle_collisions as f64),
-        ("obstacle_collisions", |m| m.obstacle_collisions as f64),
-        ("obstacle_travel", |m| m.obstacle_travel),
-        ("steps", |m| m.steps as f64),
-    ];
-    for (name, get) in fields {
-        let values: Vec<f64> = all.iter().map(get).collect();
+    let per_episode: Vec<Vec<(String, f64)>> = all.iter().map(metric_fields).collect();
+    for (k, (name, _)) in metric_fields(&EpisodeSummary::default()).into_iter().enumerate() {
+        let values: Vec<f64> = per_episode.iter().map(|fields| fields[k].1).collect();
         let (mean, std) = mean_std(&values);
         obj.insert(format!("{name}_mean"), json!(mean));
         obj.insert(format!("{name}_std"), json!(std));
@@ -58,8 +55,8 @@ pub(super) fn run_many<'r>(
     seed: u64,
     episodes: u32,
     mut recorder: Option<&mut (dyn Recorder + 'r)>,
-    mut each: impl FnMut(u32, u64, &EpisodeMetrics) -> Result<(), CliError>,
-) -> Result<Vec<EpisodeMetrics>, CliError> {
+    mut each: impl FnMut(u32, u64, &EpisodeSummary) -> Result<(), CliError>,
+) -> Result<Vec<EpisodeSummary>, CliError> {
     let mut scenario = AnyScenario::new(kind, config)?;
     let mut ctrl = controller.build();
     let mut all = Vec::new();

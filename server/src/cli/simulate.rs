@@ -64,7 +64,6 @@ pub fn run(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
             let line = if json {
                 let mut v = metrics_json(m);
                 v["episode"] = json!(e);
-                v["seed"] = json!(s);
                 v.to_string()
             } else {
                 format!(

@@ -26,7 +26,7 @@ pub use super::offline_config::{Guidance, OfflineConfig};
 use super::rewards::RewardConfig;
 use super::scenario::{Action, Scenario, Transition};
 use crate::completeness::Regions;
-use crate::metrics::EpisodeMetrics;
+use crate::metrics::{self, EpisodeSummary};
 use crate::sim::{Agent, Obstacle, Rect, SimError, Vec2, World, WorldConfig};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -440,8 +440,8 @@ impl Scenario for OfflineGrid {
         self.terminated || self.truncated
     }
 
-    fn metrics(&self) -> EpisodeMetrics {
-        let mut m = EpisodeMetrics::from_world(&self.world, self.world.step_index);
+    fn metrics(&self) -> EpisodeSummary {
+        let mut m = metrics::from_world(&self.world, self.world.step_index);
         m.obstacle_collisions += self.design_collisions;
         m
     }

@@ -26,7 +26,7 @@ use super::placement::{discs_in_region, rects_in_region, Region};
 use super::rewards::RewardConfig;
 use super::scenario::{Action, Scenario, Transition};
 use crate::completeness::Regions;
-use crate::metrics::EpisodeMetrics;
+use crate::metrics::{self, EpisodeSummary};
 use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, StepReport, Vec2, World, WorldConfig};
 
 /// Parameters of the online scenario. The paper fixes the acceleration limit (0.1), the
@@ -395,8 +395,8 @@ impl Scenario for OnlineContinuous {
         self.terminated || self.truncated
     }
 
-    fn metrics(&self) -> EpisodeMetrics {
-        EpisodeMetrics::from_world(&self.world, self.world.step_index)
+    fn metrics(&self) -> EpisodeSummary {
+        metrics::from_world(&self.world, self.world.step_index)
     }
 
     fn regions(&self) -> Regions {

@@ -5,7 +5,7 @@ use super::grid_move::GridMove;
 use super::grid_path::Cell;
 use super::kind::ScenarioKind;
 use crate::completeness::Regions;
-use crate::metrics::EpisodeMetrics;
+use crate::metrics::EpisodeSummary;
 use crate::sim::{SimError, Vec2, World};
 
 /// An action for one decision step of a scenario.
@@ -45,7 +45,8 @@ pub trait Scenario {
     /// Applies one action; the state is left untouched when the action is invalid.
     fn step(&mut self, action: &Action) -> Result<Transition, SimError>;
     fn done(&self) -> bool;
-    fn metrics(&self) -> EpisodeMetrics;
+    /// The episode's metrics so far (`seed` and `defaulted` are the caller's to fill).
+    fn metrics(&self) -> EpisodeSummary;
     /// The regions and quantities the completeness theorems are stated in.
     fn regions(&self) -> Regions;
 }

@@ -5,7 +5,6 @@ use envopt_protocol::{
     Array, DType, EpisodeSummary, ErrorCode, GridSpec, Mode, SpaceSpec, Spec, StepInfo, WorldOutcome, WorldRef,
 };
 
-use crate::metrics::EpisodeMetrics;
 use crate::scenarios::offline_grid::Phase;
 use crate::scenarios::{Action, AnyScenario, GridMove, Scenario, ScenarioConfig, ScenarioKind};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -106,21 +105,6 @@ pub struct WorldStep {
     pub terminated: bool,
     pub truncated: bool,
     pub info: StepInfo,
-}
-
-pub fn summary(seed: u64, m: &EpisodeMetrics) -> EpisodeSummary {
-    EpisodeSummary {
-        seed,
-        success_rate: m.success_rate,
-        spl: m.spl,
-        pct_speed: m.pct_speed,
-        agent_collisions: m.agent_collisions,
-        agent_obstacle_collisions: m.agent_obstacle_collisions,
-        obstacle_collisions: m.obstacle_collisions,
-        obstacle_travel: m.obstacle_travel,
-        steps: m.steps,
-        defaulted: Vec::new(),
-    }
 }
 
 impl WorldEntry {
@@ -384,7 +368,7 @@ impl WorldEntry {
             info.arrived = r.arrived.iter().map(|&i| i as u32).collect();
         }
         if t.terminated || t.truncated {
-            let mut s = summary(self.seed, &self.scenario.as_dyn().metrics());
+            let mut s = EpisodeSummary { seed: self.seed, ..self.scenario.as_dyn().metrics() };
             if let Some(dc) = &self.decentral {
                 s.defaulted = dc.defaulted().to_vec();
             }
