@@ -14,10 +14,15 @@ import re
 import threading
 import time
 from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import zenoh
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    # A query sent by Client._send: the event its first reply (or its completion) sets, and the box that reply lands in.
+    _Pending = tuple[threading.Event, list[zenoh.Reply]]
 
 from . import protocol as P
 from .errors import DaemonUnavailable, EnvOptError, ForkedProcess, ProtocolMismatch, Timeout, from_reply
@@ -39,7 +44,7 @@ _ZENOH_TIMEOUT = b"Timeout"
 _opened = False
 _forked = False
 # Sessions inherited through fork that their clients let go of: never closed nor collected here.
-_inherited: list = []
+_inherited: list[tuple[zenoh.Session, zenoh.LivelinessToken | None]] = []
 
 
 def _after_fork_in_child() -> None:
@@ -90,7 +95,11 @@ def check_endpoint(endpoint: str) -> str:
 ZENOH_CONFIG_ENV = "ENVOPT_ZENOH_CONFIG"
 
 
-def zenoh_config(endpoint: str, config_file: str | os.PathLike | None = None) -> zenoh.Config:
+def _insert_json5(conf: zenoh.Config, key: str, value: str) -> None:
+    conf.insert_json5(key, value)  # pyright: ignore[reportUnknownMemberType] -- zenoh's stub leaves its return (None) unannotated
+
+
+def zenoh_config(endpoint: str, config_file: "str | os.PathLike[str] | None" = None) -> zenoh.Config:
     """Client-mode config connecting to ``endpoint``, multicast scouting off (as the daemon);
     raises ``ValueError`` for a malformed endpoint or an unreadable file.
 
@@ -108,12 +117,12 @@ def zenoh_config(endpoint: str, config_file: str | os.PathLike | None = None) ->
             raise ValueError(f"zenoh configuration {os.fspath(config_file)!r}: {zenoh_reason(e)}") from None
     else:
         conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
+    _insert_json5(conf, "mode", '"client"')
     try:
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        _insert_json5(conf, "connect/endpoints", json.dumps([endpoint]))
     except zenoh.ZError as e:
         raise ValueError(f"endpoint {endpoint!r}: {zenoh_reason(e)}") from None
-    conf.insert_json5("scouting/multicast/enabled", "false")
+    _insert_json5(conf, "scouting/multicast/enabled", "false")
     return conf
 
 
@@ -143,7 +152,7 @@ class Client:
         namespace: str = "default",
         timeout: float = 5.0,
         connect_timeout: float = 5.0,
-        zenoh_config: str | os.PathLike | None = None,
+        zenoh_config: "str | os.PathLike[str] | None" = None,
         owner: str | bool | None = None,
     ) -> None:
         self.endpoint = endpoint
@@ -152,7 +161,7 @@ class Client:
         self.session: zenoh.Session | None = None
         self._pid = os.getpid()
         self.owner: str | None = None
-        self._owner_token = None
+        self._owner_token: zenoh.LivelinessToken | None = None
         if owner is not None and owner is not False and (not isinstance(owner, str) or not P.valid_id(owner)):
             raise ValueError(f"owner {owner!r}: 1-64 ASCII letters, digits, '-', '_' or '.'")
         conf = _config(endpoint, zenoh_config)  # a malformed endpoint is a ValueError, not a missing daemon
@@ -180,6 +189,7 @@ class Client:
 
     def _wait_for_daemon(self, timeout: float) -> None:
         deadline = time.monotonic() + timeout
+        assert self.session is not None  # called by __init__ once the session is open
         while True:
             replies = self.session.liveliness().get(P.daemon_token(self.namespace), timeout=0.5)
             if self._first(replies, min(deadline, time.monotonic() + 0.6)) is not None:
@@ -191,7 +201,7 @@ class Client:
             time.sleep(0.02)
 
     @staticmethod
-    def _first(replies, deadline: float):
+    def _first(replies: "zenoh.handlers.Handler[zenoh.Reply]", deadline: float) -> zenoh.Reply | None:
         """The first reply before ``deadline``, or None (also when the query completed empty)."""
         while time.monotonic() < deadline:
             try:
@@ -218,15 +228,16 @@ class Client:
         All share one deadline."""
         return request_across([(self, key, frame) for key, frame in requests], timeout)
 
-    def _send(self, key: str, frame: P.Frame, timeout: float):
+    def _send(self, key: str, frame: P.Frame, timeout: float) -> "_Pending":
         # The first reply is handed over on zenoh's own thread (the callback only stores it and
         # sets an event), which wakes the waiting thread at once; polling a channel costs a
         # sleep slice per request (0.2 ms of a 0.65 ms step). ``Event.wait`` stays
         # interruptible by Ctrl-C. The drop callback runs when zenoh completes the query: with
         # the box still empty, that is a query nobody answered.
-        got, box = threading.Event(), []
+        got = threading.Event()
+        box: list[zenoh.Reply] = []
 
-        def on_reply(r):
+        def on_reply(r: zenoh.Reply) -> None:
             if not box:
                 box.append(r)
                 got.set()
@@ -238,7 +249,7 @@ class Client:
         return got, box
 
     @staticmethod
-    def _receive(key: str, pending, deadline: float, timeout: float) -> P.Frame:
+    def _receive(key: str, pending: "_Pending", deadline: float, timeout: float) -> P.Frame:
         got, box = pending
         completed = got.wait(max(deadline - time.monotonic(), 0.0))
         reply = box[0] if box else None
@@ -249,6 +260,7 @@ class Client:
                 )
             raise Timeout(f"no reply from {key} within {timeout} s")
         if reply.ok is None:
+            assert reply.err is not None  # a reply is ok or an error
             reason = reply.err.payload.to_bytes()
             if reason == _ZENOH_TIMEOUT:  # zenoh's own deadline for the query (the same timeout)
                 raise Timeout(f"no reply from {key} within {timeout} s")
@@ -307,23 +319,23 @@ class Client:
         mode: str | None = None,
         deadline_ms: int | None = None,
         period_ms: int | None = None,
-    ) -> dict:
+    ) -> P.JSONObject:
         """Creates a world; returns its spec (a dict). ``config``: TOML text for the scenario;
         ``mode``: ``"lockstep"`` or ``"realtime"`` (default: the daemon's)."""
         return self.request(*self.create_request(world, scenario, config, mode, deadline_ms, period_ms)).body["spec"]
 
-    def reset(self, world: str, seed: int) -> tuple[np.ndarray, int]:
+    def reset(self, world: str, seed: int) -> tuple[NDArray[np.float32], int]:
         """Starts an episode; returns ``(observations [rows, width], episode)``."""
         f = self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "reset", "seed": int(seed)}))
         return f.arrays["observations"], f.episode
 
-    def reset_many(self, worlds: Sequence[str], seeds: Sequence[int]) -> list[tuple[np.ndarray, int] | EnvOptError]:
+    def reset_many(self, worlds: Sequence[str], seeds: Sequence[int]) -> list[tuple[NDArray[np.float32], int] | EnvOptError]:
         """Starts an episode in each world (requests overlapped); returns ``(observations,
         episode)`` per world, or the exception where one failed."""
         return self.reset_replies(self.request_many([self.reset_request(w, s) for w, s in zip(worlds, seeds, strict=True)]))
 
     @staticmethod
-    def reset_replies(replies: Sequence[P.Frame | EnvOptError]) -> list[tuple[np.ndarray, int] | EnvOptError]:
+    def reset_replies(replies: Sequence[P.Frame | EnvOptError]) -> list[tuple[NDArray[np.float32], int] | EnvOptError]:
         """``(observations, episode)`` of each reset reply frame, the exception in place of a failed one."""
         return [r if isinstance(r, Exception) else (r.arrays["observations"], r.episode) for r in replies]
 
@@ -331,7 +343,7 @@ class Client:
         """The ``(key, frame)`` of :meth:`reset`."""
         return P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "reset", "seed": int(seed)})
 
-    def step(self, world: str, episode: int, step: int, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, dict]:
+    def step(self, world: str, episode: int, step: int, actions: ArrayLike) -> tuple[NDArray[np.float32], NDArray[np.float32], P.StepOutcome]:
         """Steps one world with ``actions`` [rows, width]; returns ``(observations, rewards, outcome)``."""
         a = np.asarray(actions, dtype=np.float32)
         body = {"kind": "step", "worlds": [{"world": world, "episode": int(episode), "step": int(step)}]}
@@ -340,7 +352,7 @@ class Client:
         )
         return f.arrays["observations"], f.arrays["rewards"], P.StepReply(f)[0]
 
-    def step_many(self, refs: Iterable[tuple[str, int, int]], actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, P.StepReply]:
+    def step_many(self, refs: Iterable[tuple[str, int, int]], actions: ArrayLike) -> tuple[NDArray[np.float32], NDArray[np.float32], P.StepReply]:
         """Steps several worlds in one request. ``refs``: [(world, episode, step)]; ``actions``: [Σ rows, width].
         Returns ``(observations, rewards, outcomes)``: ``outcomes`` holds every world's values
         as arrays, and ``outcomes[k]`` is world ``k``'s outcome as a dict (:class:`protocol.StepReply`)."""
@@ -348,23 +360,25 @@ class Client:
         worlds, episodes, steps = zip(*refs, strict=True) if refs else ((), (), ())
         return self.step_batch(worlds, episodes, steps, actions)
 
-    def step_batch(self, worlds: Sequence[str], episodes: ArrayLike, steps: ArrayLike, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, P.StepReply]:
+    def step_batch(
+        self, worlds: Sequence[str], episodes: "P.IntSequence", steps: "P.IntSequence", actions: ArrayLike
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32], P.StepReply]:
         """:meth:`step_many` with the worlds' ids, episodes and steps as three sequences (or
         integer arrays): what a batched env holds already."""
         return self.step_reply(self.request(*self.step_batch_request(worlds, episodes, steps, actions)))
 
-    def step_batch_request(self, worlds: Sequence[str], episodes: ArrayLike, steps: ArrayLike, actions: ArrayLike) -> tuple[str, P.Frame]:
+    def step_batch_request(self, worlds: Sequence[str], episodes: "P.IntSequence", steps: "P.IntSequence", actions: ArrayLike) -> tuple[str, P.Frame]:
         """The ``(key, frame)`` of :meth:`step_batch`."""
         frame = P.step_request(worlds, episodes, steps, actions)
         frame.world, frame.episode, frame.step = "", 0, 0  # the namespace key: a batch of any size
         return P.namespace_ctl(self.namespace), frame
 
     @staticmethod
-    def step_reply(f: P.Frame) -> tuple[np.ndarray, np.ndarray, P.StepReply]:
+    def step_reply(f: P.Frame) -> tuple[NDArray[np.float32], NDArray[np.float32], P.StepReply]:
         """``(observations, rewards, outcomes)`` of a step reply frame."""
         return f.arrays["observations"], f.arrays["rewards"], P.StepReply(f)
 
-    def spec(self, world: str) -> dict:
+    def spec(self, world: str) -> P.JSONObject:
         """The world's spec (a dict, as :meth:`create` returned it)."""
         return self.request(P.world_ctl(self.namespace, world), P.Frame(world, 0, 0, {"kind": "spec"})).body["spec"]
 
@@ -390,11 +404,11 @@ def request_across(requests: Iterable[tuple["Client", str, P.Frame]], timeout: f
     if timeout is None:
         timeout = max((c.timeout for c, _, _ in requests), default=5.0)
     deadline = time.monotonic() + timeout + 0.5
-    pending = [(c, key, c._send(key, frame, timeout)) for c, key, frame in requests]
+    pending = [(c, key, c._send(key, frame, timeout)) for c, key, frame in requests]  # pyright: ignore[reportPrivateUsage] -- Client's own plumbing, shared across clients
     out: list[P.Frame | EnvOptError] = []
     for c, key, p in pending:
         try:
-            out.append(c._receive(key, p, deadline, timeout))
+            out.append(c._receive(key, p, deadline, timeout))  # pyright: ignore[reportPrivateUsage] -- as _send above
         except EnvOptError as e:
             out.append(e)
     return out

@@ -23,10 +23,20 @@ as it was trained. Importing this module does not import torch; only :func:`load
 import json
 import os
 from collections.abc import Mapping
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self, TypeVar, overload
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
+
+from .protocol import JSONObject, is_json_object
+
+if TYPE_CHECKING:
+    import torch
+
+    from .config import TrainConfig
+
+# Observation rows, numpy or torch: what split_rows slices.
+_Rows = TypeVar("_Rows", "NDArray[Any]", "torch.Tensor")
 
 FORMAT = "envopt-policy-1"
 CHECKPOINT_FORMAT = "envopt-checkpoint-1"
@@ -35,7 +45,7 @@ META = "__meta__"
 OWN, AGENT, OBSTACLE, NEIGHBOUR = 6, 8, 6, 9
 
 
-def split_rows(obs, max_agents: int, max_obstacles: int):
+def split_rows(obs: _Rows, max_agents: int, max_obstacles: int) -> tuple[_Rows, _Rows, _Rows, _Rows, _Rows]:
     """The parts of flat observation rows [..., D], numpy arrays and torch tensors alike (slices
     and reshapes only): own [..., 6], agents [..., A, 8], agent mask [..., A], obstacles
     [..., O, 6], obstacle mask [..., O]. The one place that knows the daemon's row layout."""
@@ -49,7 +59,11 @@ def split_rows(obs, max_agents: int, max_obstacles: int):
     return obs[..., :OWN], agents, agent_mask, obstacles, obs[..., k : k + max_obstacles]
 
 
-def within_graph(scaled_offsets, keep: int):
+@overload
+def within_graph(scaled_offsets: "NDArray[np.floating[Any]]", keep: int) -> "NDArray[np.bool_]": ...
+@overload
+def within_graph(scaled_offsets: "torch.Tensor", keep: int) -> "torch.Tensor": ...
+def within_graph(scaled_offsets: "NDArray[np.floating[Any]] | torch.Tensor", keep: int) -> "NDArray[np.bool_] | torch.Tensor":
     """Who hears whom, numpy arrays and torch tensors alike: offsets [..., M, M, 2] = (p_j − p_i) /
     radius → bool [..., M, M], j within the radius of i (|offset|² ≤ 1), not i itself, and among
     the ``keep`` nearest (ties by index): the obstacles the daemon lists in i's observation."""
@@ -73,7 +87,7 @@ def within_graph(scaled_offsets, keep: int):
     return within & (rank < keep)
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
+def load_checkpoint(path: "str | os.PathLike[str]") -> dict[str, Any]:
     """A training checkpoint (``envopt-checkpoint-1``) as a dict; FileNotFoundError or ValueError."""
     import torch
 
@@ -83,12 +97,12 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         raise FileNotFoundError(f"no checkpoint at {path}") from None
     except Exception as e:
         raise ValueError(f"{path} is not a readable envopt checkpoint: {e}") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not an envopt checkpoint (format {state.get('format') if isinstance(state, dict) else type(state).__name__})")
+    if not is_json_object(state) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not an envopt checkpoint (format {state.get('format') if is_json_object(state) else type(state).__name__})")
     return state
 
 
-def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
+def build_networks(config: "TrainConfig", spec: JSONObject) -> tuple[Any, Any]:
     """The policy and critic networks (plain torch modules) of a :class:`~envopt.config.TrainConfig` for a world spec."""
     from .models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales
 
@@ -97,7 +111,7 @@ def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
         policy = GNNActor(layout, scales, config.hidden, config.layers)
         critic = GNNCritic(layout, scales, config.hidden, config.layers, central=config.critic == "central")
         return policy, critic
-    grid = spec.get("grid") or {}
+    grid: JSONObject = spec.get("grid") or {}
     planes = int(grid.get("planes", 4))  # specs before the per-agent planes had 4
     cells = int(spec["observation"]["width"]) // planes
     size = int(round(cells**0.5))
@@ -173,7 +187,7 @@ class PolicyFile:
     as the actor's ``state_dict`` (:func:`weight_shapes`), ``meta`` as in the file. Computes in
     float64; observations may be float32 (as the daemon sends them)."""
 
-    def __init__(self, weights: Mapping[str, ArrayLike], meta: dict, source: str = "<memory>") -> None:
+    def __init__(self, weights: Mapping[str, ArrayLike], meta: Mapping[str, Any], source: str = "<memory>") -> None:
         self.meta, self.source = dict(meta), str(source)
         if self.meta.get("format") != FORMAT:
             raise ValueError(f"{source}: format {self.meta.get('format')!r}, expected {FORMAT!r}")
@@ -211,7 +225,7 @@ class PolicyFile:
     # -- files ----------------------------------------------------------------------------------
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Self:
+    def load(cls, path: "str | os.PathLike[str]") -> Self:
         """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
         try:
             with np.load(path, allow_pickle=False) as npz:
@@ -226,21 +240,21 @@ class PolicyFile:
             meta = json.loads(arrays.pop(META).tobytes().decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as e:
             raise ValueError(f"{path}: {META} is not UTF-8 JSON: {e}") from None
-        if not isinstance(meta, dict):
+        if not is_json_object(meta):
             raise ValueError(f"{path}: {META} is not a JSON object")
         bad = sorted(k for k, a in arrays.items() if a.dtype != np.float32)
         if bad:
             raise ValueError(f"{path}: weights must be float32, these are not: {bad}")
         return cls(arrays, meta, os.fspath(path))
 
-    def save(self, path: str | os.PathLike) -> None:
+    def save(self, path: "str | os.PathLike[str]") -> None:
         """Writes the ``.npz`` at ``path`` (exactly that name) through a temporary file and a rename."""
         path = os.fspath(path)
         tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".{os.path.basename(path)}.{os.getpid()}.tmp")
         meta = np.frombuffer(json.dumps(self.meta).encode("utf-8"), dtype=np.uint8)
         try:
             with open(tmp, "wb") as fh:
-                np.savez(fh, **self.weights, **{META: meta})
+                np.savez(fh, **self.weights, **{META: meta})  # pyright: ignore[reportArgumentType] -- no key is savez's allow_pickle: weight names and __meta__
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -248,7 +262,7 @@ class PolicyFile:
             raise
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike) -> Self:
+    def from_checkpoint(cls, path: "str | os.PathLike[str]") -> Self:
         """The actor of a training checkpoint (needs torch). ValueError for an offline (CNN) one."""
         from . import config as C
 
@@ -350,7 +364,7 @@ class PolicyFile:
         max in empty slots), exactly those: the graph the workers use."""
         p = np.asarray(positions, dtype=np.float64)
         offsets = p[..., None, :, :] - p[..., :, None, :]
-        m = p.shape[-2]
+        m: int = p.shape[-2]
         if neighbours is not None:
             ids = np.asarray(neighbours, dtype=np.int64)
             mask = (ids[..., :, :, None] == np.arange(m)).any(-2) & ~np.eye(m, dtype=bool)

@@ -12,8 +12,24 @@ import re
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, TypedDict, TypeGuard, overload
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike, NDArray
+
+    # Episodes, steps: a sequence of ints or an integer array.
+    IntSequence = Sequence[int] | NDArray[np.integer[Any]]
+
+# A JSON object as ``json.loads`` gives it: a frame's body, a world's spec, an episode summary.
+JSONObject = dict[str, Any]
+
+
+def is_json_object(value: object) -> TypeGuard[JSONObject]:
+    """``isinstance(value, dict)``, telling the type checker that it is a :data:`JSONObject`."""
+    return isinstance(value, dict)
+
 
 PROTOCOL_VERSION = 2
 MAGIC = b"EO"
@@ -30,7 +46,7 @@ class DecodeError(ValueError):
 
 
 class VersionMismatch(DecodeError):
-    def __init__(self, peer, ours):
+    def __init__(self, peer: int, ours: int) -> None:
         super().__init__(f"protocol version mismatch: peer speaks {peer}, this side speaks {ours}")
         self.peer = peer
         self.ours = ours
@@ -48,14 +64,14 @@ class BodyText(str):
         o.kind = kind
         return o
 
-    def get(self, key, default=None):
+    def get(self, key: str, default: object = None) -> object:
         return self.kind if key == "kind" else default
 
 
-_QUOTED: dict = {}
+_QUOTED: dict[str, str] = {}
 
 
-def step_request(worlds, episodes, steps, actions) -> "Frame":
+def step_request(worlds: Sequence[str], episodes: "IntSequence", steps: "IntSequence", actions: "ArrayLike") -> "Frame":
     """The step request of ``worlds`` (ids) at ``episodes`` and ``steps`` (sequences or integer
     arrays of the same length), with ``actions`` [Σ rows, width] (at the world's key when one
     world is named, else the namespace's)."""
@@ -68,7 +84,8 @@ def step_request(worlds, episodes, steps, actions) -> "Frame":
     refs = ",".join(['{"world":%s,"episode":%d,"step":%d}' % r for r in zip(quoted, episodes, steps, strict=True)])  # noqa: UP031
     world, episode, step = (worlds[0], int(episodes[0]), int(steps[0])) if len(worlds) == 1 else ("", 0, 0)
     body = BodyText('{"kind":"step","worlds":[%s]}' % refs, "step")  # noqa: UP031
-    return Frame(world, episode, step, body, {"actions": np.asarray(actions, dtype=np.float32)})
+    # pyright: ignore below: the text stands in for the body dict (encode sends it as it is, Frame.kind asks it .get("kind")).
+    return Frame(world, episode, step, body, {"actions": np.asarray(actions, dtype=np.float32)})  # pyright: ignore[reportArgumentType]
 
 
 @dataclass
@@ -76,30 +93,30 @@ class Frame:
     world: str
     episode: int
     step: int
-    body: dict
-    arrays: dict = field(default_factory=dict)  # name -> numpy array (shaped)
+    body: JSONObject
+    arrays: "dict[str, NDArray[Any]]" = field(default_factory=dict)  # name -> numpy array (shaped)
     v: int = PROTOCOL_VERSION
 
     @property
-    def kind(self):
+    def kind(self) -> str | None:
         return self.body.get("kind")
 
 
 _KINDS = {(dt.kind, dt.itemsize): kind for kind, dt in _DTYPES.items()}
 
 
-def _wire_dtype(name, a):
+def _wire_dtype(name: str, a: "NDArray[Any]") -> str:
     kind = _KINDS.get((a.dtype.kind, a.dtype.itemsize))
     if kind is None:
         raise TypeError(f"array {name!r}: dtype {a.dtype} is not f32, u8, u32 or u64")
     return kind
 
 
-def _align(n):
+def _align(n: int) -> int:
     return -(-n // _ALIGN) * _ALIGN
 
 
-def encode(frame):
+def encode(frame: Frame) -> bytes:
     """Bytes of a frame. Array offsets depend on the header's length, which depends on the
     offsets' digits: the (small) array list is iterated to a fixed point, the body is
     serialised once."""
@@ -116,7 +133,7 @@ def encode(frame):
     guess = len(head) + 2
     while True:
         offset = _align(PREFIX.size + guess)
-        metas = []
+        metas: list[JSONObject] = []
         for (name, a), kind in zip(arrays, kinds, strict=True):
             metas.append({"name": name, "dtype": kind, "shape": list(a.shape), "offset": offset, "nbytes": a.nbytes})
             offset = _align(offset + a.nbytes)
@@ -129,11 +146,11 @@ def encode(frame):
     out[: PREFIX.size] = PREFIX.pack(MAGIC, frame.v, len(text))
     out[PREFIX.size : PREFIX.size + len(text)] = text
     for (_, a), m in zip(arrays, metas, strict=True):
-        out[m["offset"] : m["offset"] + m["nbytes"]] = memoryview(np.ascontiguousarray(a, dtype=_DTYPES[m["dtype"]])).cast("B")
+        out[m["offset"] : m["offset"] + m["nbytes"]] = np.ascontiguousarray(a, dtype=_DTYPES[m["dtype"]]).data.cast("B")
     return bytes(out)
 
 
-def decode(buf):
+def decode(buf: "bytes | bytearray | memoryview") -> Frame:
     """The frame in ``buf``; raises :class:`DecodeError` (or :class:`VersionMismatch`)."""
     buf = memoryview(buf).cast("B")
     n = len(buf)
@@ -150,16 +167,18 @@ def decode(buf):
         raise DecodeError(f"header length {hlen} exceeds the frame")
     end = PREFIX.size + hlen
     try:
-        header = json.loads(bytes(buf[PREFIX.size : end]))
-        world, episode, step, body = header["world"], header["episode"], header["step"], header["body"]
-        metas = header.get("arrays", [])
-        if not isinstance(body, dict) or not isinstance(metas, list):
+        header: JSONObject = json.loads(bytes(buf[PREFIX.size : end]))
+        world, episode, step = header["world"], header["episode"], header["step"]
+        body: JSONObject = header["body"]
+        metas: list[JSONObject] = header.get("arrays", [])
+        # The header is untrusted JSON: the annotations say what it must hold, this check makes it so.
+        if not isinstance(body, dict) or not isinstance(metas, list):  # pyright: ignore[reportUnnecessaryIsInstance]
             raise TypeError("body must be an object and arrays a list")
     except (ValueError, KeyError, TypeError) as e:
         raise DecodeError(f"header is not valid JSON for this protocol: {e}") from None
     if len(metas) > MAX_ARRAYS:
         raise DecodeError(f"{len(metas)} arrays, more than the {MAX_ARRAYS} allowed")
-    arrays = {}
+    arrays: dict[str, NDArray[Any]] = {}
     cursor = end
     for m in metas:
         try:
@@ -176,7 +195,28 @@ def decode(buf):
     return Frame(world=world, episode=episode, step=step, body=body, arrays=arrays, v=version)
 
 
-class StepReply(Sequence):
+class StepInfo(TypedDict):
+    """A world's step outcome's ``info`` (see :class:`StepReply`)."""
+
+    blocked: list[int]
+    agent_agent_overlaps: int
+    agent_obstacle_overlaps: int
+    arrived: list[int]
+    episode: JSONObject | None
+    state_hash: str
+
+
+class StepOutcome(TypedDict):
+    """A world's step outcome, as protocol 1 sent it (see :class:`StepReply`)."""
+
+    episode: int
+    step: int
+    terminated: bool
+    truncated: bool
+    info: StepInfo
+
+
+class StepReply(Sequence[StepOutcome]):
     """The outcomes of a (batched) step reply, one per world in the order of the request.
 
     The reply carries them as arrays (``protocol/README.md``), exposed here without a copy:
@@ -206,17 +246,21 @@ class StepReply(Sequence):
             sizes = (self.episode.shape, self.step.shape, self.state_hash.shape)
             if any(s != (n,) for s in sizes) or len(self.blocked) != int(self.counts[:, 1].sum()) or len(self.arrived) != int(self.counts[:, 2].sum()):
                 raise ValueError("array lengths disagree with the counts")
-            self.finished = {int(e["index"]): e["summary"] for e in frame.body.get("finished", [])}
+            self.finished: dict[int, JSONObject] = {int(e["index"]): e["summary"] for e in frame.body.get("finished", [])}
             if any(not 0 <= k < n for k in self.finished):
                 raise ValueError("a finished episode names a world outside the reply")
         except (KeyError, ValueError, TypeError) as e:
             raise DecodeError(f"malformed step reply: {e}") from None
-        self._starts = None
+        self._starts: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return len(self.counts)
 
-    def __getitem__(self, k):
+    @overload
+    def __getitem__(self, k: int) -> StepOutcome: ...
+    @overload
+    def __getitem__(self, k: slice) -> list[StepOutcome]: ...
+    def __getitem__(self, k: int | slice) -> StepOutcome | list[StepOutcome]:
         if isinstance(k, slice):
             return [self[i] for i in range(*k.indices(len(self)))]
         n = len(self)
@@ -244,19 +288,19 @@ class StepReply(Sequence):
 
 
 # Key expressions (see protocol/README.md).
-def namespace_ctl(ns):
+def namespace_ctl(ns: str) -> str:
     return f"envopt/{ns}/ctl"
 
 
-def world_ctl(ns, world):
+def world_ctl(ns: str, world: str) -> str:
     return f"envopt/{ns}/{world}/ctl"
 
 
-def observation_key(ns, world, obstacle):
+def observation_key(ns: str, world: str, obstacle: int | str) -> str:
     return f"envopt/{ns}/{world}/obs/{obstacle}"
 
 
-def action_key(ns, world, obstacle):
+def action_key(ns: str, world: str, obstacle: int | str) -> str:
     return f"envopt/{ns}/{world}/act/{obstacle}"
 
 
@@ -264,25 +308,25 @@ def action_key(ns, world, obstacle):
 NO_NEIGHBOUR = 0xFFFFFFFF
 
 
-def message_key(ns, world, obstacle, layer):
+def message_key(ns: str, world: str, obstacle: int | str, layer: int | str) -> str:
     """Obstacle ``obstacle``'s hidden state of round ``layer`` (K > 1); ``"*"`` for any."""
     return f"envopt/{ns}/{world}/msg/{obstacle}/{layer}"
 
 
-def state_key(ns, world):
+def state_key(ns: str, world: str) -> str:
     return f"envopt/{ns}/{world}/state"
 
 
-def episode_key(ns, world):
+def episode_key(ns: str, world: str) -> str:
     """Where the daemon puts a world's episode summary at each episode's end; ``"*"`` for any."""
     return f"envopt/{ns}/{world}/episode"
 
 
-def daemon_token(ns):
+def daemon_token(ns: str) -> str:
     return f"envopt/{ns}/daemon"
 
 
-def owner_token(ns, owner, session):
+def owner_token(ns: str, owner: str, session: str) -> str:
     """The liveliness token a client holds for the worlds it creates as ``owner``."""
     return f"envopt/{ns}/owner/{owner}/{session}"
 
