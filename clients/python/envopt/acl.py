@@ -97,7 +97,7 @@ def client_config(ca: str, cert: str, key: str) -> dict:
 
 def _worker(text: str) -> tuple[str, int, str]:
     world, j, cn = text.split(":", 2) if text.count(":") >= 2 else (None, None, None)
-    if world is None or not str(j).isdigit() or not cn:
+    if world is None or j is None or not j.isdigit() or not cn:
         raise argparse.ArgumentTypeError(f"{text!r}: expected WORLD:OBSTACLE:COMMON_NAME, e.g. w0:3:worker-w0-3")
     return world, int(j), cn
 

@@ -15,8 +15,11 @@ overrides the file. Unknown keys and values of the wrong type are refused with t
 
 import argparse
 import dataclasses
+import os
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any, Self
 
 
 @dataclass
@@ -79,7 +82,7 @@ class TrainConfig:
     checkpoint_every: int = field(default=10, metadata={"help": "iterations between checkpoints"})
     threads: int = field(default=1, metadata={"help": "torch CPU threads"})
 
-    def validate(self):
+    def validate(self) -> Self:
         if self.scenario == "offline" and self.action_repeat != 1:
             raise ValueError(
                 f"action_repeat must be 1 for the offline scenario (each decision is the design turn of a different obstacle), got {self.action_repeat}"
@@ -116,7 +119,7 @@ class TrainConfig:
             raise ValueError(f"gamma must lie in (0, 1] and lmbda in [0, 1], got {self.gamma}, {self.lmbda}")
         return self
 
-    def update(self, values, origin):
+    def update(self, values: Mapping[str, Any], origin: str) -> Self:
         names = {f.name: f for f in dataclasses.fields(self)}
         for key, value in values.items():
             name = key.replace("-", "_")
@@ -130,25 +133,25 @@ class TrainConfig:
             setattr(self, name, value)
         return self
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
-    def saved(cls, values, origin):
+    def saved(cls, values: Mapping[str, Any], origin: str) -> Self:
         """The settings a checkpoint was trained with: its saved ``values``, and for settings
         added since it was written, the behaviour it had (``SAVED_BEFORE``), not today's
         default, so that resuming an old run does not silently change its reward."""
         missing = {k: v for k, v in SAVED_BEFORE.items() if k not in values}
         return cls().update(missing, origin).update(values, origin)
 
-    def offline_toml(self):
+    def offline_toml(self) -> str:
         """The keys of the daemon's ``[offline]`` table these settings fix."""
         return (
             f'rounds = {int(self.rounds)}\nguidance = "{self.guidance}"\nshaping = {float(self.shaping)!r}\n'
             f"corridor_plane = {'true' if self.corridor_plane else 'false'}\n"
         )
 
-    def rewards_toml(self):
+    def rewards_toml(self) -> str:
         return (
             f"[rewards]\nbeta = {float(self.beta)!r}\nenergy_saving = {'true' if self.energy_saving else 'false'}\n"
             f"speed_penalty = {float(self.speed_penalty)!r}\ntime_penalty = {float(self.time_penalty)!r}\n"
@@ -158,7 +161,7 @@ class TrainConfig:
 # Settings added after checkpoints were first written, with the value that reproduces what those
 # checkpoints were trained with (the time penalty and the offline shaping came on 15 December
 # 2026; before them, the paper's reward).
-SAVED_BEFORE = {"time_penalty": 0.0, "shaping": 0.0, "corridor_plane": False}
+SAVED_BEFORE: dict[str, Any] = {"time_penalty": 0.0, "shaping": 0.0, "corridor_plane": False}
 
 
 # The offline designer's settings where they differ (docs/learning_levers.md, "Offline"): one
@@ -169,7 +172,7 @@ SAVED_BEFORE = {"time_penalty": 0.0, "shaping": 0.0, "corridor_plane": False}
 # With the paper's observation and reward (γ 0.99, no shaping) the designer did not learn in
 # 300 000 frames; with the shaping but γ 0.99 it did not either (the team reward's spread across
 # layouts drowns a move's own effect).
-OFFLINE_DEFAULTS = {
+OFFLINE_DEFAULTS: dict[str, Any] = {
     "action_repeat": 1,
     "epochs": 20,
     "time_penalty": 0.0,
@@ -186,7 +189,7 @@ OFFLINE_DEFAULTS = {
 }
 
 
-def defaults(scenario):
+def defaults(scenario: str) -> TrainConfig:
     """The default settings of a scenario."""
     config = TrainConfig(scenario=scenario)
     if scenario == "offline":
@@ -194,7 +197,7 @@ def defaults(scenario):
     return config
 
 
-def add_arguments(parser):
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     """One flag per setting; defaults are None so that only flags given override the file."""
     for f in dataclasses.fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
@@ -206,7 +209,7 @@ def add_arguments(parser):
     parser.add_argument("--config", help="TOML file of settings (flat key = value)")
 
 
-def read_file(path):
+def read_file(path: "str | os.PathLike[str]") -> dict[str, Any]:
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
@@ -214,11 +217,11 @@ def read_file(path):
         raise ValueError(f"{path}: {e}") from None
 
 
-def given_flags(args):
+def given_flags(args: argparse.Namespace) -> dict[str, Any]:
     return {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if getattr(args, f.name, None) is not None}
 
 
-def from_arguments(args, base=None):
+def from_arguments(args: argparse.Namespace, base: TrainConfig | None = None) -> TrainConfig:
     """Settings from ``base`` (default: the scenario's defaults), then the ``--config`` file, then
     the flags given."""
     file = read_file(args.config) if getattr(args, "config", None) else {}

@@ -45,7 +45,7 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def _die_with_parent():
+def _die_with_parent() -> None:
     """In the child before exec: on Linux, SIGTERM when the parent dies (a killed trainer must
     not leave its private daemon behind). Elsewhere a no-op; ``stop()`` remains the normal path."""
     if sys.platform.startswith("linux"):
@@ -59,7 +59,7 @@ class SpawnedDaemon:
     """An ``envopt serve`` child process on a free loopback port (or on ``endpoint``), its stderr
     appended to ``log`` if given; it dies with its parent."""
 
-    def __init__(self, *extra_args: str, binary: str | os.PathLike | None = None, endpoint: str | None = None, log: str | os.PathLike | None = None) -> None:
+    def __init__(self, *extra_args: str, binary: "str | os.PathLike[str] | None" = None, endpoint: str | None = None, log: "str | os.PathLike[str] | None" = None) -> None:
         binary = pathlib.Path(binary) if binary else find_binary()
         if not binary.exists():
             raise FileNotFoundError(
@@ -77,7 +77,7 @@ class SpawnedDaemon:
             preexec_fn=_die_with_parent,
         )
 
-    def wait_ready(self, timeout: float = 20.0, zenoh_config: str | os.PathLike | None = None) -> None:
+    def wait_ready(self, timeout: float = 20.0, zenoh_config: "str | os.PathLike[str] | None" = None) -> None:
         """Returns once the daemon answers the hello handshake (``DaemonUnavailable`` after
         ``timeout``); ``zenoh_config``: the client's zenoh file (a TLS daemon's certificates)."""
         from .client import Client

@@ -147,7 +147,7 @@ def figure(analysis: dict, path: str) -> bool:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envopt.energy", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m envopt.energy", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--weights", default="0,0.03,0.1,0.3,1", help="speed-penalty weights, comma-separated (0: the plain policy)")
     p.add_argument("--frames", type=int, default=160_000, help="training frames per weight")
     p.add_argument("--seed", type=int, default=0, help="training seed (the same for every weight)")

@@ -50,7 +50,7 @@ class Overloaded(EnvOptError):
     """The daemon's request queue is full: retry later, or send fewer requests at a time."""
 
 
-_BY_CODE = {
+_BY_CODE: dict[str | None, type[EnvOptError]] = {
     "version_mismatch": ProtocolMismatch,
     "malformed": ProtocolMismatch,
     "invalid_action": InvalidAction,

@@ -325,7 +325,7 @@ def trajectory_pair(policy: LearnedPolicy, obstacles: int, seed: int, endpoint: 
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envopt.evaluate", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m envopt.evaluate", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--checkpoint", help="trained policy (from python -m envopt.train); baselines only without it")
     p.add_argument("--energy-checkpoint", help="energy-saving policy to compare with (Fig. 4b)")
     p.add_argument("--energy-at", type=int, default=14, help="obstacle count of the energy comparison (default: 14, as the paper)")

@@ -16,7 +16,7 @@ from .policy import PolicyFile
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envopt.export", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m envopt.export", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("checkpoint", help="checkpoint.pt written by python -m envopt.train (online scenario)")
     p.add_argument("out", help="the .npz to write (replaced if it exists)")
     a = p.parse_args(argv)

@@ -28,7 +28,7 @@ is, and a value head.
 """
 
 from dataclasses import dataclass
-from typing import Self
+from typing import TYPE_CHECKING, Self
 
 import torch
 from numpy.typing import ArrayLike
@@ -37,6 +37,11 @@ from torch import nn
 # The observation row's layout comes from the torch-free policy module, the one place that knows
 # it (NEIGHBOUR: dx, dy, vx, vy, 4 type-specific values, is_agent).
 from .policy import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
+
+if TYPE_CHECKING:
+    from torchrl.modules import TanhNormal
+
+    from .protocol import JSONObject
 
 
 @dataclass(frozen=True)
@@ -51,7 +56,7 @@ class Layout:
         return OWN + self.max_agents * (AGENT + 1) + self.max_obstacles * (OBSTACLE + 1)
 
     @classmethod
-    def from_spec(cls, spec: dict) -> Self:
+    def from_spec(cls, spec: "JSONObject") -> Self:
         layout = cls(int(spec["max_observed_agents"]), int(spec["max_observed_obstacles"]))
         width = int(spec["observation"]["width"])
         if layout.width != width:
@@ -69,14 +74,15 @@ class Scales:
     extent: float = 5.0
 
     @classmethod
-    def from_spec(cls, spec: dict) -> Self:
+    def from_spec(cls, spec: "JSONObject") -> Self:
         x0, y0, x1, y1 = spec["bounds"]
         return cls(float(spec["communication_radius"]), float(spec["action"]["high"]), ((x0 + x1) / 2, (y0 + y1) / 2), max(x1 - x0, y1 - y0) / 2)
 
 
 def mlp(inputs: int, hidden: int, outputs: int, depth: int = 2) -> nn.Sequential:
     """``depth`` linear layers with tanh between them."""
-    layers, width = [], inputs
+    layers: list[nn.Module] = []
+    width = inputs
     for _ in range(depth - 1):
         layers += [nn.Linear(width, hidden), nn.Tanh()]
         width = hidden
@@ -125,7 +131,7 @@ class ColumnScales:
             torch.tensor([r, r, v, v, e, e, r, 1.0], dtype=torch.float64),  # agent: offset, velocity, goal offset, radius, arrived
             torch.tensor([r, r, v, v, r, r], dtype=torch.float64),  # obstacle: offset, velocity, half extents
         )
-        self._cache: dict = {}
+        self._cache: dict[tuple[torch.device, torch.dtype], tuple[torch.Tensor, ...]] = {}
 
     def like(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
         key = (x.device, x.dtype)
@@ -276,14 +282,14 @@ class GNNActor(nn.Module):
             raise ValueError(f"act_one takes one observation of shape [D], got {tuple(obs.shape)}")
         with torch.no_grad():
             loc, scale = self.params(self.gnn.local(obs))
-            return distribution(loc, scale, high).deterministic_sample
+            return distribution(loc, scale, high).deterministic_sample  # pyright: ignore[reportReturnType] -- torchrl leaves it unannotated, inferred as optional; a TanhNormal's is a tensor
 
 
-def distribution(loc: torch.Tensor, scale: torch.Tensor, high: float):
+def distribution(loc: torch.Tensor, scale: torch.Tensor, high: float) -> "TanhNormal":
     """The action distribution the trainer uses: TorchRL's tanh-normal on [−high, high]."""
     from torchrl.modules import TanhNormal
 
-    return TanhNormal(loc, scale, low=-high, high=high)
+    return TanhNormal(loc, scale, low=-high, high=high)  # pyright: ignore[reportArgumentType] -- torchrl annotates numbers.Number, which float does not satisfy for a type checker
 
 
 class GNNCritic(nn.Module):
@@ -307,7 +313,8 @@ class CNNDesigner(nn.Module):
 
     def __init__(self, channels: int = 4, size: int = 8, features: int = 25, layers: int = 4, moves: int = 5) -> None:
         super().__init__()
-        convs, c, s = [], channels, size
+        convs: list[nn.Module] = []
+        c, s = channels, size
         for _ in range(layers):
             convs += [nn.Conv2d(c, features, kernel_size=2), nn.ReLU()]
             c, s = features, s - 1

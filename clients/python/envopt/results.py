@@ -2,6 +2,7 @@
 ``envopt.rollout`` report (numpy only, so that the launcher needs no torch)."""
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -12,11 +13,11 @@ KEYS = ["spl", "pct_speed", "success_rate", "collisions", "stopped_moves", "obst
 # One episode's metrics (KEYS and its seed); a summary {"trials": n, key: {"mean", "std"}};
 # results {obstacles: {method: summary}}.
 Episode = dict[str, float]
-Summary = dict[str, int | dict[str, float]]
+Summary = dict[str, Any]  # "trials" an int, each key a {"mean", "std"} of floats: JSON in results.json
 Results = dict[int, dict[str, Summary]]
 
 
-def episode_row(summary: dict) -> Episode:
+def episode_row(summary: dict[str, Any]) -> Episode:
     """One episode's row from the daemon's episode summary."""
     out = {k: float(summary[k]) for k in ("spl", "pct_speed", "success_rate", "obstacle_travel")}
     out["collisions"] = float(summary["agent_collisions"] + summary["agent_obstacle_collisions"])
@@ -27,14 +28,14 @@ def episode_row(summary: dict) -> Episode:
 
 def summarize(episodes: Sequence[Episode]) -> Summary:
     """Trial count, and mean and std of each metric in ``KEYS``."""
-    out = {"trials": len(episodes)}
+    out: Summary = {"trials": len(episodes)}
     for k in KEYS:
         v = np.array([e[k] for e in episodes], float)
         out[k] = {"mean": float(v.mean()) if len(v) else float("nan"), "std": float(v.std()) if len(v) else float("nan")}
     return out
 
 
-def _mean_std(summary, key):
+def _mean_std(summary: Summary, key: str) -> str:
     return f"{summary[key]['mean']:.3f} ± {summary[key]['std']:.3f}"
 
 
@@ -53,12 +54,12 @@ def table(results: Results) -> str:
     return "\n".join(lines)
 
 
-def paired_results(episodes: dict[int, dict[str, Sequence[Episode]]], reference: str = "learned") -> dict[int, dict[str, dict]]:
+def paired_results(episodes: dict[int, dict[str, Sequence[Episode]]], reference: str = "learned") -> dict[int, dict[str, dict[str, Any]]]:
     """Paired differences of ``reference`` from every other method, per obstacle count, on the
     trials both ran (matched by seed): {count: {method: {"spl": paired, "pct_speed": paired,
     "success": (reference's rate, method's rate), "n"}}}. Counts without ``reference`` are left
     out."""
-    out = {}
+    out: dict[int, dict[str, dict[str, Any]]] = {}
     for m, methods in episodes.items():
         if reference not in methods:
             continue
@@ -69,7 +70,7 @@ def paired_results(episodes: dict[int, dict[str, Sequence[Episode]]], reference:
     return out
 
 
-def paired_episodes(a: Sequence[Episode], b: Sequence[Episode]) -> dict | None:
+def paired_episodes(a: Sequence[Episode], b: Sequence[Episode]) -> dict[str, Any] | None:
     """``a`` − ``b`` on the trials both ran, matched by seed: {"n", "spl": paired, "pct_speed":
     paired, "success": (a's rate, b's rate)}, or None when they share no trial."""
     by_seed = {e["seed"]: e for e in a}
@@ -84,12 +85,12 @@ def paired_episodes(a: Sequence[Episode], b: Sequence[Episode]) -> dict | None:
     }
 
 
-def interval(d: dict) -> str:
+def interval(d: dict[str, float]) -> str:
     """A :func:`paired` difference as ``+mean [low, high]``."""
     return f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
 
 
-def paired_table(paired_by_count: dict[int, dict[str, dict]], reference: str = "learned") -> str:
+def paired_table(paired_by_count: dict[int, dict[str, dict[str, Any]]], reference: str = "learned") -> str:
     """Markdown of :func:`paired_results`: the mean difference with its 95 % interval, and
     whether the interval lies above 0, below it or across it."""
     lines = [

@@ -19,6 +19,7 @@ import os
 import shutil
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +35,7 @@ LABELS = {
 }
 
 
-def load(folders: Sequence[str]) -> list[dict]:
+def load(folders: Sequence[str]) -> list[dict[str, Any]]:
     runs = []
     for f in folders:
         path = os.path.join(f, "results.json")
@@ -64,7 +65,7 @@ def training_seed(run: dict) -> str:
         return os.path.basename(os.path.normpath(run["folder"]))
 
 
-def _means(rows):
+def _means(rows: Sequence[dict[str, float]]) -> dict[str, float]:
     return {k: float(np.mean([e[k] for e in rows])) for k in KEYS}
 
 
@@ -148,12 +149,12 @@ def verdict(agg: dict, against: str = "heuristic") -> list[str]:
     return out
 
 
-def _fmt(key, value):
+def _fmt(key: str, value: float) -> str:
     return f"{value:.1f}" if key in ("collisions", "stopped_moves", "obstacle_travel") else f"{value:.3f}"
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envopt.seeds", description=__doc__.split("\n\n")[0])
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m envopt.seeds", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("evaluations", nargs="+", help="envopt.evaluate output folders, one per training seed")
     p.add_argument("--out", required=True, help="Markdown file to write")
     p.add_argument("--title", default="Results over training seeds")

@@ -3,6 +3,7 @@
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from . import protocol as P
 from .errors import ProtocolMismatch
@@ -24,15 +25,15 @@ class WorldState:
     world: str
     episode: int
     step: int
-    agents: np.ndarray
-    obstacles: np.ndarray
+    agents: NDArray[np.float32]
+    obstacles: NDArray[np.float32]
 
     @classmethod
     def from_frame(cls, frame: P.Frame) -> "WorldState":
         """The state in a ``state`` frame; raises :class:`ProtocolMismatch` when it is not one."""
         if frame.kind != "state":
             raise ProtocolMismatch(f"expected a state reply, got {frame.kind!r}", "unexpected_message")
-        arrays = {}
+        arrays: dict[str, NDArray[np.float32]] = {}
         for name, columns in (("agents", AGENT_COLUMNS), ("obstacles", OBSTACLE_COLUMNS)):
             a = frame.arrays.get(name)
             if a is None or a.ndim != 2 or a.shape[1] != len(columns):
