@@ -10,17 +10,20 @@ of one daemon: a world's trajectory depends only on its seed and its actions."""
 import time
 import uuid
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import NDArray
 from tensordict import TensorDict
 from torchrl.data import Categorical, Composite
 from torchrl.envs import EnvBase
 
-from ..client import request_across
-from ..daemon import connect, release
+from ..client import Client, request_across
+from ..daemon import SpawnedDaemon, connect, release
 from ..errors import ProtocolMismatch
 from ..pettingzoo import render as drawing
+from ..protocol import JSONObject
 
 
 def shards(endpoint: str, namespace: str, endpoints: Sequence[str] | None, namespaces: Sequence[str] | None) -> list[tuple[str, str]]:
@@ -48,7 +51,23 @@ class WorldBatch(EnvBase):
     requests (simulation + transport) and inside ``_step``, and the world-steps simulated.
     """
 
-    def _open(self, num_worlds, prefix, scenario, toml, endpoint, namespace, spawn_daemon, timeout, device, endpoints=None, namespaces=None):
+    # The subclass's observations buffer [B, …], set in its __init__.
+    _obs: NDArray[np.float32]
+
+    def _open(
+        self,
+        num_worlds: int,
+        prefix: str,
+        scenario: str,
+        toml: str,
+        endpoint: str,
+        namespace: str,
+        spawn_daemon: bool,
+        timeout: float,
+        device: str | torch.device,
+        endpoints: Sequence[str] | None = None,
+        namespaces: Sequence[str] | None = None,
+    ) -> JSONObject:
         """Connects to every shard and creates the worlds; returns the first world's spec."""
         super().__init__(device=device, batch_size=torch.Size([int(num_worlds)]))
         B, where = int(num_worlds), shards(endpoint, namespace, endpoints, namespaces)
@@ -57,7 +76,8 @@ class WorldBatch(EnvBase):
             raise ValueError("spawn_daemon starts one daemon: with several endpoints or namespaces, start the daemons first")
         if B < S:
             raise ValueError(f"num_worlds {B} is fewer than the {S} daemons (endpoints or namespaces) to spread them over")
-        self.clients, self._daemon = [], None
+        self.clients: list[Client] = []
+        self._daemon: SpawnedDaemon | None = None
         self.shard = np.arange(B) * S // B  # world k's shard: contiguous blocks
         tag = uuid.uuid4().hex[:10]
         self.worlds = [f"{prefix}-{tag}-{k}" for k in range(B)]
@@ -73,12 +93,12 @@ class WorldBatch(EnvBase):
             failed = [r for r in replies if isinstance(r, Exception)]
             if failed:
                 raise failed[0]
-            specs = [r.body["spec"] for r in replies]
+            specs = [r.body["spec"] for r in replies if not isinstance(r, Exception)]  # none failed
         except BaseException:
             self.close()
             raise
         self.world_spec = specs[0]
-        self.finished = []
+        self.finished: list[tuple[int, JSONObject]] = []
         self.timing = {"request_s": 0.0, "step_s": 0.0, "world_steps": 0}
         self._episodes = np.zeros(B, np.int64)
         self._steps = np.zeros(B, np.int64)
@@ -88,17 +108,17 @@ class WorldBatch(EnvBase):
         self._ended = np.zeros((B, 2), bool)
         self._ended[:, 0] = True  # not reset yet: done
         self._seeds = np.random.default_rng()
-        self._explicit = None
+        self._explicit: list[int] | None = None
         self.full_done_spec = Composite(
-            done=Categorical(2, shape=(B, 1), dtype=torch.bool, device=device),
-            terminated=Categorical(2, shape=(B, 1), dtype=torch.bool, device=device),
-            truncated=Categorical(2, shape=(B, 1), dtype=torch.bool, device=device),
+            done=Categorical(2, shape=torch.Size((B, 1)), dtype=torch.bool, device=device),
+            terminated=Categorical(2, shape=torch.Size((B, 1)), dtype=torch.bool, device=device),
+            truncated=Categorical(2, shape=torch.Size((B, 1)), dtype=torch.bool, device=device),
             shape=(B,),
-            device=device,
+            device=torch.device(device),
         )
         return specs[0]
 
-    def client_of(self, k: int):
+    def client_of(self, k: int | np.integer[Any]) -> Client:
         """The client of the daemon that holds world ``k``."""
         return self.clients[int(self.shard[k])]
 
@@ -114,7 +134,7 @@ class WorldBatch(EnvBase):
         state = self.client_of(k).state(self.worlds[k])
         return drawing.draw(self.world_spec["bounds"], state.agents, state.obstacles, size=size)
 
-    def _set_seed(self, seed):
+    def _set_seed(self, seed: int | None) -> None:
         self._seeds = np.random.default_rng(seed)
 
     def reset_worlds(self, seeds: Sequence[int]) -> TensorDict:
@@ -128,7 +148,7 @@ class WorldBatch(EnvBase):
         finally:
             self._explicit = None
 
-    def _reset_worlds(self, tensordict):
+    def _reset_worlds(self, tensordict: TensorDict | None) -> torch.Tensor:
         """Resets the worlds TorchRL asks for (all, or those under ``_reset``); returns the
         observations tensor [B, …]."""
         B = self.batch_size[0]
@@ -142,7 +162,8 @@ class WorldBatch(EnvBase):
         replies = self.client.reset_replies(raw)
         ok = np.array([not isinstance(r, Exception) for r in replies], bool)
         rows = np.empty((int(ok.sum()),) + self._obs.shape[1:], np.float32)
-        for i, (k, (obs, episode)) in enumerate((k, r) for k, r, good in zip(live, replies, ok, strict=True) if good):
+        # pyright: ignore below: the ok mask keeps the (observations, episode) replies only.
+        for i, (k, (obs, episode)) in enumerate((k, r) for k, r, good in zip(live, replies, ok, strict=True) if good):  # pyright: ignore[reportGeneralTypeIssues]
             rows[i] = obs.reshape(self._obs.shape[1:])
             self._episodes[k], self._steps[k], self._done[k] = episode, 0, False
         self._ended[live[ok]] = False
@@ -158,7 +179,7 @@ class WorldBatch(EnvBase):
             raise next(r for r in replies if isinstance(r, Exception))
         return observations
 
-    def _step_worlds(self, actions, width):
+    def _step_worlds(self, actions: NDArray[np.float32], width: int) -> tuple[NDArray[np.intp], NDArray[np.float32] | None, NDArray[np.float32] | None]:
         """Steps the worlds still running with ``actions`` [B, rows, width]; returns the stepped
         worlds' indices, their observations [L, …] and rewards [L, obstacles]. The episodes'
         ends land in ``_ended``."""
@@ -182,7 +203,7 @@ class WorldBatch(EnvBase):
             raise failed[0]
         obs_parts, rew_parts = [], []
         for (_, part), reply in zip(parts, replies, strict=True):
-            obs, rew, outcomes = self.clients[0].step_reply(reply)
+            obs, rew, outcomes = self.clients[0].step_reply(reply)  # pyright: ignore[reportArgumentType] -- the failed replies were raised above
             if len(outcomes) != len(part):
                 raise ProtocolMismatch(f"a step of {len(part)} worlds was answered for {len(outcomes)}", "malformed")
             self._steps[part] = outcomes.step
@@ -196,7 +217,7 @@ class WorldBatch(EnvBase):
             return live, obs_parts[0], rew_parts[0]
         return live, np.concatenate(obs_parts), np.concatenate(rew_parts)
 
-    def _observations_after(self, live=(), rows=None):
+    def _observations_after(self, live: Sequence[int] | NDArray[np.intp] = (), rows: NDArray[np.float32] | None = None) -> torch.Tensor:
         """The observations tensor [B, …] once ``rows`` replaced worlds ``live``. The tensor is
         the caller's own copy: neither a later step nor an in-place edit by the caller touches
         the other."""
@@ -204,14 +225,14 @@ class WorldBatch(EnvBase):
             self._obs[live] = rows
         return torch.tensor(self._obs, device=self.device)
 
-    def _flags(self):
+    def _flags(self) -> dict[str, torch.Tensor]:
         """``done``, ``terminated``, ``truncated`` [B, 1] after a step."""
         B = self.batch_size[0]
         t = torch.as_tensor(self._ended[:, 0].reshape(B, 1).copy(), device=self.device)
         u = torch.as_tensor(self._ended[:, 1].reshape(B, 1).copy(), device=self.device)
         return {"done": t | u, "terminated": t, "truncated": u}
 
-    def _reset_flags(self):
+    def _reset_flags(self) -> dict[str, torch.Tensor]:
         zeros = torch.zeros((self.batch_size[0], 1), dtype=torch.bool, device=self.device)
         return {"done": zeros, "terminated": zeros.clone(), "truncated": zeros.clone()}
 
@@ -221,8 +242,9 @@ class WorldBatch(EnvBase):
         for s, c in enumerate(clients):
             # The private daemon (spawn_daemon, one shard only) goes with the last client.
             release(c, getattr(self, "_daemon", None) if s == len(clients) - 1 else None, [w for w, k in zip(worlds, shard, strict=False) if k == s])
-        if not clients and getattr(self, "_daemon", None) is not None:
-            self._daemon.stop()
+        daemon = getattr(self, "_daemon", None)
+        if not clients and daemon is not None:
+            daemon.stop()
         self.clients = []
         self._daemon = None
         try:

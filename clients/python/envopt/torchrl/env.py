@@ -21,12 +21,12 @@ Finished episodes, explicit seeds (``reset_worlds``) and timing: see
 """
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Bounded, Composite, TensorSpec, Unbounded
 from torchrl.envs.utils import MarlGroupMapType, check_marl_grouping
 
 from ..client import DEFAULT_ENDPOINT
@@ -43,13 +43,14 @@ def agent_names(obstacles: int) -> list[str]:
     return [f"obstacle_{j}" for j in range(int(obstacles))]
 
 
-def resolve_group_map(group_map, names: list[str]) -> dict[str, list[str]]:
+def resolve_group_map(group_map: MarlGroupMapType | dict[str, list[str]] | None, names: list[str]) -> dict[str, list[str]]:
     """``group_map`` (None, a ``MarlGroupMapType`` or a dict) as ``{group: [agent names]}``,
     checked by TorchRL's ``check_marl_grouping``."""
+    resolved: dict[str, list[str]]
     if group_map is None:
         resolved = {GROUP: list(names)}
     elif isinstance(group_map, MarlGroupMapType):
-        resolved = group_map.get_group_map(list(names))
+        resolved = group_map.get_group_map(list(names))  # pyright: ignore[reportAssignmentType] -- torchrl leaves it unannotated (inferred optional); both members give a map
     elif isinstance(group_map, dict):
         resolved = {str(g): [str(a) for a in agents] for g, agents in group_map.items()}
     else:
@@ -104,12 +105,12 @@ class EnvOptEnv(WorldBatch):
         self._index = {g: None if whole else torch.as_tensor(i, device=device) for g, i in index.items()}
         high = float(spec["action"]["high"])
 
-        def per_group(key, spec_of):
-            return Composite({g: Composite({key: spec_of(len(a))}, shape=(B, len(a))) for g, a in groups.items()}, shape=(B,), device=device)
+        def per_group(key: str, spec_of: Callable[[int], TensorSpec]) -> Composite:
+            return Composite({g: Composite({key: spec_of(len(a))}, shape=(B, len(a))) for g, a in groups.items()}, shape=(B,), device=torch.device(device))
 
-        self.full_observation_spec = per_group("observation", lambda n: Unbounded(shape=(B, n, D), dtype=torch.float32, device=device))
-        self.full_action_spec = per_group("action", lambda n: Bounded(low=-high, high=high, shape=(B, n, 2), dtype=torch.float32, device=device))
-        self.full_reward_spec = per_group("reward", lambda n: Unbounded(shape=(B, n, 1), dtype=torch.float32, device=device))
+        self.full_observation_spec = per_group("observation", lambda n: Unbounded(shape=torch.Size((B, n, D)), dtype=torch.float32, device=device))
+        self.full_action_spec = per_group("action", lambda n: Bounded(low=-high, high=high, shape=torch.Size((B, n, 2)), dtype=torch.float32, device=device))
+        self.full_reward_spec = per_group("reward", lambda n: Unbounded(shape=torch.Size((B, n, 1)), dtype=torch.float32, device=device))
         self._obs = np.zeros((B, M, D), np.float32)
 
     @property
@@ -125,7 +126,7 @@ class EnvOptEnv(WorldBatch):
             for g, rows in self._index.items()
         }
 
-    def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs: object) -> TensorDict:
         groups = self._groups(observation=self._reset_worlds(tensordict))
         return TensorDict({**groups, **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
 
@@ -137,7 +138,7 @@ class EnvOptEnv(WorldBatch):
         else:
             actions = np.empty((B, M, 2), np.float32)
             for g, rows in self._rows.items():
-                actions[:, rows] = tensordict.get((g, "action")).detach().cpu().numpy().reshape(B, len(rows), 2)
+                actions[:, rows] = tensordict.get((g, "action")).detach().cpu().numpy().reshape(B, len(self.group_map[g]), 2)
         live, obs, rew = self._step_worlds(actions, 2)
         rewards = np.zeros((B, M, 1), np.float32)
         if len(live):

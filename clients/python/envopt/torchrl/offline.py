@@ -65,12 +65,14 @@ class OfflineEnvOptEnv(WorldBatch):
         self.num_obstacles = int(spec["obstacles"])
         self._turn_order = np.asarray(g["turn_order"], np.int64)
         shape = (B, planes, height, width)
-        self.observation_spec = Composite(observation=Unbounded(shape=shape, dtype=torch.float32, device=device), shape=(B,), device=device)
-        self.action_spec = Categorical(MOVES, shape=(B,), dtype=torch.int64, device=device)
-        self.reward_spec = Unbounded(shape=(B, 1), dtype=torch.float32, device=device)
+        self.observation_spec = Composite(
+            observation=Unbounded(shape=torch.Size(shape), dtype=torch.float32, device=device), shape=(B,), device=torch.device(device)
+        )
+        self.action_spec = Categorical(MOVES, shape=torch.Size((B,)), dtype=torch.int64, device=device)
+        self.reward_spec = Unbounded(shape=torch.Size((B, 1)), dtype=torch.float32, device=device)
         self._obs = np.zeros(shape, np.float32)
 
-    def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs: object) -> TensorDict:
         return TensorDict({"observation": self._reset_worlds(tensordict), **self._reset_flags()}, batch_size=self.batch_size, device=self.device)
 
     def _step(self, tensordict: TensorDict) -> TensorDict:
@@ -84,7 +86,7 @@ class OfflineEnvOptEnv(WorldBatch):
         live, obs, rew = self._step_worlds(actions.astype(np.float32).reshape(B, 1, 1), 1)
         rewards = np.zeros((B, 1), np.float32)
         if len(live):
-            rewards[live, 0] = rew[np.arange(len(live)), movers[live]]
+            rewards[live, 0] = rew[np.arange(len(live)), movers[live]]  # pyright: ignore[reportOptionalSubscript] -- None only when no world is live
         out = TensorDict(
             {"observation": self._observations_after(live, obs), "reward": torch.as_tensor(rewards, device=self.device), **self._flags()},
             batch_size=self.batch_size,
