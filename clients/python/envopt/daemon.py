@@ -59,7 +59,9 @@ class SpawnedDaemon:
     """An ``envopt serve`` child process on a free loopback port (or on ``endpoint``), its stderr
     appended to ``log`` if given; it dies with its parent."""
 
-    def __init__(self, *extra_args: str, binary: "str | os.PathLike[str] | None" = None, endpoint: str | None = None, log: "str | os.PathLike[str] | None" = None) -> None:
+    def __init__(
+        self, *extra_args: str, binary: "str | os.PathLike[str] | None" = None, endpoint: str | None = None, log: "str | os.PathLike[str] | None" = None
+    ) -> None:
         binary = pathlib.Path(binary) if binary else find_binary()
         if not binary.exists():
             raise FileNotFoundError(

@@ -14,9 +14,11 @@ env nests the same data under ``(group, …)`` with N = 1 agent named ``"designe
 Imports only TorchRL: usable without BenchMARL.
 """
 
+from typing import Any
+
 import torch
 from tensordict import TensorDict
-from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.data import Categorical, Composite, TensorSpec, Unbounded
 
 from ..torchrl import OfflineEnvOptEnv
 from ..torchrl.env import RESERVED
@@ -32,7 +34,7 @@ class OfflineDesignerEnv(OfflineEnvOptEnv):
     ``group``: the group's name (``"agents"``, BenchMARL's and TorchRL's default); every other
     argument is ``OfflineEnvOptEnv``'s."""
 
-    def __init__(self, *args, group: str = GROUP, **kwargs) -> None:
+    def __init__(self, *args: Any, group: str = GROUP, **kwargs: Any) -> None:
         if group in RESERVED:
             raise ValueError(f"group name {group!r} is a root key of the tensordicts: choose another")
         super().__init__(*args, **kwargs)
@@ -42,12 +44,12 @@ class OfflineDesignerEnv(OfflineEnvOptEnv):
         self.group_map = {group: [DESIGNER]}
         self.observation_width = self.planes * self.grid[0] * self.grid[1]
 
-        def nested(key, spec):
+        def nested(key: str, spec: TensorSpec) -> Composite:
             return Composite({group: Composite({key: spec}, shape=(B, 1), device=device)}, shape=(B,), device=device)
 
-        self.full_observation_spec = nested("observation", Unbounded(shape=(B, 1, self.observation_width), dtype=torch.float32, device=device))
-        self.full_action_spec = nested("action", Categorical(MOVES, shape=(B, 1), dtype=torch.int64, device=device))
-        self.full_reward_spec = nested("reward", Unbounded(shape=(B, 1, 1), dtype=torch.float32, device=device))
+        self.full_observation_spec = nested("observation", Unbounded(shape=torch.Size((B, 1, self.observation_width)), dtype=torch.float32, device=device))
+        self.full_action_spec = nested("action", Categorical(MOVES, shape=torch.Size((B, 1)), dtype=torch.int64, device=device))
+        self.full_reward_spec = nested("reward", Unbounded(shape=torch.Size((B, 1, 1)), dtype=torch.float32, device=device))
 
     @property
     def n_agents(self) -> int:
@@ -63,7 +65,7 @@ class OfflineDesignerEnv(OfflineEnvOptEnv):
         out.set(self.group, TensorDict(values, batch_size=(B, 1), device=self.device))
         return out
 
-    def _reset(self, tensordict: TensorDict | None = None, **kwargs) -> TensorDict:
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs: object) -> TensorDict:
         return self._nest(super()._reset(tensordict, **kwargs))
 
     def _step(self, tensordict: TensorDict) -> TensorDict:

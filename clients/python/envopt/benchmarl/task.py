@@ -16,13 +16,24 @@ collector's), the world's size and the scenario's TOML overrides.
 import dataclasses
 import functools
 import pathlib
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, cast
 
-from benchmarl.environments.common import Task, TaskClass
-from benchmarl.utils import _read_yaml_config
+# BenchMARL lives in make's overlay (target/benchmarl-overlay, torchrl 0.11), not in .venv where the type checker looks.
+from benchmarl.environments.common import Task, TaskClass  # pyright: ignore[reportMissingImports]
+from benchmarl.utils import _read_yaml_config  # pyright: ignore[reportMissingImports]
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import MarlGroupMapType
 
 from ..client import DEFAULT_ENDPOINT
+
+if TYPE_CHECKING:
+    import torch
+    from torchrl.data import Composite
+
+    from ..torchrl._batch import WorldBatch
+    from ..torchrl.env import EnvOptEnv
+    from .designer import OfflineDesignerEnv
 
 CONF = pathlib.Path(__file__).resolve().parent / "conf"
 
@@ -60,14 +71,14 @@ class OfflineConfig(_Daemon):
 CONFIGS = {"ONLINE": OnlineConfig, "OFFLINE": OfflineConfig}
 
 
-def _base(env):
+def _base(env: EnvBase) -> "EnvOptEnv | OfflineDesignerEnv":
     """The envopt env under BenchMARL's ``TransformedEnv`` layers."""
     while hasattr(env, "base_env"):
-        env = env.base_env
-    return env
+        env = cast(EnvBase, env.base_env)  # a TransformedEnv's
+    return cast("EnvOptEnv | OfflineDesignerEnv", env)  # what _make built
 
 
-def _make(scenario, num_envs, seed, device, **config):
+def _make(scenario: str, num_envs: int, seed: int | None, device: "str | torch.device", **config: Any) -> "WorldBatch":
     """One batched env of ``num_envs`` worlds: the online ``EnvOptEnv`` (its obstacles in the
     group ``"agents"``) or the offline designer; ``config``: the task's (checked) YAML keys."""
     if scenario == "ONLINE":
@@ -86,7 +97,7 @@ def _make(scenario, num_envs, seed, device, **config):
 class EnvOptTaskClass(TaskClass):
     """BenchMARL's ``TaskClass`` for envopt's two scenarios (see the module)."""
 
-    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device):
+    def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None, device: "str | torch.device") -> Callable[[], EnvBase]:
         config = CONFIGS[self.name](**self.config).__dict__  # a dict set by hand is checked too
         # A partial of a module-level function: picklable, unlike a lambda.
         return functools.partial(_make, self.name, int(num_envs), seed, device, **config)
@@ -97,31 +108,31 @@ class EnvOptTaskClass(TaskClass):
     def supports_discrete_actions(self) -> bool:
         return self.name == "OFFLINE"
 
-    def max_steps(self, env) -> int:
+    def max_steps(self, env: EnvBase) -> int:
         base = _base(env)
         if self.name == "ONLINE":
             return int(base.world_spec["max_steps"])
         return int(base.world_spec["grid"]["turns"])  # one design turn per step
 
-    def has_render(self, env) -> bool:
+    def has_render(self, env: EnvBase) -> bool:
         return self.name == "ONLINE"
 
-    def group_map(self, env) -> dict[str, list[str]]:
+    def group_map(self, env: EnvBase) -> dict[str, list[str]]:
         return {g: list(agents) for g, agents in _base(env).group_map.items()}
 
-    def observation_spec(self, env):
+    def observation_spec(self, env: EnvBase) -> "Composite":
         return env.full_observation_spec_unbatched.clone()
 
-    def info_spec(self, env):
+    def info_spec(self, env: EnvBase) -> None:
         return None
 
-    def state_spec(self, env):
+    def state_spec(self, env: EnvBase) -> None:
         return None
 
-    def action_spec(self, env):
+    def action_spec(self, env: EnvBase) -> "Composite":
         return env.full_action_spec_unbatched.clone()
 
-    def action_mask_spec(self, env):
+    def action_mask_spec(self, env: EnvBase) -> None:
         return None
 
     @staticmethod
@@ -136,7 +147,7 @@ class EnvOptTask(Task):
     OFFLINE = None
 
     @staticmethod
-    def associated_class():
+    def associated_class() -> type[EnvOptTaskClass]:
         return EnvOptTaskClass
 
     def get_from_yaml(self, path: str | None = None) -> EnvOptTaskClass:

@@ -2,11 +2,17 @@
 
 import tomllib
 import uuid
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..daemon import connect
 from . import render as R
+
+if TYPE_CHECKING:
+    from ..protocol import JSONObject
+    from .offline import OfflineAECEnv
+    from .online import OnlineParallelEnv
 
 
 def with_max_cycles(config: str, max_cycles: int | None, key: str, limit: int, meaning: str) -> str:
@@ -25,7 +31,7 @@ def with_max_cycles(config: str, max_cycles: int | None, key: str, limit: int, m
     return f"{key} = {int(max_cycles)}\n{config}"
 
 
-def window_for(metadata: dict, render_mode: str | None) -> "R.Window | None":
+def window_for(metadata: dict[str, Any], render_mode: str | None) -> "R.Window | None":
     """Checks ``render_mode`` against ``metadata``; for ``"human"`` opens the window now, so that
     with no display the error (``NoDisplay``) comes before any world is created."""
     if render_mode not in (None, *metadata["render_modes"]):
@@ -33,7 +39,9 @@ def window_for(metadata: dict, render_mode: str | None) -> "R.Window | None":
     return R.Window(metadata["name"], metadata["render_fps"]) if render_mode == "human" else None
 
 
-def open_world(env, endpoint: str, namespace: str, spawn_daemon: bool, timeout: float, scenario: str, toml: str) -> dict:
+def open_world(
+    env: "OnlineParallelEnv | OfflineAECEnv", endpoint: str, namespace: str, spawn_daemon: bool, timeout: float, scenario: str, toml: str
+) -> "JSONObject":
     """Connects ``env`` (its ``client``, private ``_daemon`` and ``world``) and creates its world;
     returns the spec. On failure ``env.close()`` releases whatever was opened (its window too)."""
     try:

@@ -9,8 +9,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 
-from ..client import DEFAULT_ENDPOINT
-from ..daemon import release
+from ..client import DEFAULT_ENDPOINT, Client
+from ..daemon import SpawnedDaemon, release
 from . import EPISODE_INFO
 from . import render as R
 from ._args import open_world, window_for, with_max_cycles
@@ -18,6 +18,10 @@ from ._args import open_world, window_for, with_max_cycles
 
 class OfflineAECEnv(AECEnv):
     metadata = {"name": "envopt_offline_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": False, "render_fps": 4}
+    # Set by open_world.
+    client: Client
+    _daemon: SpawnedDaemon | None
+    world: str
 
     def __init__(
         self,
@@ -95,7 +99,7 @@ class OfflineAECEnv(AECEnv):
             self._was_dead_step(action)
             return
         self._cumulative_rewards[agent] = 0.0
-        obs, rewards, outcome = self.client.step(self.world, self._episode, self._step_index, np.array([[float(action)]], np.float32))
+        obs, rewards, outcome = self.client.step(self.world, self._episode, self._step_index, np.array([[float(action)]], np.float32))  # pyright: ignore[reportArgumentType] -- a live agent's action is a move (None is for the dead, above)
         self._step_index = outcome["step"]
         self._grid = obs.reshape(self._grid_shape).copy()
         self.rewards = {a: float(rewards[j]) for j, a in enumerate(self.possible_agents) if a in self.agents}

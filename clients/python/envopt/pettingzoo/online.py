@@ -7,8 +7,8 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike
 from pettingzoo import ParallelEnv
 
-from ..client import DEFAULT_ENDPOINT
-from ..daemon import release
+from ..client import DEFAULT_ENDPOINT, Client
+from ..daemon import SpawnedDaemon, release
 from ..state import AGENT_COLUMNS, OBSTACLE_COLUMNS
 from . import EPISODE_INFO
 from . import render as R
@@ -23,6 +23,10 @@ class OnlineParallelEnv(ParallelEnv):
     ``[online]`` table."""
 
     metadata = {"name": "envopt_online_v0", "render_modes": ["human", "rgb_array"], "is_parallelizable": True, "render_fps": 10}
+    # Set by open_world.
+    client: Client
+    _daemon: SpawnedDaemon | None
+    world: str
 
     def __init__(
         self,

@@ -30,17 +30,17 @@ def draw(bounds: Sequence[float], agents: np.ndarray, obstacles: np.ndarray, tra
         """The pixels (of n) whose centres, at (i + 0.5) / scale, lie in [lo, hi] (in pixels)."""
         return max(int(np.ceil(lo - 0.5)), 0), min(int(np.floor(hi - 0.5)) + 1, n)
 
-    def window(cx: float, cy: float, hx: float, hy: float):
+    def window(cx: float, cy: float, hx: float, hy: float) -> tuple[int, int, int, int] | None:
         c0, c1 = span((cx - hx - x0) * scale, (cx + hx - x0) * scale, w)
         r0, r1 = span((y1 - cy - hy) * scale, (y1 - cy + hy) * scale, h)
         return (r0, r1, c0, c1) if c0 < c1 and r0 < r1 else None
 
-    def box(cx, cy, hx, hy, color):
+    def box(cx: float, cy: float, hx: float, hy: float, color: tuple[int, int, int]) -> None:
         if (win := window(cx, cy, hx, hy)) is not None:
             r0, r1, c0, c1 = win
             img[r0:r1, c0:c1] = color
 
-    def disc(cx, cy, r, color):
+    def disc(cx: float, cy: float, r: float, color: tuple[int, int, int]) -> None:
         if (win := window(cx, cy, r, r)) is not None:
             r0, r1, c0, c1 = win
             px = x0 + (np.arange(c0, c1) + 0.5) / scale
