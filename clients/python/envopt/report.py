@@ -12,13 +12,15 @@ import os
 import platform
 import shutil
 import sys
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from .results import paired_table, table
 
 
-def training_summary(run):
+def training_summary(run: str) -> dict[str, Any]:
     rows = list(csv.DictReader(open(os.path.join(run, "metrics.csv"))))
     if not rows:
         raise ValueError(f"{run}/metrics.csv has no rows: did training run?")
@@ -26,7 +28,7 @@ def training_summary(run):
     n = len(rows)
     head, tail = rows[: max(n // 5, 1)], rows[-max(n // 5, 1) :]
 
-    def mean(chunk, k):
+    def mean(chunk: list[dict[str, str]], k: str) -> float:
         v = [f(r, k) for r in chunk]
         v = [x for x in v if x == x]
         return float(np.mean(v)) if v else math.nan
@@ -52,7 +54,7 @@ def training_summary(run):
     }
 
 
-def simulation_speed(binary=None, episodes=20):
+def simulation_speed(binary: "str | os.PathLike[str] | None" = None, episodes: int = 20) -> float:
     """Seconds per world-step of the online scenario in the simulator alone (``envopt simulate``,
     no transport, one thread), measured now on this machine."""
     import subprocess
@@ -72,7 +74,7 @@ def simulation_speed(binary=None, episodes=20):
 BASELINES = ("none", "random", "heuristic", "heuristic_paper", "constructive")
 
 
-def verdict(results, counts):
+def verdict(results: dict[Any, Any], counts: Iterable[int]) -> list[str]:
     """One line per count: the learned policy's mean SPL and PCTSpeed against each baseline's,
     and which baselines it is above on both, and which not (naming the metric it is not above on)."""
     lines = []
@@ -96,7 +98,7 @@ def verdict(results, counts):
     return lines
 
 
-def write(run, evaluation, out, command="", figures=None):
+def write(run: str, evaluation: str, out: str, command: str = "", figures: str | None = None) -> str:
     tr = training_summary(run)
     cfg = _config(run)
     data = json.load(open(os.path.join(evaluation, "results.json")))
@@ -156,7 +158,7 @@ def write(run, evaluation, out, command="", figures=None):
     return out
 
 
-def _where(tr, cfg):
+def _where(tr: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
     total = max(tr["seconds"], 1e-9)
     pct = lambda x: f"{x:.0f} s ({100 * x / total:.0f} %)"  # noqa: E731
     per_step = simulation_speed()
@@ -172,12 +174,12 @@ def _where(tr, cfg):
     return lines
 
 
-def _config(run):
+def _config(run: str) -> dict[str, Any]:
     with open(os.path.join(run, "config.json")) as fh:
         return json.load(fh)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.report", description="Write the demo's REPORT.md")
     p.add_argument("--run", required=True, help="training folder (metrics.csv)")
     p.add_argument("--eval", required=True, help="evaluation folder (results.json, figures)")

@@ -22,6 +22,8 @@ import os
 import sys
 import time
 import warnings
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -32,7 +34,7 @@ warnings.filterwarnings("ignore", message=".*missing transforms required by the 
 
 from tensordict.nn import TensorDictModule  # noqa: E402
 from torchrl.collectors import Collector  # noqa: E402
-from torchrl.envs import Compose, FrameSkipTransform, RewardScaling, TransformedEnv  # noqa: E402
+from torchrl.envs import Compose, FrameSkipTransform, RewardScaling, Transform, TransformedEnv  # noqa: E402
 from torchrl.modules import ProbabilisticActor, TanhNormal  # noqa: E402
 from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
@@ -40,6 +42,16 @@ from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
 from .errors import EnvOptError  # noqa: E402
 from .policy import build_networks, load_checkpoint  # noqa: E402 (both also re-exported for callers of envopt.train)
+
+if TYPE_CHECKING:
+    from tensordict import TensorDictBase
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    from .protocol import JSONObject
+
+# One row of metrics.csv (METRICS).
+Row = dict[str, float]
 
 GROUP = "obstacles"
 # ``reward``: the mean reward the learner saw per decision (after ``reward_scale``, summed over the
@@ -72,7 +84,7 @@ METRICS = [
 class Trainer:
     """Builds env, networks, collector and loss from a :class:`~envopt.config.TrainConfig`."""
 
-    def __init__(self, config, endpoint=DEFAULT_ENDPOINT, spawn_daemon=False, state=None):
+    def __init__(self, config: C.TrainConfig, endpoint: str = DEFAULT_ENDPOINT, spawn_daemon: bool = False, state: dict[str, Any] | None = None) -> None:
         self.config = config.validate()
         torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)
@@ -95,13 +107,13 @@ class Trainer:
             )
         self.env = self.base_env
         try:
-            transforms = []
+            transforms: list[Transform] = []
             if config.action_repeat > 1:
                 transforms.append(FrameSkipTransform(config.action_repeat))
             if config.reward_scale != 1.0:
                 transforms.append(RewardScaling(0.0, config.reward_scale, in_keys=[self.base_env.reward_key]))
             if transforms:
-                self.env = TransformedEnv(self.base_env, Compose(*transforms))
+                self.env = TransformedEnv(self.base_env, Compose(transforms))
             self.env.set_seed(config.seed)
             self.policy, self.critic = build_networks(config, self.base_env.world_spec)
             self.actor = make_actor(config, self.base_env.world_spec, self.policy)
@@ -118,7 +130,7 @@ class Trainer:
 
     # -- checkpoints --------------------------------------------------------------------------
 
-    def state(self):
+    def state(self) -> dict[str, Any]:
         return {
             "format": "envopt-checkpoint-1",
             "config": self.config.as_dict(),
@@ -134,7 +146,7 @@ class Trainer:
             "episode_seeds": self.base_env._seeds.bit_generator.state,
         }
 
-    def load_state(self, state):
+    def load_state(self, state: dict[str, Any]) -> None:
         self.policy.load_state_dict(state["policy"])
         self.critic.load_state_dict(state["critic"])
         self.optim.load_state_dict(state["optimizer"])
@@ -144,12 +156,12 @@ class Trainer:
         torch.set_rng_state(state["torch_rng"])
         self.base_env._seeds.bit_generator.state = state["episode_seeds"]
 
-    def save(self, path):
+    def save(self, path: str) -> None:
         save_atomic(self.state(), path)
 
     # -- the loop -----------------------------------------------------------------------------
 
-    def train(self, frames=None, out=None, progress=True, log=None):
+    def train(self, frames: int | None = None, out: str | None = None, progress: bool = True, log: Callable[[Row], object] | None = None) -> list[Row]:
         """Trains until ``frames`` world-steps in all (default: the config's); returns the rows logged."""
         cfg = self.config
         frames = cfg.frames if frames is None else frames
@@ -157,7 +169,8 @@ class Trainer:
         os.makedirs(out, exist_ok=True)
         with open(os.path.join(out, "config.json"), "w") as fh:
             json.dump(cfg.as_dict(), fh, indent=1)
-        rows, writer = [], _tensorboard(out)
+        rows: list[Row] = []
+        writer = _tensorboard(out)
         deadline = time.monotonic() + cfg.max_minutes * 60 if cfg.max_minutes > 0 else None
         bar = _progress(frames, self.frames, progress)
         csv_path = os.path.join(out, "metrics.csv")
@@ -205,7 +218,7 @@ class Trainer:
             writer.close()
         return rows
 
-    def update(self, data):
+    def update(self, data: "TensorDictBase") -> dict[str, float]:
         cfg = self.config
         if cfg.scenario == "online":
             shape = data.get(("next", GROUP, "reward")).shape
@@ -216,7 +229,7 @@ class Trainer:
         # Only what the loss reads from a minibatch: indexing then copies 5 entries, not 16.
         keys = self.loss.tensor_keys
         needed = dict.fromkeys([*self.actor.in_keys, *self.value.in_keys, keys.action, keys.sample_log_prob, keys.advantage, keys.value_target])
-        flat = data.select(*needed).reshape(-1)
+        flat = data.select(*needed).reshape(-1)  # pyright: ignore[reportArgumentType] -- torchrl types tensor_keys' fields loosely (list or None too); these are keys
         size = min(cfg.minibatch, flat.numel())
         sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
         n = 0
@@ -227,7 +240,7 @@ class Trainer:
                 lv = self.loss(mb)
                 total = sum(v for k, v in lv.items() if k.startswith("loss_"))
                 self.optim.zero_grad()
-                total.backward()
+                total.backward()  # pyright: ignore[reportAttributeAccessIssue] -- a sum of loss tensors, not the int 0 sum() starts from
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
                 self.optim.step()
                 for k in sums:
@@ -236,12 +249,12 @@ class Trainer:
                 n += 1
         return {k: v / max(n, 1) for k, v in sums.items()}
 
-    def row(self, data, losses, collect_s, train_s, timing_before):
+    def row(self, data: "TensorDictBase", losses: dict[str, float], collect_s: float, train_s: float, timing_before: dict[str, float]) -> Row:
         reward_key = ("next", GROUP, "reward") if self.config.scenario == "online" else ("next", "reward")
         episodes = [s for _, s in self.base_env.finished]
         self.base_env.finished.clear()
 
-        def mean(key):
+        def mean(key: str) -> float:
             return float(np.mean([e[key] for e in episodes])) if episodes else float("nan")
 
         timing = getattr(self.base_env, "timing", {})
@@ -265,7 +278,7 @@ class Trainer:
             "train_s": round(train_s, 4),
         }
 
-    def close(self):
+    def close(self) -> None:
         try:
             self.collector.shutdown()
         except Exception:
@@ -274,15 +287,15 @@ class Trainer:
 
 
 class _First(torch.nn.Module):
-    def __init__(self, net, index):
+    def __init__(self, net: torch.nn.Module, index: int) -> None:
         super().__init__()
         self.net, self.index = net, index
 
-    def forward(self, x):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)[self.index]
 
 
-def make_actor(config, spec, policy):
+def make_actor(config: C.TrainConfig, spec: "JSONObject", policy: torch.nn.Module) -> ProbabilisticActor:
     if config.scenario == "online":
         high = float(spec["action"]["high"])
         module = TensorDictModule(policy, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")])
@@ -301,13 +314,13 @@ def make_actor(config, spec, policy):
     return ProbabilisticActor(module, in_keys=["logits"], out_keys=["action"], distribution_class=Cat, return_log_prob=True, log_prob_key="action_log_prob")
 
 
-def make_value(config, critic):
+def make_value(config: C.TrainConfig, critic: torch.nn.Module) -> TensorDictModule:
     if config.scenario == "online":
         return TensorDictModule(critic, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
     return TensorDictModule(_First(critic, 1), in_keys=["observation"], out_keys=["state_value"])
 
 
-def make_loss(config, actor, value):
+def make_loss(config: C.TrainConfig, actor: ProbabilisticActor, value: TensorDictModule) -> ClipPPOLoss:
     loss = ClipPPOLoss(actor_network=actor, critic_network=value, clip_epsilon=config.clip_epsilon, entropy_coeff=config.entropy_coef, normalize_advantage=True)
     if config.scenario == "online":
         loss.set_keys(
@@ -327,7 +340,7 @@ def make_loss(config, actor, value):
     return loss
 
 
-def _keep_rows_up_to(path, iteration):
+def _keep_rows_up_to(path: str, iteration: int) -> None:
     """Drops rows logged after ``iteration`` (a run stopped between checkpoints), so that a
     resumed run does not log them twice."""
     with open(path, newline="") as fh:
@@ -341,7 +354,7 @@ def _keep_rows_up_to(path, iteration):
         os.replace(path + ".tmp", path)
 
 
-def save_atomic(state, path):
+def save_atomic(state: dict[str, Any], path: str) -> None:
     """Writes ``state`` to ``path`` through a temporary file in the same folder and a rename, so
     a crash leaves either the old checkpoint or the new one, never a torn file."""
     folder = os.path.dirname(os.path.abspath(path))
@@ -354,7 +367,7 @@ def save_atomic(state, path):
     os.replace(tmp, path)
 
 
-def _tensorboard(out):
+def _tensorboard(out: str) -> "SummaryWriter | None":
     try:
         from torch.utils.tensorboard import SummaryWriter
     except Exception:  # tensorboard is optional
@@ -362,7 +375,7 @@ def _tensorboard(out):
     return SummaryWriter(out)
 
 
-def _progress(total, initial, enabled):
+def _progress(total: int, initial: int, enabled: bool) -> "tqdm[Any] | None":
     if not enabled:
         return None
     try:
@@ -372,7 +385,7 @@ def _progress(total, initial, enabled):
     return tqdm(total=total, initial=initial, unit="frame", dynamic_ncols=True, file=sys.stderr)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.train", description="PPO training of the envopt obstacle policies (TorchRL).")
     C.add_arguments(p)
     p.add_argument("--resume", help="checkpoint to continue from (its settings, overridden by flags given)")
