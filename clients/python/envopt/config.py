@@ -119,7 +119,7 @@ class TrainConfig:
             raise ValueError(f"gamma must lie in (0, 1] and lmbda in [0, 1], got {self.gamma}, {self.lmbda}")
         return self
 
-    def update(self, values: Mapping[str, Any], origin: str) -> Self:
+    def update(self, values: Mapping[str, Any], origin: "str | os.PathLike[str]") -> Self:
         names = {f.name: f for f in dataclasses.fields(self)}
         for key, value in values.items():
             name = key.replace("-", "_")
@@ -137,7 +137,7 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def saved(cls, values: Mapping[str, Any], origin: str) -> Self:
+    def saved(cls, values: Mapping[str, Any], origin: "str | os.PathLike[str]") -> Self:
         """The settings a checkpoint was trained with: its saved ``values``, and for settings
         added since it was written, the behaviour it had (``SAVED_BEFORE``), not today's
         default, so that resuming an old run does not silently change its reward."""

@@ -20,12 +20,14 @@ import json
 import os
 import sys
 import warnings
+from collections.abc import Sequence
+from typing import Any, TextIO
 
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
 from . import config as C  # noqa: E402
 from .client import DEFAULT_ENDPOINT  # noqa: E402
-from .results import interval, paired, paired_episodes, summarize  # noqa: E402
+from .results import Episode, interval, paired, paired_episodes, summarize  # noqa: E402
 
 
 def folder(out: str, weight: float) -> str:
@@ -46,7 +48,7 @@ def trained(path: str, frames: int) -> bool:
     return load_checkpoint(path)["frames"] >= frames
 
 
-def train(weights, frames, seed, out, endpoint, base=None, log=sys.stderr):
+def train(weights: Sequence[float], frames: int, seed: int, out: str, endpoint: str, base: dict[str, Any] | None = None, log: TextIO = sys.stderr) -> None:
     from .train import Trainer
 
     for w in weights:
@@ -63,12 +65,12 @@ def train(weights, frames, seed, out, endpoint, base=None, log=sys.stderr):
             trainer.close()
 
 
-def evaluate(weights, counts, trials, seed, out, endpoint):
+def evaluate(weights: Sequence[float], counts: Sequence[int], trials: int, seed: int, out: str, endpoint: str) -> dict[int, dict[float, list[Episode]]]:
     """{count: {weight: episode rows}} on the same trials."""
     from .evaluate import LearnedPolicy
 
     seeds = [seed + t for t in range(trials)]
-    rows = {m: {} for m in counts}
+    rows: dict[int, dict[float, list[Episode]]] = {m: {} for m in counts}
     for w in weights:
         policy = LearnedPolicy(os.path.join(folder(out, w), "checkpoint.pt"))
         for m in counts:
@@ -146,7 +148,7 @@ def figure(analysis: dict, path: str) -> bool:
     return True
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.energy", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--weights", default="0,0.03,0.1,0.3,1", help="speed-penalty weights, comma-separated (0: the plain policy)")
     p.add_argument("--frames", type=int, default=160_000, help="training frames per weight")

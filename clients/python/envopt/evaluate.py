@@ -29,6 +29,7 @@ import subprocess
 import sys
 import warnings
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -41,6 +42,11 @@ from .daemon import SpawnedDaemon, find_binary  # noqa: E402
 from .policy import PolicyFile  # noqa: E402
 from .results import KEYS, Episode, Results, Summary, paired_results, paired_table, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
 from .results import episode_row as _episode  # noqa: E402
+
+if TYPE_CHECKING:
+    from types import ModuleType
+
+    from .torchrl._batch import WorldBatch
 
 CONTROLLERS = ["none", "random", "heuristic", "heuristic_paper", "constructive"]
 SCENARIO = {"online": "online_continuous", "offline": "offline_grid"}
@@ -65,7 +71,7 @@ def parse_counts(text: str) -> list[int]:
 
 
 def run_controller(
-    controller: str, scenario: str, obstacles: int, trials: int, seed: int, binary: str | os.PathLike | None = None, config: str = ""
+    controller: str, scenario: str, obstacles: int, trials: int, seed: int, binary: "str | os.PathLike[str] | None" = None, config: str = ""
 ) -> list[Episode]:
     """Per-episode metrics of a daemon controller (``envopt simulate --json``); ``config``: a
     scenario TOML (the offline rounds and guidance of the policy it is compared with)."""
@@ -81,7 +87,9 @@ def run_controller(
     return _run_controller(controller, scenario, obstacles, trials, seed, binary, [])
 
 
-def _run_controller(controller, scenario, obstacles, trials, seed, binary, extra):
+def _run_controller(
+    controller: str, scenario: str, obstacles: int, trials: int, seed: int, binary: "str | os.PathLike[str] | None", extra: list[str]
+) -> list[Episode]:
     cmd = [
         str(binary or find_binary()),
         "simulate",
@@ -108,7 +116,7 @@ def _run_controller(controller, scenario, obstacles, trials, seed, binary, extra
 class LearnedPolicy:
     """A checkpoint's policy, acting deterministically."""
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: "str | os.PathLike[str]") -> None:
         from .policy import build_networks, load_checkpoint
 
         state = load_checkpoint(path)
@@ -129,7 +137,8 @@ class LearnedPolicy:
         from .torchrl import EnvOptEnv
 
         env = EnvOptEnv(num_worlds=len(seeds), obstacles=obstacles, endpoint=endpoint, config=self.config.rewards_toml())
-        states = []
+        states: list[AgentsAndObstacles] = []
+        assert self.deployed is not None  # online: set by __init__
         try:
             td = env.reset_worlds(seeds)
             if record_state:
@@ -146,7 +155,7 @@ class LearnedPolicy:
         finally:
             env.close()
 
-    def _rollout_offline(self, obstacles, seeds, endpoint):
+    def _rollout_offline(self, obstacles: int, seeds: Sequence[int], endpoint: str) -> list[Episode]:
         """The designer moves the obstacle whose turn it is by its most likely move."""
         from .torchrl import OfflineEnvOptEnv
 
@@ -165,39 +174,41 @@ class LearnedPolicy:
             env.close()
 
 
-def finished_episodes(env) -> list[Episode]:
+def finished_episodes(env: "WorldBatch") -> list[Episode]:
     """The metrics of the episodes a batched env finished, in world order."""
     return [_episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
 
 
-def _policy(p):
+def _policy(p: "str | os.PathLike[str] | LearnedPolicy | None") -> "LearnedPolicy | None":
     """A :class:`LearnedPolicy`, from itself or from a checkpoint path (None stays None)."""
     return p if p is None or isinstance(p, LearnedPolicy) else LearnedPolicy(p)
 
 
-def _state(env, k):
+def _state(env: "WorldBatch", k: int) -> AgentsAndObstacles:
     """Agent positions [n, 2] and obstacles [m, 6] of world ``k`` of a batched env."""
     s = env.client_of(k).state(env.worlds[k])
     return s.agents[:, :2].copy(), s.obstacles
 
 
 def evaluate(
-    checkpoint: str | os.PathLike | LearnedPolicy | None,
+    checkpoint: "str | os.PathLike[str] | LearnedPolicy | None",
     counts: Sequence[int],
     trials: int,
     seed: int,
     endpoint: str,
     controllers: Sequence[str] = CONTROLLERS,
-    energy_checkpoint: str | os.PathLike | LearnedPolicy | None = None,
+    energy_checkpoint: "str | os.PathLike[str] | LearnedPolicy | None" = None,
     scenario: str = "online",
 ) -> tuple[Results, dict[int, dict[str, list[Episode]]]]:
     """{obstacles: {method: summary}} and the per-episode rows. ``checkpoint`` and
     ``energy_checkpoint``: paths or loaded :class:`LearnedPolicy` objects, or None."""
     learned, energy = _policy(checkpoint), _policy(energy_checkpoint)
-    results, episodes = {}, {}
+    results: Results = {}
+    episodes: dict[int, dict[str, list[Episode]]] = {}
     seeds = [seed + t for t in range(trials)]
     # Offline, the baselines navigate with the policy's rounds and guidance.
-    scenario_toml = "[offline]\n" + (learned or energy).config.offline_toml() if scenario == "offline" and (learned or energy) else ""
+    either = learned or energy
+    scenario_toml = "[offline]\n" + either.config.offline_toml() if scenario == "offline" and either else ""
     for m in counts:
         results[m], episodes[m] = {}, {}
         for c in controllers:
@@ -210,7 +221,7 @@ def evaluate(
     return results, episodes
 
 
-def figures(results: Results, out: str, scenario: str, trajectory: dict | None = None, energy_at: int | None = None) -> list[str]:
+def figures(results: Results, out: str, scenario: str, trajectory: dict[str, Any] | None = None, energy_at: int | None = None) -> list[str]:
     """Writes the figures of ``results`` into ``out`` (see the module); returns their paths."""
     import matplotlib
 
@@ -264,7 +275,7 @@ def figures(results: Results, out: str, scenario: str, trajectory: dict | None =
     return written
 
 
-def plot_trajectories(trajectory: dict, path: str, plt) -> None:
+def plot_trajectories(trajectory: dict[str, Any], path: str, plt: "ModuleType") -> None:
     """trajectory: {"bounds", "before": [(agents [n,2], obstacles [m,6])...], "after": [...]}."""
     from matplotlib.patches import Rectangle
 
@@ -290,12 +301,12 @@ def plot_trajectories(trajectory: dict, path: str, plt) -> None:
         ax.set_ylim(y0, y1)
         ax.set_aspect("equal")
         ax.set_title(f"{title}, {T - 1} steps")
-    fig.colorbar(sc, ax=axes, label="step", shrink=0.8)
+    fig.colorbar(sc, ax=axes, label="step", shrink=0.8)  # pyright: ignore[reportPossiblyUnboundVariable] -- a trajectory has agents
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def trajectory_pair(policy: LearnedPolicy, obstacles: int, seed: int, endpoint: str, binary: str | os.PathLike | None = None) -> dict:
+def trajectory_pair(policy: LearnedPolicy, obstacles: int, seed: int, endpoint: str, binary: "str | os.PathLike[str] | None" = None) -> dict[str, Any]:
     """States per step of one trial: unmodified (from ``envopt simulate --trajectory``) and learned."""
     import tempfile
 

@@ -1,7 +1,7 @@
 """Episode rows, their summaries and the Markdown table: what ``envopt.evaluate`` and
 ``envopt.rollout`` report (numpy only, so that the launcher needs no torch)."""
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -54,7 +54,7 @@ def table(results: Results) -> str:
     return "\n".join(lines)
 
 
-def paired_results(episodes: dict[int, dict[str, Sequence[Episode]]], reference: str = "learned") -> dict[int, dict[str, dict[str, Any]]]:
+def paired_results(episodes: Mapping[int, Mapping[str, Sequence[Episode]]], reference: str = "learned") -> dict[int, dict[str, dict[str, Any]]]:
     """Paired differences of ``reference`` from every other method, per obstacle count, on the
     trials both ran (matched by seed): {count: {method: {"spl": paired, "pct_speed": paired,
     "success": (reference's rate, method's rate), "n"}}}. Counts without ``reference`` are left
