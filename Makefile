@@ -89,7 +89,8 @@ $(COMPOSE_SCHEMA): $(SETUP_STAMP)
 	cd $(VENV)/compose-schema && ../bin/python -m zipfile -e docker_compose-1.29.2-py2.py3-none-any.whl .
 	test -f $@
 
-# Formatting and clippy, warnings as errors; ruff (lint and format) over the Python client;
+# Formatting and clippy, warnings as errors; ruff (lint and format) over the Python client and
+# basedpyright's type check of its package (strict on protocol, client and policy);
 # hadolint over the Dockerfiles and the Compose schema over docker/compose.yaml (no Docker
 # engine here: the images are not built in CI).
 lint: setup $(COMPOSE_SCHEMA)
@@ -101,6 +102,7 @@ lint: setup $(COMPOSE_SCHEMA)
 	$(VENV)/bin/ruff format --check clients/python
 	$(VENV)/bin/ruff check --config clients/python/pyproject.toml tests scripts
 	$(VENV)/bin/ruff format --check --config clients/python/pyproject.toml tests scripts
+	cd clients/python && ../../$(VENV)/bin/basedpyright
 
 examples: build
 	$(CARGO) run --release --example online_heuristic -- 14 1
