@@ -89,7 +89,8 @@ $(COMPOSE_SCHEMA): $(SETUP_STAMP)
 	cd $(VENV)/compose-schema && ../bin/python -m zipfile -e docker_compose-1.29.2-py2.py3-none-any.whl .
 	test -f $@
 
-# Formatting and clippy, warnings as errors; ruff (lint and format) over the Python client;
+# Formatting and clippy, warnings as errors; ruff (lint and format) over the Python client and
+# basedpyright's type check of its package (strict on protocol, client and policy);
 # hadolint over the Dockerfiles and the Compose schema over docker/compose.yaml (no Docker
 # engine here: the images are not built in CI).
 lint: setup $(COMPOSE_SCHEMA)
@@ -102,6 +103,7 @@ lint: setup $(COMPOSE_SCHEMA)
 	$(VENV)/bin/ruff check --config clients/python/pyproject.toml tests scripts
 	$(VENV)/bin/ruff format --check --config clients/python/pyproject.toml tests scripts
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r docs/requirements.txt && NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir target/site
+	cd clients/python && ../../$(VENV)/bin/basedpyright
 
 # The documentation site (docs/, mkdocs.yml), served with live reload on http://127.0.0.1:8000/;
 # `make lint` builds it with warnings as errors. Phony here, as docs/ is also a folder.

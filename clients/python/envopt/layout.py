@@ -5,13 +5,22 @@ read rows through it, numpy arrays and torch tensors alike (slices, reshapes and
 Importing it does not import torch.
 """
 
+from typing import TYPE_CHECKING, Any, TypeVar, overload
+
 import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    import torch
 
 # The observation row (own features, per agent, per obstacle, per neighbour).
 OWN, AGENT, OBSTACLE, NEIGHBOUR = 6, 8, 6, 9
 
+# Observation rows, numpy or torch: what split_rows slices.
+_Rows = TypeVar("_Rows", "NDArray[Any]", "torch.Tensor")
 
-def split_rows(obs, max_agents: int, max_obstacles: int):
+
+def split_rows(obs: _Rows, max_agents: int, max_obstacles: int) -> tuple[_Rows, _Rows, _Rows, _Rows, _Rows]:
     """The parts of flat observation rows [..., D], numpy arrays and torch tensors alike (slices
     and reshapes only): own [..., 6], agents [..., A, 8], agent mask [..., A], obstacles
     [..., O, 6], obstacle mask [..., O]. The one place that knows the daemon's row layout."""
@@ -25,7 +34,11 @@ def split_rows(obs, max_agents: int, max_obstacles: int):
     return obs[..., :OWN], agents, agent_mask, obstacles, obs[..., k : k + max_obstacles]
 
 
-def within_graph(scaled_offsets, keep: int):
+@overload
+def within_graph(scaled_offsets: "NDArray[np.floating[Any]]", keep: int) -> "NDArray[np.bool_]": ...
+@overload
+def within_graph(scaled_offsets: "torch.Tensor", keep: int) -> "torch.Tensor": ...
+def within_graph(scaled_offsets: "NDArray[np.floating[Any]] | torch.Tensor", keep: int) -> "NDArray[np.bool_] | torch.Tensor":
     """Who hears whom, numpy arrays and torch tensors alike: offsets [..., M, M, 2] = (p_j − p_i) /
     radius → bool [..., M, M], j within the radius of i (|offset|² ≤ 1), not i itself, and among
     the ``keep`` nearest (ties by index): the obstacles the daemon lists in i's observation."""

@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .layout import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
+from .protocol import is_json_object
 
 FORMAT = "envopt-policy-1"
 META = "__meta__"
@@ -38,7 +39,7 @@ META = "__meta__"
 _FROM_CHECKPOINT = ("CHECKPOINT_FORMAT", "build_networks", "load_checkpoint")
 
 
-def __getattr__(name: str) -> Any:
+def __getattr__(name: str) -> Any:  # noqa: ANN401 (a module's __getattr__: names of several types)
     """``CHECKPOINT_FORMAT``, ``build_networks`` and ``load_checkpoint``, from
     :mod:`envopt.learn.checkpoint` when first asked for (importing this module imports no torch)."""
     if name in _FROM_CHECKPOINT:
@@ -115,7 +116,7 @@ class PolicyFile:
     as the actor's ``state_dict`` (:func:`weight_shapes`), ``meta`` as in the file. Computes in
     float64; observations may be float32 (as the daemon sends them)."""
 
-    def __init__(self, weights: Mapping[str, ArrayLike], meta: dict, source: str = "<memory>") -> None:
+    def __init__(self, weights: Mapping[str, ArrayLike], meta: Mapping[str, Any], source: str = "<memory>") -> None:
         self.meta, self.source = dict(meta), str(source)
         if self.meta.get("format") != FORMAT:
             raise ValueError(f"{source}: format {self.meta.get('format')!r}, expected {FORMAT!r}")
@@ -153,7 +154,7 @@ class PolicyFile:
     # -- files ----------------------------------------------------------------------------------
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Self:
+    def load(cls, path: "str | os.PathLike[str]") -> Self:
         """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
         try:
             with np.load(path, allow_pickle=False) as npz:
@@ -168,21 +169,21 @@ class PolicyFile:
             meta = json.loads(arrays.pop(META).tobytes().decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as e:
             raise ValueError(f"{path}: {META} is not UTF-8 JSON: {e}") from None
-        if not isinstance(meta, dict):
+        if not is_json_object(meta):
             raise ValueError(f"{path}: {META} is not a JSON object")
         bad = sorted(k for k, a in arrays.items() if a.dtype != np.float32)
         if bad:
             raise ValueError(f"{path}: weights must be float32, these are not: {bad}")
         return cls(arrays, meta, os.fspath(path))
 
-    def save(self, path: str | os.PathLike) -> None:
+    def save(self, path: "str | os.PathLike[str]") -> None:
         """Writes the ``.npz`` at ``path`` (exactly that name) through a temporary file and a rename."""
         path = os.fspath(path)
         tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".{os.path.basename(path)}.{os.getpid()}.tmp")
         meta = np.frombuffer(json.dumps(self.meta).encode("utf-8"), dtype=np.uint8)
         try:
             with open(tmp, "wb") as fh:
-                np.savez(fh, **self.weights, **{META: meta})
+                np.savez(fh, **self.weights, **{META: meta})  # pyright: ignore[reportArgumentType] -- no key is savez's allow_pickle: weight names and __meta__
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -190,7 +191,7 @@ class PolicyFile:
             raise
 
     @classmethod
-    def from_checkpoint(cls, path: str | os.PathLike) -> Self:
+    def from_checkpoint(cls, path: "str | os.PathLike[str]") -> Self:
         """The actor of a training checkpoint (needs torch: :func:`envopt.learn.checkpoint.actor_export`).
         ValueError for an offline (CNN) one."""
         from .learn.checkpoint import actor_export
@@ -274,7 +275,7 @@ class PolicyFile:
         max in empty slots), exactly those: the graph the workers use."""
         p = np.asarray(positions, dtype=np.float64)
         offsets = p[..., None, :, :] - p[..., :, None, :]
-        m = p.shape[-2]
+        m: int = p.shape[-2]
         if neighbours is not None:
             ids = np.asarray(neighbours, dtype=np.int64)
             mask = (ids[..., :, :, None] == np.arange(m)).any(-2) & ~np.eye(m, dtype=bool)

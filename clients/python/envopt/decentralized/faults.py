@@ -25,7 +25,7 @@ class Faults:
         """Whether to drop the action about to be sent (one draw per action, only when dropping)."""
         return self.drop > 0 and self._rng.random() < self.drop
 
-    def sender(self, publisher):
+    def sender(self, publisher: zenoh.Publisher) -> "zenoh.Publisher | DelayedSender":
         """What actions are put on: ``publisher`` itself, or a :class:`DelayedSender` over it."""
         return DelayedSender(publisher, self.delay_s) if self.delay_s > 0 else publisher
 
@@ -34,7 +34,7 @@ class DelayedSender:
     """Puts payloads on a publisher ``delay`` seconds after they were handed over, in order, from
     its own thread (so that the delay holds up no decision)."""
 
-    def __init__(self, publisher, delay: float) -> None:
+    def __init__(self, publisher: zenoh.Publisher, delay: float) -> None:
         self.publisher, self.delay = publisher, delay
         self._queue: collections.deque = collections.deque()
         self._cv = threading.Condition()

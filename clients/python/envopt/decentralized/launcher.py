@@ -15,6 +15,8 @@ import queue
 import time
 import uuid
 from collections.abc import Sequence
+from multiprocessing.process import BaseProcess
+from typing import Any, TextIO
 
 import numpy as np
 import zenoh
@@ -33,11 +35,11 @@ def online_config(obstacles: int) -> str:
     return f"[online]\nobstacles = {int(obstacles)}\n"
 
 
-def _episode_row(summary: dict, late: int = 0) -> dict:
+def _episode_row(summary: P.JSONObject, late: int = 0) -> dict[str, Any]:
     """An ``envopt.evaluate`` episode row, with the steps the daemon stepped an obstacle without
     an action of its own (``defaulted``: in all, and ``defaulted_by_obstacle``) and the actions
     it refused as stale (``late``)."""
-    out = episode_row(summary)
+    out: dict[str, Any] = dict(episode_row(summary))
     out["steps"] = int(summary["steps"])
     by_obstacle = [int(d) for d in summary.get("defaulted", [])]
     out["defaulted"], out["defaulted_by_obstacle"], out["late"] = sum(by_obstacle), by_obstacle, int(late)
@@ -72,7 +74,7 @@ class Launcher:
         worker_options: dict | None = None,
         world: str | None = None,
         spawn_workers: bool = True,
-        log=None,
+        log: TextIO | None = None,
     ) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
@@ -96,7 +98,7 @@ class Launcher:
                 raise ValueError(
                     f"the policy reads observations of width {self.policy.width}, the world sends {self.spec['observation']['width']} (another layout)"
                 )
-            s = self.client.session
+            s = self.client.open_session
             self._declared = [
                 s.declare_subscriber(P.episode_key(namespace, self.world), lambda x: self._events.put(("episode", x.payload.to_bytes()))),
                 s.declare_subscriber(f"envopt/{namespace}/{self.world}/events", lambda x: self._events.put(("event", x.payload.to_bytes()))),
@@ -112,7 +114,7 @@ class Launcher:
             self.close()
             raise
 
-    def _on_daemon(self, sample) -> None:
+    def _on_daemon(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
             self._events.put(("daemon_gone", b""))
 
@@ -170,7 +172,7 @@ class Launcher:
                 raise TimeoutError(f"{self.present()} of {self.obstacles} workers came back within {timeout} s")
             time.sleep(0.05)
 
-    def _spawn(self, j: int):
+    def _spawn(self, j: int) -> BaseProcess:
         p = self._ctx.Process(
             target=run_in_process, args=(self.policy_path, self.world, j, self.endpoint, self.namespace, self.reports, self.worker_options), daemon=True
         )
@@ -189,7 +191,7 @@ class Launcher:
 
     def present(self) -> int:
         """How many workers' liveliness tokens the router knows."""
-        replies = self.client.session.liveliness().get(worker_token(self.namespace, self.world, "*"), timeout=1.0)
+        replies = self.client.open_session.liveliness().get(worker_token(self.namespace, self.world, "*"), timeout=1.0)
         return len({str(r.ok.key_expr) for r in replies if r.ok is not None})
 
     def episode(self, seed: int, timeout: float | None = None) -> dict:
@@ -238,10 +240,10 @@ class Launcher:
                 pass
             self._declared = []
             c.close()
-            self.client = None
+            del self.client  # closed: getattr above makes close idempotent
 
 
-def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "") -> list[dict]:
+def centralized(policy: PolicyFile, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "") -> list[dict]:
     """The same policy in one process: every ``action_repeat`` steps the world's actions from its
     observation rows as the workers compute them (``PolicyFile.deployed_actions``), held in between."""
     client = Client(endpoint, namespace)
@@ -259,7 +261,9 @@ def centralized(policy, obstacles: int, seeds: Sequence[int], endpoint: str, nam
                 obs, _, outcome = client.step(world, episode, step, actions)
                 step = outcome["step"]
                 if outcome["terminated"] or outcome["truncated"]:
-                    rows.append(_episode_row(outcome["info"]["episode"]))
+                    summary = outcome["info"]["episode"]
+                    assert summary is not None  # the daemon sends it with an episode's last step
+                    rows.append(_episode_row(summary))
                     break
         client.close_world(world)
     finally:

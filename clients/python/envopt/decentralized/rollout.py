@@ -28,7 +28,8 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 from .. import connection
 from ..errors import DaemonUnavailable, EnvOptError
@@ -37,10 +38,12 @@ from ..results import summarize, table
 from . import sweep
 from .launcher import Launcher, centralized
 
+_Number = TypeVar("_Number", int, float)
+
 EVALUATE_SEED = 1_000_000  # envopt.evaluate's default seed of trial 0
 
 
-def _numbers(flag: str, text: str, kind, low: float, high: float = float("inf")) -> list:
+def _numbers(flag: str, text: str, kind: Callable[[str], _Number], low: float, high: float = float("inf")) -> list[_Number]:
     try:
         values = [kind(x) for x in text.split(",") if x.strip()]
     except ValueError:
@@ -51,7 +54,7 @@ def _numbers(flag: str, text: str, kind, low: float, high: float = float("inf"))
     return values
 
 
-def _sweep_plan(a) -> list[dict]:
+def _sweep_plan(a: argparse.Namespace) -> list[dict]:
     if not a.out:
         raise ValueError("--sweep needs --out DIR (it writes sweep.json, sweep.md and sweep.png there)")
     if a.centralized:
@@ -65,7 +68,7 @@ def _sweep_plan(a) -> list[dict]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envopt.rollout", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m envopt.rollout", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--policy", required=True, help="policy file from python -m envopt.export")
     p.add_argument("--obstacles", type=int, required=True)
     p.add_argument("--episodes", type=int, default=20)
@@ -100,6 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.max_steps is not None and a.max_steps < 1:
         print(f"envopt.rollout: --max-steps {a.max_steps}: must be positive", file=sys.stderr)
         return 2
+    plan: list[dict] = []
     if a.sweep:
         try:
             plan = _sweep_plan(a)

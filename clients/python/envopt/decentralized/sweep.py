@@ -23,6 +23,7 @@ import json
 import os
 import sys
 from collections.abc import Sequence
+from typing import TextIO
 
 from ..results import KEYS, paired, summarize
 from .launcher import Launcher
@@ -50,7 +51,7 @@ def run(
     namespace: str,
     plan: Sequence[dict],
     fault_seed: int = 0,
-    log=sys.stderr,
+    log: TextIO = sys.stderr,
     config: str = "",
 ) -> list[dict]:
     """Runs every point of ``plan`` on the same seeds; one record per point (rows and summary)."""
@@ -80,7 +81,7 @@ def run(
 
 
 def table(records: Sequence[dict]) -> str:
-    def diff(d):
+    def diff(d: dict[str, float]) -> str:
         return f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]" if d["n"] > 1 else f"{d['mean']:+.3f}"
 
     lines = [
@@ -135,7 +136,7 @@ def figure(records: Sequence[dict], path: str, title: str) -> bool:
     return True
 
 
-def _base(records):
+def _base(records: Sequence[dict]) -> int | str:
     return next((r["period_ms"] for r in records if r["knob"] in ("drop", "delay_ms")), "?")
 
 

@@ -42,6 +42,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 import zenoh
@@ -54,13 +55,19 @@ from ..protocol import check_id, claim_token, worker_token
 from .faults import DelayedSender, Faults
 from .mailbox import Mailbox
 
+if TYPE_CHECKING:
+    import multiprocessing.queues
+
+    from ..client import Client
+    from ..policy import PolicyFile
+
 # How often the main loop looks at the stop flag while no observation arrives.
 _TICK = 0.05
 # Default wait for the neighbours' messages of one communication round.
 ROUND_MS = 100
 
 
-def _indices(session, key: str, position: int) -> list[tuple[int, str]]:
+def _indices(session: zenoh.Session, key: str, position: int) -> list[tuple[int, str]]:
     """(obstacle, rest) of the liveliness tokens matching ``key``: the obstacle index at
     ``position`` of the key's chunks, the chunk after it (a claimant's zid) as ``rest``."""
     out = []
@@ -75,7 +82,9 @@ def _indices(session, key: str, position: int) -> list[tuple[int, str]]:
     return out
 
 
-def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 120.0, log=sys.stderr, zenoh_config: str | None = None):
+def claim_obstacle(
+    endpoint: str, namespace: str, world: str, timeout: float = 120.0, log: TextIO = sys.stderr, zenoh_config: str | None = None
+) -> "tuple[int, Client]":
     """``--obstacle auto``: waits for ``world``, then claims the lowest obstacle that no worker
     serves and no other claimant holds; returns ``(obstacle, client)``. The claim is a
     liveliness token ``envopt/<ns>/<world>/claim/<j>/<zid>`` of the returned client's session,
@@ -95,7 +104,7 @@ def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 1
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"world {world!r} did not appear within {timeout} s") from None
                 time.sleep(0.2)
-        session = client.session
+        session = client.open_session
         zid = str(session.zid())
         rng = np.random.default_rng()
         while True:
@@ -108,7 +117,7 @@ def claim_obstacle(endpoint: str, namespace: str, world: str, timeout: float = 1
                 time.sleep(0.3)  # long enough for a rival's claim of the same obstacle to be seen
                 rivals = sorted(z for k, z in _indices(session, claim_token(namespace, world, j, "*"), 4) if k == j)
                 if rivals and rivals[0] == zid:
-                    client._claim = token  # lives as long as the client
+                    client.hold(token)  # the claim lives as long as the client
                     print(f"envopt.worker[{world}/auto]: claimed obstacle {j} of {obstacles}", file=log, flush=True)
                     return j, client
                 token.undeclare()
@@ -147,12 +156,12 @@ class Worker:
 
     def __init__(
         self,
-        policy,
+        policy: "PolicyFile",
         world: str,
         obstacle: int,
         endpoint: str = DEFAULT_ENDPOINT,
         namespace: str = "default",
-        log=sys.stderr,
+        log: TextIO = sys.stderr,
         round_ms: float = ROUND_MS,
         drop: float = 0.0,
         delay_ms: float = 0.0,
@@ -279,7 +288,9 @@ class Worker:
             self.decision_s.append(time.perf_counter() - t)
             self.hold.keep(f.episode, f.step, action)
             self.counts["decisions"] += 1
-        return P.Frame(self.world, f.episode, f.step, {"kind": "action", "obstacle": self.obstacle}, {"action": self.hold.action})
+        action = self.hold.action
+        assert action is not None  # needs_decision is true until the first decision is kept
+        return P.Frame(self.world, f.episode, f.step, {"kind": "action", "obstacle": self.obstacle}, {"action": action})
 
     def _decide(self, episode: int, step: int, obs: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """The action from the observation, after K − 1 rounds with the listed neighbours."""
@@ -311,7 +322,7 @@ class Worker:
         return policy.head(h)
 
     def report(self) -> dict:
-        def p50_us(xs):
+        def p50_us(xs: Sequence[float]) -> float | None:
             xs = sorted(xs)
             return xs[len(xs) // 2] * 1e6 if xs else None
 
@@ -326,7 +337,7 @@ class Worker:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m envopt.worker", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m envopt.worker", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--policy", required=True, help="policy file from python -m envopt.export")
     p.add_argument("--world", required=True)
     p.add_argument("--obstacle", required=True, help="the obstacle's index, or auto: the lowest one no other worker serves or claims (for replicas)")
@@ -382,7 +393,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     return status
 
 
-def run_in_process(policy_path: str, world: str, obstacle: int, endpoint: str, namespace: str, reports=None, options: dict | None = None) -> None:
+def run_in_process(
+    policy_path: str,
+    world: str,
+    obstacle: int,
+    endpoint: str,
+    namespace: str,
+    reports: "multiprocessing.queues.Queue[dict] | None" = None,
+    options: dict | None = None,
+) -> None:
     """Entry point of a worker started by ``multiprocessing`` (the launcher's spawn context):
     the command line's behaviour, SIGTERM included, with the closing report put on ``reports``
     (a multiprocessing queue) instead of stdout. ``options``: the :class:`Worker` keywords

@@ -9,13 +9,15 @@ import os
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
+from ..protocol import JSONObject, is_json_object
 from . import config as C
 
 CHECKPOINT_FORMAT = "envopt-checkpoint-1"
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
+def load_checkpoint(path: "str | os.PathLike[str]") -> JSONObject:
     """A training checkpoint (``envopt-checkpoint-1``) as a dict; FileNotFoundError or ValueError."""
     import torch
 
@@ -25,12 +27,12 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
         raise FileNotFoundError(f"no checkpoint at {path}") from None
     except Exception as e:
         raise ValueError(f"{path} is not a readable envopt checkpoint: {e}") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not an envopt checkpoint (format {state.get('format') if isinstance(state, dict) else type(state).__name__})")
+    if not is_json_object(state) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not an envopt checkpoint (format {state.get('format') if is_json_object(state) else type(state).__name__})")
     return state
 
 
-def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
+def build_networks(config: C.TrainConfig, spec: JSONObject) -> tuple[Any, Any]:
     """The policy and critic networks (plain torch modules) of a :class:`~envopt.learn.config.TrainConfig` for a world spec."""
     from .models import CNNDesigner, GNNActor, GNNCritic, Layout, Scales
 
@@ -39,7 +41,7 @@ def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
         policy = GNNActor(layout, scales, config.hidden, config.layers)
         critic = GNNCritic(layout, scales, config.hidden, config.layers, central=config.critic == "central")
         return policy, critic
-    grid = spec.get("grid") or {}
+    grid: JSONObject = spec.get("grid") or {}
     planes = int(grid.get("planes", 4))  # specs before the per-agent planes had 4
     cells = int(spec["observation"]["width"]) // planes
     size = int(round(cells**0.5))
@@ -48,7 +50,7 @@ def build_networks(config: Any, spec: dict) -> tuple[Any, Any]:
     return CNNDesigner(planes, size), CNNDesigner(planes, size)
 
 
-def actor_export(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
+def actor_export(path: "str | os.PathLike[str]") -> tuple[dict[str, NDArray[np.float32]], JSONObject]:
     """The online actor of the checkpoint at ``path``: its weights (float32 arrays named as in its
     ``state_dict``) and the policy file's metadata after ``format`` (which
     :meth:`~envopt.policy.PolicyFile.from_checkpoint` puts first). ValueError for an offline (CNN)
