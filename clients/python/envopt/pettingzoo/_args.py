@@ -2,7 +2,7 @@
 
 import tomllib
 import uuid
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -10,9 +10,20 @@ from ..daemon import connect
 from . import render as R
 
 if TYPE_CHECKING:
+    from ..client import Client
+    from ..daemon import SpawnedDaemon
     from ..protocol import JSONObject
-    from .offline import OfflineAECEnv
-    from .online import OnlineParallelEnv
+
+
+class _WorldEnv(Protocol):
+    """What :func:`open_world` sets and calls on either env (typing only: naming the two env
+    classes here would import each of them back from the module they import)."""
+
+    client: "Client"
+    _daemon: "SpawnedDaemon | None"
+    world: str
+
+    def close(self) -> None: ...
 
 
 def with_max_cycles(config: str, max_cycles: int | None, key: str, limit: int, meaning: str) -> str:
@@ -39,9 +50,7 @@ def window_for(metadata: dict[str, Any], render_mode: str | None) -> "R.Window |
     return R.Window(metadata["name"], metadata["render_fps"]) if render_mode == "human" else None
 
 
-def open_world(
-    env: "OnlineParallelEnv | OfflineAECEnv", endpoint: str, namespace: str, spawn_daemon: bool, timeout: float, scenario: str, toml: str
-) -> "JSONObject":
+def open_world(env: _WorldEnv, endpoint: str, namespace: str, spawn_daemon: bool, timeout: float, scenario: str, toml: str) -> "JSONObject":
     """Connects ``env`` (its ``client``, private ``_daemon`` and ``world``) and creates its world;
     returns the spec. On failure ``env.close()`` releases whatever was opened (its window too)."""
     try:
