@@ -1,7 +1,8 @@
 """Run by `make wheel-check` with a clean venv's Python, isolated (`python -I`, from a temporary
 folder): the envopt-zenoh wheel alone must give a working install. The package imports from the
 venv, not from a checkout; the daemon binary is the wheel's, found with no ENVOPT_BIN; a world is
-created, reset and stepped on a daemon spawned from it; torch is not installed."""
+created, reset and stepped on a daemon spawned from it; torch is not installed; the live view's
+page (view/static/, not Python) is in the wheel."""
 
 import importlib.util
 import os
@@ -12,6 +13,7 @@ import sys
 import envopt
 from envopt.daemon import find_binary
 from envopt.pettingzoo import EPISODE_INFO, online_v0
+from envopt.view.server import STATIC, static_file
 
 assert "ENVOPT_BIN" not in os.environ, "the check must run without ENVOPT_BIN"
 
@@ -35,5 +37,7 @@ finally:
 assert steps == 40, steps
 help_text = subprocess.run([sys.executable, "-I", "-m", "envopt.worker", "--help"], capture_output=True, text=True, timeout=60, check=True).stdout
 assert "--obstacle" in help_text, help_text
+page = {name: static_file(name) for name, _ in STATIC.values()}
+assert all(page.values()) and b"view.js" in page["index.html"], f"the view's page is not whole in the wheel: {sorted(page)}"
 version = subprocess.run([str(binary), "--version"], capture_output=True, text=True, timeout=30, check=True).stdout.strip()
-print(f"wheel ok: {package.parent} with {binary} ({version}); {steps} steps, SPL {summary['spl']:.3f}; worker without torch")
+print(f"wheel ok: {package.parent} with {binary} ({version}); {steps} steps, SPL {summary['spl']:.3f}; worker without torch; the view's page ({len(page)} files)")

@@ -61,7 +61,8 @@ Learning (needs the ``torch`` extra):
 Commands: ``python -m envopt.<name>`` for ``worker``, ``rollout`` (the aliases ``worker``,
 ``rollout`` and ``sweep`` re-export ``decentralized``), ``train``, ``evaluate``, ``export``,
 ``report``, ``energy`` and ``seeds`` (aliases that re-export ``learn``: they need torch where
-their module does), ``acl`` and ``view``.
+their module does), ``acl`` and ``view``. ``models`` and ``config`` re-export ``learn.models`` and
+``learn.config`` under the names they had before ``learn`` existed.
 """
 
 from .client import Client

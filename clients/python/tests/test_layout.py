@@ -10,9 +10,10 @@ import sys
 import envopt
 
 PACKAGE = pathlib.Path(envopt.__file__).resolve().parent
-# Subpackages that need the torch extra; the top-level modules that only re-export their commands.
+# Subpackages that need the torch extra; the top-level modules that only re-export learn's modules
+# (the commands, and the two modules that were at the top level before learn/).
 NEEDS_TORCH = ("learn", "torchrl", "benchmarl")
-LEARN_ALIASES = ("train", "evaluate", "export", "report", "energy", "seeds")
+LEARN_ALIASES = ("train", "evaluate", "export", "report", "energy", "seeds", "models", "config")
 MAX_LINES = 550
 
 
