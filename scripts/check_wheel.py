@@ -40,4 +40,6 @@ assert "--obstacle" in help_text, help_text
 page = {name: static_file(name) for name, _ in STATIC.values()}
 assert all(page.values()) and b"view.js" in page["index.html"], f"the view's page is not whole in the wheel: {sorted(page)}"
 version = subprocess.run([str(binary), "--version"], capture_output=True, text=True, timeout=30, check=True).stdout.strip()
-print(f"wheel ok: {package.parent} with {binary} ({version}); {steps} steps, SPL {summary['spl']:.3f}; worker without torch; the view's page ({len(page)} files)")
+print(
+    f"wheel ok: {package.parent} with {binary} ({version}); {steps} steps, SPL {summary['spl']:.3f}; worker without torch; the view's page ({len(page)} files)"
+)
