@@ -75,7 +75,7 @@ mkdir -p docs/energy
 cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
 [ -f "$OUT/energy/energy.png" ] && cp "$OUT/energy/energy.png" docs/energy/
 
-# Offline: the defaults of envopt.config.OFFLINE_DEFAULTS (the corridor plane, the shaping
+# Offline: the defaults of envopt.learn.config.OFFLINE_DEFAULTS (the corridor plane, the shaping
 # reward, γ = 0.01; docs/learning_levers.md, "Offline"). Straight guidance: the setting in which
 # the unmodified layout deadlocks (README, "Scenarios").
 EVALS_OFF=()
