@@ -148,3 +148,35 @@ def test_a_dead_neighbour_is_masked_after_the_round_deadline(daemon, tmp_path):
         seen[r["worker"]] = r
     assert seen, "no live worker reported"
     assert all(r["missing_messages"] > 0 for r in seen.values()), seen
+
+
+def test_each_worker_hears_only_the_neighbours_it_lists(daemon, tmp_path):
+    """K = 2 in lockstep: every message frame that reached a worker is one it waits for. Its
+    count equals, over the rounds, the neighbours its observations list (none missing), and at
+    least one worker heard fewer than the m − 1 others per round, as a wildcard subscription to
+    the world's messages would have made it."""
+    m = 10
+    spec = online_spec(daemon.endpoint, m)
+    path = random_policy_file(tmp_path / "p.npz", spec, seed=4, layers=2)
+    policy = PolicyFile.load(path)
+    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=5_000, config="max_steps = 30\n")
+    monitor = Monitor(daemon.endpoint, launcher.world)
+    try:
+        row = launcher.episode(11, timeout=120.0)
+    finally:
+        monitor.close()
+        launcher.close()
+    assert row["defaulted"] == 0, row
+    seen = reports(launcher, m)
+    assert all(r["rounds"] == 30 // policy.action_repeat for r in seen.values()), seen
+    # What each worker's observations listed, from the monitor: the count it must have heard.
+    listed = collections.Counter()
+    for (_, step), rows in monitor.obs.items():
+        if step % policy.action_repeat == 0:
+            for j, (_, ids) in rows.items():
+                listed[j] += int(np.sum((ids != P.NO_NEIGHBOUR) & (ids != j)))
+    assert sum(listed.values()) > 0, "obstacles must have had neighbours"
+    for j, r in seen.items():
+        assert r["missing_messages"] == 0, r
+        assert r["messages_received"] == r["expected_messages"] == listed[j], (j, r, listed[j])
+    assert any(r["messages_received"] < (m - 1) * r["rounds"] for r in seen.values()), seen

@@ -6,6 +6,7 @@
 //! | `envopt/<ns>/<world>/ctl` | queryable | reset, step, spec, state, close of one world |
 //! | `envopt/<ns>/<world>/obs/<obstacle>` | put | one obstacle's local observation after each step (decentralized mode) |
 //! | `envopt/<ns>/<world>/act/<obstacle>` | put | one obstacle's action, tagged with the step it answers |
+//! | `envopt/<ns>/<world>/msg/<to>/<from>/<layer>` | put | worker `from`'s hidden state of round `layer` for worker `to` (K > 1; the daemon only routes it) |
 //! | `envopt/<ns>/<world>/state` | put | full world state after each step |
 //! | `envopt/<ns>/<world>/episode` | put | one summary per finished episode |
 //! | `envopt/<ns>/<world>/events` | put | rejected actions, deadline defaults (decentralized mode) |
@@ -75,14 +76,17 @@ pub fn all_actions(ns: &str) -> String {
     format!("{ROOT}/{ns}/*/act/*")
 }
 
-/// Where obstacle `obstacle`'s worker publishes its hidden state of round `layer` (K > 1).
-pub fn message(ns: &str, world: &str, obstacle: u32, layer: u32) -> String {
-    format!("{ROOT}/{ns}/{world}/msg/{obstacle}/{layer}")
+/// Where obstacle `from`'s worker sends its hidden state of round `layer` to obstacle `to`'s
+/// worker (K > 1), once per listener. Receiver first, so that a worker's inbox is one key
+/// expression for the whole run ([`inbox`]); the sender stays in the key, where the ACL checks it.
+pub fn message(ns: &str, world: &str, to: u32, from: u32, layer: u32) -> String {
+    format!("{ROOT}/{ns}/{world}/msg/{to}/{from}/{layer}")
 }
 
-/// Matches every round message of a world (what a worker subscribes to).
-pub fn all_messages(ns: &str, world: &str) -> String {
-    format!("{ROOT}/{ns}/{world}/msg/*/*")
+/// Every round message sent to obstacle `to`, from any sender, of any round: what its worker
+/// subscribes to, once.
+pub fn inbox(ns: &str, world: &str, to: u32) -> String {
+    format!("{ROOT}/{ns}/{world}/msg/{to}/*/*")
 }
 
 pub fn state(ns: &str, world: &str) -> String {
@@ -157,8 +161,8 @@ mod tests {
     #[test]
     fn builds_and_parses_keys() {
         assert_eq!(observation("ns", "w", 3), "envopt/ns/w/obs/3");
-        assert_eq!(message("ns", "w", 3, 1), "envopt/ns/w/msg/3/1");
-        assert_eq!(all_messages("ns", "w"), "envopt/ns/w/msg/*/*");
+        assert_eq!(message("ns", "w", 3, 5, 1), "envopt/ns/w/msg/3/5/1");
+        assert_eq!(inbox("ns", "w", 3), "envopt/ns/w/msg/3/*/*");
         assert_eq!(parse("envopt/ns/w/act/7"), Some(("ns", "w", vec!["act", "7"])));
         assert_eq!(parse("other/ns/w"), None);
     }

@@ -267,7 +267,9 @@ pub enum Body {
     /// One obstacle's local observation (decentralized). Arrays: `observation` f32 [width],
     /// `neighbours` u32 [max observed obstacles]: the ids of the obstacles in the observation's
     /// obstacle slots, in slot order, `u32::MAX` in empty slots (what a worker needs to combine
-    /// its neighbours' messages; empty offline).
+    /// its neighbours' messages; empty offline); `listeners` u32 [n]: the inverse relation, the
+    /// ids of the obstacles whose `neighbours` list this one, ascending, no padding (the workers
+    /// it sends its round messages to, on `…/msg/<listener>/<obstacle>/<layer>`; empty offline).
     Observation {
         obstacle: u32,
     },
@@ -276,10 +278,10 @@ pub enum Body {
         obstacle: u32,
     },
     /// One obstacle's hidden state for communication round `layer` (1..K−1) of the decision at
-    /// `header.step`, published by its worker on `…/msg/<obstacle>/<layer>` for the workers
-    /// whose observations list it (K-layer GNN without a central process; the daemon only routes
-    /// it). Arrays: `hidden` f32 [hidden width], `position` f32 [2] (the obstacle's centre, as
-    /// in its observation).
+    /// `header.step`, put by its worker once per listener `i` on `…/msg/<i>/<obstacle>/<layer>`
+    /// (receiver, sender, round), for the workers whose observations list it (K-layer GNN
+    /// without a central process; the daemon only routes it). Arrays: `hidden` f32 [hidden
+    /// width], `position` f32 [2] (the obstacle's centre, as in its observation).
     Message {
         obstacle: u32,
         layer: u32,

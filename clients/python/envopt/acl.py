@@ -11,8 +11,9 @@ subscribed to or asked for in the namespace.
   ``state``, ``episode`` and ``events``; liveliness queries in the namespace (the daemon's
   token, the workers' tokens).
 - **worker** for obstacle ``j`` of world ``w``: subscribes to its own ``w/obs/j`` and
-  publishes on its own ``w/act/j``. With K > 1 it also publishes its messages ``w/msg/j/*``
-  and subscribes to the world's ``w/msg/**``. It holds its token ``w/worker/j`` and watches
+  publishes on its own ``w/act/j``. With K > 1 it also puts its messages to its listeners i on
+  ``w/msg/*/j/*`` (receiver, sender j, round: it cannot speak for another sender) and subscribes
+  to its own inbox ``w/msg/j/*/*`` only. It holds its token ``w/worker/j`` and watches
   the daemon's. It may send no query, so it cannot reach a control key.
 - **monitor**: subscribes to ``state``, ``episode`` and ``events`` only (and watches the
   daemon's token).
@@ -70,8 +71,8 @@ def access_control(namespace: str, learners: Sequence[str] = (), workers: Sequen
     for world, j, cn in workers:
         w = f"{ns}/{world}"
         rid = f"worker-{world}-{j}"
-        rules.append(_rule(f"{rid}-sub", ["declare_subscriber"], [f"{w}/obs/{j}", f"{w}/msg/**"]))
-        rules.append(_rule(f"{rid}-pub", ["put"], [f"{w}/act/{j}", f"{w}/msg/{j}/*"]))
+        rules.append(_rule(f"{rid}-sub", ["declare_subscriber"], [f"{w}/obs/{j}", f"{w}/msg/{j}/*/*"]))
+        rules.append(_rule(f"{rid}-pub", ["put"], [f"{w}/act/{j}", f"{w}/msg/*/{j}/*"]))
         rules.append(_rule(f"{rid}-token", ["liveliness_token"], [f"{w}/worker/{j}"]))
         subject(rid, [cn], [f"{rid}-sub", f"{rid}-pub", f"{rid}-token"])
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

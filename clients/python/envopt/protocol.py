@@ -307,9 +307,16 @@ def action_key(ns: str, world: str, obstacle: int | str) -> str:
 NO_NEIGHBOUR = 0xFFFFFFFF
 
 
-def message_key(ns: str, world: str, obstacle: int | str, layer: int | str) -> str:
-    """Obstacle ``obstacle``'s hidden state of round ``layer`` (K > 1); ``"*"`` for any."""
-    return f"envopt/{ns}/{world}/msg/{obstacle}/{layer}"
+def message_key(ns: str, world: str, to: int | str, sender: int | str, layer: int | str) -> str:
+    """Obstacle ``sender``'s hidden state of round ``layer`` for obstacle ``to`` (K > 1), put once
+    per listener: receiver first, so that a worker's inbox is one key expression (:func:`inbox_key`);
+    the sender stays in the key, where the ACL checks it. ``"*"`` for any."""
+    return f"envopt/{ns}/{world}/msg/{to}/{sender}/{layer}"
+
+
+def inbox_key(ns: str, world: str, to: int | str) -> str:
+    """Every round message sent to obstacle ``to``: what its worker subscribes to, once."""
+    return message_key(ns, world, to, "*", "*")
 
 
 def state_key(ns: str, world: str) -> str:

@@ -22,15 +22,22 @@ class Mailbox:
         self._got: dict[tuple[int, int, int], dict[int, tuple[np.ndarray, np.ndarray]]] = {}
         self._when: dict[tuple[int, int, int], float] = {}
         self._awaited: tuple[tuple[int, int, int], set[int]] | None = None
+        # Every message frame that reached the subscriber, before any check (the traffic).
+        self.received = 0
         self.refused = 0
 
-    def put(self, payload: bytes) -> None:
+    def put(self, payload: bytes, key_expr: str | None = None) -> None:
+        """One message frame; with ``key_expr`` (``…/msg/<to>/<from>/<layer>``), refused unless it
+        names this worker as receiver and the body's sender and round."""
+        self.received += 1
         try:
             f = P.decode(payload)
             sender, layer = int(f.body["obstacle"]), int(f.body["layer"])
             h, pos = f.arrays["hidden"], f.arrays["position"]
             if f.kind != "message" or h.shape != (self.hidden,) or pos.shape != (2,) or not 1 <= layer < self.layers:
                 raise ValueError(f"{f.kind} {f.body} hidden {h.shape} position {pos.shape}")
+            if key_expr is not None and key_expr.split("/")[-3:] != [str(self.me), str(sender), str(layer)]:
+                raise ValueError(f"key {key_expr} names another receiver, sender or round than the body {f.body}")
             if not (np.isfinite(h).all() and np.isfinite(pos).all()):
                 raise ValueError("non-finite values")
         except (P.DecodeError, KeyError, TypeError, ValueError):

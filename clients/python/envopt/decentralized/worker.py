@@ -16,16 +16,21 @@ SIGINT ends it within a second with exit status 0, after one JSON line on stdout
 counts (observations, decisions, actions sent, decision time).
 
 **K > 1: message passing.** Each layer after the first is one communication round. At a decision
-step the worker computes its layer-1 state from its observation, publishes it on
-``envopt/<ns>/<world>/msg/<j>/<l>`` (a ``message`` frame tagged with the episode and step: arrays
-``hidden`` f32 [hidden] and ``position`` f32 [2], its own centre), and waits for the same round's
-messages of the neighbours its observation lists (its ``neighbours`` ids) until the round
-deadline (``--round-ms``). Neighbours whose message has not come are masked out, as absent
-neighbours are in training, and counted (``missing_messages``). It then computes layer l + 1 and
-so on; the last layer's state gives the action. The worker hears every obstacle's messages of its
-world (one wildcard subscription) and keeps those its observation lists. Messages are exchanged
-only at the steps every worker decides at (multiples of ``action_repeat``): a worker that decides
-at another step (it joined mid-episode) decides from its own state alone, without waiting.
+step the worker computes its layer-1 state from its observation and puts it, once per listener i
+(the obstacles whose observations list it: its observation's ``listeners`` ids), on
+``envopt/<ns>/<world>/msg/<i>/<j>/<l>`` (receiver, sender, round; a ``message`` frame tagged with
+the episode and step: arrays ``hidden`` f32 [hidden] and ``position`` f32 [2], its own centre).
+It then waits for the same round's messages of the neighbours its observation lists (its
+``neighbours`` ids) until the round deadline (``--round-ms``). Neighbours whose message has not
+come are masked out, as absent neighbours are in training, and counted (``missing_messages``). It
+then computes layer l + 1 and so on; the last layer's state gives the action. The worker
+subscribes once, for the whole run, to its inbox ``envopt/<ns>/<world>/msg/<j>/*/*``, so it hears
+its neighbours only and no subscription changes as the obstacles move; a message whose key and
+body name different senders is refused. Messages are exchanged only at the steps every worker
+decides at (multiples of ``action_repeat``): a worker that decides at another step (it joined
+mid-episode) decides from its own state alone, without sending or waiting. Its report counts
+the message frames that reached it (``messages_received``, before any filtering) and the rounds
+it took part in (``rounds``).
 
 **Injected faults** (for measuring what they do; off by default): ``--drop P`` withholds each
 action with probability P (seeded by ``--fault-seed``), ``--delay-ms D`` sends every action D ms
@@ -183,8 +188,20 @@ class Worker:
         self.mailbox = Mailbox(self.obstacle, policy.hidden, policy.layers)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._stop = threading.Event()
-        self.counts = {"observations": 0, "decisions": 0, "actions": 0, "refused": 0, "dropped": 0, "missing_messages": 0, "expected_messages": 0}
+        self.counts = {
+            "observations": 0,
+            "decisions": 0,
+            "actions": 0,
+            "refused": 0,
+            "dropped": 0,
+            "missing_messages": 0,
+            "expected_messages": 0,
+            "rounds": 0,
+        }
         self.decision_s: list[float] = []
+        # K > 1: the session, and a declared publisher per (listener, round), kept while it runs.
+        self._session: zenoh.Session | None = None
+        self._messages: dict[tuple[int, int], zenoh.Publisher] = {}
         # Per communication round: the wait from publishing to the last neighbour's message.
         self.round_s_seen: list[list[float]] = [[] for _ in range(policy.layers - 1)]
 
@@ -226,18 +243,17 @@ class Worker:
         act_key = P.action_key(ns, world, j)
         sender = None
         try:
-            # Kept referenced: a declaration lives as long as its object.
-            self._declared = [
+            # Kept referenced: a declaration lives as long as its object. The inbox comes before
+            # the token, so that a launcher that sees the token cannot start a round it misses.
+            self._declared: list[object] = []
+            if self.policy.layers > 1:
+                self._declared.append(session.declare_subscriber(P.inbox_key(ns, world, j), lambda s: self.mailbox.put(s.payload.to_bytes(), str(s.key_expr))))
+            self._declared += [
                 session.declare_subscriber(P.observation_key(ns, world, j), lambda s: self._inbox.put(s.payload.to_bytes())),
                 session.liveliness().declare_token(worker_token(ns, world, j)),
                 session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True),
             ]
-            if self.policy.layers > 1:
-                self._declared.append(session.declare_subscriber(P.message_key(ns, world, "*", "*"), lambda s: self.mailbox.put(s.payload.to_bytes())))
-            self._messages = [
-                session.declare_publisher(P.message_key(ns, world, j, layer), congestion_control=zenoh.CongestionControl.BLOCK)
-                for layer in range(1, self.policy.layers)
-            ]
+            self._session = session
             publisher = session.declare_publisher(act_key, congestion_control=zenoh.CongestionControl.BLOCK)
             sender = self.faults.sender(publisher)
             while not self._stop.is_set():
@@ -263,7 +279,7 @@ class Worker:
             try:
                 if isinstance(sender, DelayedSender):
                     sender.close()
-                self._declared, self._messages = [], []
+                self._declared, self._messages, self._session = [], {}, None
                 session.close()
             except zenoh.ZError:
                 pass
@@ -277,6 +293,7 @@ class Worker:
             if f.kind != "observation" or f.body.get("obstacle") != self.obstacle or obs.shape != (self.policy.width,):
                 raise P.DecodeError(f"expected obstacle {self.obstacle}'s observation of width {self.policy.width}, got {f.kind} {f.body} {obs.shape}")
             ids = f.arrays.get("neighbours", np.zeros(0, np.uint32))
+            listeners = f.arrays.get("listeners", np.zeros(0, np.uint32))
         except (P.DecodeError, KeyError) as e:
             self.counts["refused"] += 1
             self._say(f"refused a message: {e}")
@@ -284,7 +301,7 @@ class Worker:
         self.counts["observations"] += 1
         if self.hold.needs_decision(f.episode, f.step):
             t = time.perf_counter()
-            action = np.asarray(self._decide(f.episode, f.step, obs, ids), dtype=np.float32).reshape(2)
+            action = np.asarray(self._decide(f.episode, f.step, obs, ids, listeners), dtype=np.float32).reshape(2)
             self.decision_s.append(time.perf_counter() - t)
             self.hold.keep(f.episode, f.step, action)
             self.counts["decisions"] += 1
@@ -292,21 +309,35 @@ class Worker:
         assert action is not None  # needs_decision is true until the first decision is kept
         return P.Frame(self.world, f.episode, f.step, {"kind": "action", "obstacle": self.obstacle}, {"action": action})
 
-    def _decide(self, episode: int, step: int, obs: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        """The action from the observation, after K − 1 rounds with the listed neighbours."""
+    def _publisher(self, to: int, layer: int) -> zenoh.Publisher:
+        """The declared publisher of ``…/msg/<to>/<me>/<layer>``: declared at first use and kept,
+        since an obstacle's listeners are few and mostly the same from step to step."""
+        pub = self._messages.get((to, layer))
+        if pub is None:
+            assert self._session is not None  # set by run() before any observation is answered
+            key = P.message_key(self.namespace, self.world, to, self.obstacle, layer)
+            pub = self._messages[(to, layer)] = self._session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        return pub
+
+    def _decide(self, episode: int, step: int, obs: np.ndarray, ids: np.ndarray, listeners: np.ndarray) -> np.ndarray:
+        """The action from the observation, after K − 1 rounds with the listed neighbours (heard)
+        and the listeners (told)."""
         policy = self.policy
         if policy.layers == 1:
             return policy.act_local(obs)
         h = policy.first_layer(obs)
         own = np.asarray(obs[0:2], dtype=np.float64)
-        # Everyone decides at multiples of action_repeat; at any other step nobody else sends.
-        listed = {int(k) for k in ids if k != P.NO_NEIGHBOUR and k != self.obstacle} if step % policy.action_repeat == 0 else set()
+        # Everyone decides at multiples of action_repeat; at any other step nobody else sends or waits.
+        on_grid = step % policy.action_repeat == 0
+        listed = {int(k) for k in ids if k != P.NO_NEIGHBOUR and k != self.obstacle} if on_grid else set()
+        told = [int(i) for i in listeners if i != self.obstacle] if on_grid else []
         self.mailbox.forget_old()
         for layer in range(1, policy.layers):
             body = {"kind": "message", "obstacle": self.obstacle, "layer": layer}
-            self._messages[layer - 1].put(
-                P.encode(P.Frame(self.world, episode, step, body, {"hidden": h.astype(np.float32), "position": np.asarray(obs[0:2], np.float32)}))
-            )
+            payload = P.encode(P.Frame(self.world, episode, step, body, {"hidden": h.astype(np.float32), "position": np.asarray(obs[0:2], np.float32)}))
+            for i in told:
+                self._publisher(i, layer).put(payload)
+            self.counts["rounds"] += int(on_grid)
             start = time.monotonic()
             got = self.mailbox.wait((episode, step, layer), listed, start + self.round_s)
             self.round_s_seen[layer - 1].append(time.monotonic() - start)
@@ -330,6 +361,7 @@ class Worker:
             "worker": self.obstacle,
             "world": self.world,
             **self.counts,
+            "messages_received": self.mailbox.received,
             "refused_messages": self.mailbox.refused,
             "decision_us_p50": p50_us(self.decision_s),
             "round_us_p50": [p50_us(r) for r in self.round_s_seen],

@@ -32,19 +32,32 @@ pub(super) fn state_frame(e: &WorldEntry) -> Frame {
     Frame::new(&e.id, e.episode, e.step_index(), Body::State {}).with(agents).with(obstacles)
 }
 
-/// Every obstacle's observation message after a reset or step (decentralized modes).
+/// Every obstacle's observation message after a reset or step (decentralized modes). Each carries
+/// the obstacle's `neighbours` (the ids in its slots) and its `listeners`, the inverse relation:
+/// the obstacles whose `neighbours` list it, ascending, so that its worker sends its round
+/// messages to exactly the workers that wait for them.
 pub(super) fn observation_publications(ns: &str, e: &WorldEntry) -> Vec<Publication> {
     let droppable = e.mode == Mode::Realtime;
-    (0..e.spec.obstacles)
-        .map(|j| {
-            let (row, neighbours) = e.local_observation(j as usize);
-            Publication {
-                key: keys::observation(ns, &e.id, j),
-                frame: Frame::new(&e.id, e.episode, e.step_index(), Body::Observation { obstacle: j })
-                    .with(Array::f32("observation", &[row.len() as u32], &row))
-                    .with(Array::u32("neighbours", &[neighbours.len() as u32], &neighbours)),
-                droppable,
-            }
+    let m = e.spec.obstacles as usize;
+    let observed: Vec<(Vec<f32>, Vec<u32>)> = (0..m).map(|j| e.local_observation(j)).collect();
+    // O(m · slots): i ascending, so every list comes out sorted.
+    let mut listeners: Vec<Vec<u32>> = vec![Vec::new(); m];
+    for (i, (_, neighbours)) in observed.iter().enumerate() {
+        for &j in neighbours.iter().filter(|&&j| (j as usize) < m && j as usize != i) {
+            listeners[j as usize].push(i as u32);
+        }
+    }
+    observed
+        .into_iter()
+        .zip(listeners)
+        .enumerate()
+        .map(|(j, ((row, neighbours), listeners))| Publication {
+            key: keys::observation(ns, &e.id, j as u32),
+            frame: Frame::new(&e.id, e.episode, e.step_index(), Body::Observation { obstacle: j as u32 })
+                .with(Array::f32("observation", &[row.len() as u32], &row))
+                .with(Array::u32("neighbours", &[neighbours.len() as u32], &neighbours))
+                .with(Array::u32("listeners", &[listeners.len() as u32], &listeners)),
+            droppable,
         })
         .collect()
 }
