@@ -73,7 +73,8 @@ fn listeners_are_the_inverse_of_the_neighbours_at_every_step() {
     };
     let (first, mut relations, mut listed) = (centres(&r), std::collections::BTreeSet::new(), 0);
     for step in 0..30u64 {
-        let obs: Vec<_> = publications.iter().filter(|p| matches!(p.frame.header.body, Body::Observation { .. })).collect();
+        let obs: Vec<_> =
+            publications.iter().filter(|p| matches!(p.frame.header.body, Body::Observation { .. })).collect();
         assert_eq!(obs.len(), m, "step {step}: one observation per obstacle");
         let mut inverse = vec![Vec::new(); m];
         for (i, p) in obs.iter().enumerate() {
@@ -91,8 +92,11 @@ fn listeners_are_the_inverse_of_the_neighbours_at_every_step() {
         // Everyone drives in its own direction, so that the neighbourhoods change.
         for j in 0..m {
             let angle = j as f32 * 2.0;
-            let f = Frame::new("w", episode, step, Body::Action { obstacle: j as u32 })
-                .with(Array::f32("action", &[2], &[0.1 * angle.cos(), 0.1 * angle.sin()]));
+            let f = Frame::new("w", episode, step, Body::Action { obstacle: j as u32 }).with(Array::f32(
+                "action",
+                &[2],
+                &[0.1 * angle.cos(), 0.1 * angle.sin()],
+            ));
             match r.on_action("w", &j.to_string(), &encode(&f)) {
                 OnAction::Ready => publications = r.decentral_step("w", Instant::now()),
                 OnAction::Publish(p) => assert!(p.is_empty(), "step {step}: obstacle {j}'s action refused: {p:?}"),

@@ -13,7 +13,9 @@ single-world step, the cost of a communication round, and the shortest realtime 
    obstacles, K = 1). The workers decide every ``action_repeat`` steps and hold in between, so
    the steps at which they decide are reported apart (``lockstep_decision_step_p50_us``); for
    K > 1, ``added_per_round_us`` is that p50 over K = 1's, per communication round, and
-   ``round_wait_us_p50`` the workers' own wait for their neighbours in a round. Also the
+   ``round_wait_us_p50`` the workers' own wait for their neighbours in a round, and
+   ``messages_per_worker_round`` the message frames that reached a worker per round (its
+   neighbours only; ``…_hear_all`` is the m − 1 of a subscription to all). Also the
    workers' start-up time (spawn to liveliness token), resident memory and decision time.
 2. ``decentralized_realtime``, per count (default 10 and 18): the shortest of the candidate
    periods at which no worker missed a decision (an answer after its tick, or none) in 20
@@ -138,6 +140,10 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
         row["round_wait_us_p50"] = float(np.median(waits)) if waits else None
         row["missing_messages"] = sum(r["missing_messages"] for r in reports)
         row["expected_messages"] = sum(r["expected_messages"] for r in reports)
+        # Traffic: the message frames that reached a worker per round, against the m − 1 every
+        # worker heard while it subscribed to all of its world's messages.
+        row["messages_per_worker_round"] = sum(r["messages_received"] for r in reports) / max(sum(r["rounds"] for r in reports), 1)
+        row["messages_per_worker_round_hear_all"] = m - 1
         if m in k1_p50:
             row["added_per_round_us"] = (float(np.median(decision_steps)) - k1_p50[m]) / (layers - 1) * 1e6
     return row
