@@ -134,9 +134,9 @@ def test_the_client_refuses_a_daemon_whose_certificate_its_ca_did_not_sign(pki, 
 @pytest.fixture
 def acl_daemon(pki, tmp_path):
     """A lockstep daemon (200 ms deadline) serving namespaces ``default`` and ``other``, mutual
-    TLS and the ACL of one learner, the worker of obstacle 0 of ``w0`` and a monitor."""
+    TLS and the ACL of one learner, the workers of obstacles 0 and 1 of ``w0`` and a monitor."""
     ep = tls_endpoint()
-    acl = access_control("default", learners=["learner"], workers=[("w0", 0, "worker-w0-0")], monitors=["monitor"])
+    acl = access_control("default", learners=["learner"], workers=[("w0", 0, "worker-w0-0"), ("w0", 1, "worker-w0-1")], monitors=["monitor"])
     # The test's own observer, beyond the three roles: it may ask anything anywhere, to check
     # what the daemon did with what the roles sent.
     acl["rules"].append(
@@ -151,7 +151,7 @@ def acl_daemon(pki, tmp_path):
     acl["subjects"].append({"id": "admin", "cert_common_names": ["admin"]})
     acl["policies"].append({"id": "admin-policy", "rules": ["admin"], "subjects": ["admin"]})
     conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))
-    files = {cn: client_file(pki, cn) for cn in ("learner", "worker-w0-0", "monitor", "admin")}
+    files = {cn: client_file(pki, cn) for cn in ("learner", "worker-w0-0", "worker-w0-1", "monitor", "admin")}
     d = tls_daemon(
         write(tmp_path / "acl.json5", conf), ep, tmp_path / "daemon.log", files["learner"],
         "--namespace", "default", "--namespace", "other", "--mode", "lockstep", "--deadline-ms", "200",
@@ -234,3 +234,24 @@ def test_each_role_is_refused_what_its_rules_do_not_allow(acl_daemon):
     assert summary["defaulted"] == [0, steps], summary
     log = stopped_log(d)
     assert counter(log, "actions") == seen[0], (seen, log[-1500:])
+
+
+def test_a_worker_sends_round_messages_as_itself_and_hears_only_its_inbox(acl_daemon):
+    """K > 1: worker 0 may put its round message for worker 1 (``…/msg/1/0/l``) but not one
+    that names obstacle 2 as its sender; worker 1 hears its inbox, and its subscription to worker
+    0's inbox is refused."""
+    d = acl_daemon
+    got: dict[str, list[str]] = {"inbox": [], "other": []}
+    with raw_session(d, "worker-w0-0") as w0, raw_session(d, "worker-w0-1") as w1:
+        subs = [
+            w1.declare_subscriber(P.inbox_key("default", "w0", 1), lambda s: got["inbox"].append(str(s.key_expr))),
+            w1.declare_subscriber(P.inbox_key("default", "w0", 0), lambda s: got["other"].append(str(s.key_expr))),
+        ]
+        time.sleep(0.5)  # the declarations reach the router
+        for sender, to in ((2, 1), (0, 0), (0, 1)):  # forged, for another inbox, allowed
+            w0.put(P.message_key("default", "w0", to, sender, 1), b"round message")
+        wait_for(lambda: got["inbox"] or None, 10.0, "worker 0's message in worker 1's inbox")
+        time.sleep(0.5)  # anything refused would have come by now
+        for sub in subs:
+            sub.undeclare()
+    assert got == {"inbox": [P.message_key("default", "w0", 1, 0, 1)], "other": []}, got
