@@ -200,7 +200,8 @@ fn golden() -> Vec<(&'static str, Frame)> {
             "observation.bin",
             Frame::new("w0", 1, 5, Body::Observation { obstacle: 1 })
                 .with(Array::f32("observation", &[3], &[1.0, 2.0, 3.0]))
-                .with(Array::u32("neighbours", &[3], &[4, 0, u32::MAX])),
+                .with(Array::u32("neighbours", &[3], &[4, 0, u32::MAX]))
+                .with(Array::u32("listeners", &[2], &[0, 4])),
         ),
         (
             "message.bin",

@@ -72,6 +72,7 @@ def test_other_golden_messages():
     assert o.body == {"kind": "observation", "obstacle": 1}
     np.testing.assert_array_equal(o.arrays["observation"], [1.0, 2.0, 3.0])
     assert o.arrays["neighbours"].dtype == np.uint32 and o.arrays["neighbours"].tolist() == [4, 0, 2**32 - 1]
+    assert o.arrays["listeners"].dtype == np.uint32 and o.arrays["listeners"].tolist() == [0, 4]
     msg = P.decode(load("message.bin"))
     assert (msg.body, msg.step) == ({"kind": "message", "obstacle": 2, "layer": 1}, 6)
     np.testing.assert_array_equal(msg.arrays["hidden"], [0.5, -0.25, 1.0, 0.0])
