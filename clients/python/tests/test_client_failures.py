@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import free_endpoint, start_daemon
+from conftest import free_endpoint, start_daemon, stop_process
 from envopt import Client, DaemonUnavailable, EnvOptError, LimitExceeded, Overloaded, ProtocolMismatch, Timeout, WorldState
 from envopt import protocol as P
 from envopt.errors import from_reply
@@ -60,7 +60,7 @@ def test_a_daemon_killed_before_a_request_is_unavailable_at_once(episode):
 def test_a_daemon_killed_mid_request_is_unavailable_at_once(episode):
     d, c, ep = episode
     # Stopped, the daemon holds the request unanswered; killed 0.3 s later, its route goes away.
-    d.proc.send_signal(signal.SIGSTOP)
+    stop_process(d.proc)
     killer = threading.Timer(0.3, d.proc.kill)
     killer.start()
     t = time.monotonic()
@@ -77,7 +77,7 @@ def test_a_daemon_killed_mid_request_is_unavailable_at_once(episode):
 
 def test_a_stopped_daemon_gives_timeout_after_the_timeout(episode):
     d, c, ep = episode
-    d.proc.send_signal(signal.SIGSTOP)
+    stop_process(d.proc)
     t = time.monotonic()
     with pytest.raises(Timeout) as e:
         c.request(P.world_ctl("default", "k"), P.Frame("k", 0, 0, {"kind": "spec"}), timeout=1.0)
