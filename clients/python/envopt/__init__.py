@@ -31,8 +31,10 @@ Environments (torch-free):
 
 Decentralized rollouts (torch-free):
 
-- ``decentralized``: one process per obstacle. ``decentralized.worker``: one obstacle's policy
-  as its own process; ``decentralized.mailbox``: the neighbours' messages of a round;
+- ``decentralized``: a process per obstacle, or per host of obstacles. ``decentralized.worker``:
+  one obstacle's policy, or many obstacles' batched (a host), as its own process;
+  ``decentralized.worker_cli``: its command line; ``decentralized.claim``: ``auto`` claims of
+  free obstacles; ``decentralized.mailbox``: the neighbours' messages of a round;
   ``decentralized.faults``: injected faults (dropped, delayed actions);
   ``decentralized.launcher``: :class:`Launcher` (a world and its workers) and the centralized
   reference; ``decentralized.rollout``: the rollout command; ``decentralized.sweep``: the same

@@ -1,7 +1,12 @@
-"""Decentralized rollouts: one process per obstacle, numpy and zenoh only (no torch).
+"""Decentralized rollouts: a process per obstacle, or per host of obstacles; numpy and zenoh only
+(no torch).
 
-- ``worker``: one obstacle's policy file as its own process (``python -m envopt.worker``):
-  observations in, actions out, message passing for K > 1, ``--obstacle auto`` claims.
+- ``worker``: :class:`~envopt.decentralized.worker.Worker`, one obstacle's policy file, or many
+  obstacles' in one process (a host, one batched forward per step): observations in, actions
+  out, message passing for K > 1.
+- ``worker_cli``: its command line, ``python -m envopt.worker`` (``--obstacle J``,
+  ``--obstacles 0-99``).
+- ``claim``: ``--obstacle auto`` and ``--obstacles auto:N``, claims of the obstacles nobody serves.
 - ``mailbox``: the neighbours' messages of a communication round, by round and sender.
 - ``faults``: injected faults (dropped and delayed actions), for measuring what they do.
 - ``launcher``: :class:`~envopt.decentralized.launcher.Launcher` (a world and its workers,

@@ -3,7 +3,8 @@ used by :mod:`envopt.decentralized.rollout` and :mod:`envopt.decentralized.sweep
 
 :class:`Launcher` creates one world, starts one :mod:`envopt.decentralized.worker` per obstacle
 (``multiprocessing`` with the spawn start method: a fresh interpreter and its own zenoh session
-each), or waits for workers started elsewhere, until every worker's liveliness token is present;
+each), or one per ``obstacles_per_worker`` obstacles (worker hosts), or waits for workers
+started elsewhere, until every worker's liveliness token is present;
 then :meth:`Launcher.episode` resets the world with a seed and waits for the episode's summary on
 ``…/episode``. :func:`centralized` runs the same policy file in this one process, stepping the
 world through its control key.
@@ -27,7 +28,8 @@ from ..errors import DaemonUnavailable, EnvOptError
 from ..policy import PolicyFile
 from ..protocol import worker_token
 from ..results import episode_row
-from .worker import ROUND_MS, run_in_process
+from .worker import GATHER_MS, ROUND_MS
+from .worker_cli import run_in_process
 
 
 def online_config(obstacles: int) -> str:
@@ -54,10 +56,28 @@ def round_deadline_ms(layers: int, mode: str, deadline_ms: int | None, period_ms
     return min(float(ROUND_MS), budget / 2 / max(layers - 1, 1))
 
 
+def host_groups(obstacles: int, per_worker: int) -> list[list[int]]:
+    """The obstacles of each of the ⌈obstacles / per_worker⌉ worker processes, in order."""
+    if per_worker < 1:
+        raise ValueError(f"--obstacles-per-worker {per_worker}: must be positive")
+    return [list(range(k, min(k + per_worker, obstacles))) for k in range(0, obstacles, per_worker)]
+
+
+def obstacles_arg(group: list[int]) -> str:
+    """The worker's command-line flag for ``group``: ``--obstacle J`` or ``--obstacles A-B``."""
+    if len(group) == 1:
+        return f"--obstacle {group[0]}"
+    if group == list(range(group[0], group[-1] + 1)):
+        return f"--obstacles {group[0]}-{group[-1]}"
+    return f"--obstacles {','.join(map(str, group))}"
+
+
 class Launcher:
-    """A world of ``obstacles`` obstacles and one worker process per obstacle: spawned here, or,
-    with ``spawn_workers=False``, started by the user anywhere that reaches the router (the
-    launcher waits ``start_timeout`` for their liveliness tokens)."""
+    """A world of ``obstacles`` obstacles and its worker processes, one per obstacle or one per
+    ``obstacles_per_worker`` (hosts): spawned here, or, with ``spawn_workers=False``, started by
+    the user anywhere that reaches the router (the launcher waits ``start_timeout`` for the
+    obstacles' liveliness tokens). ``workers`` holds the processes, ``groups`` their
+    obstacles."""
 
     def __init__(
         self,
@@ -75,6 +95,7 @@ class Launcher:
         world: str | None = None,
         spawn_workers: bool = True,
         log: TextIO | None = None,
+        obstacles_per_worker: int = 1,
     ) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
@@ -89,6 +110,10 @@ class Launcher:
         self.worker_options = dict(worker_options or {})
         if self.policy.layers > 1 and "round_ms" not in self.worker_options:
             self.worker_options["round_ms"] = round_deadline_ms(self.policy.layers, mode, deadline_ms, period_ms)
+        self.groups = host_groups(self.obstacles, int(obstacles_per_worker))
+        if len(self.groups[0]) > 1 and "gather_ms" not in self.worker_options and mode == "realtime":
+            # A host must answer within the period: wait for its obstacles' rows a quarter of it at most.
+            self.worker_options["gather_ms"] = min(float(GATHER_MS), (period_ms or 50) / 4)
         self.workers: list = []
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         try:
@@ -124,26 +149,34 @@ class Launcher:
             os.environ.setdefault(var, "1")
         self._ctx = multiprocessing.get_context("spawn")
         self.reports = self._ctx.Queue()
-        self.workers = [self._spawn(j) for j in range(self.obstacles)]
+        self.workers = [self._spawn(k) for k in range(len(self.groups))]
         deadline = time.monotonic() + timeout
         while (present := self.present()) < self.obstacles:
-            dead = [j for j, p in enumerate(self.workers) if p.exitcode is not None]
+            dead = [k for k, p in enumerate(self.workers) if p.exitcode is not None]
             if dead:
-                raise RuntimeError(f"workers {dead} exited (status {[self.workers[j].exitcode for j in dead]}) before the rollout began")
+                raise RuntimeError(
+                    f"workers of obstacles {[obstacles_arg(self.groups[k]).split()[1] for k in dead]} exited "
+                    f"(status {[self.workers[k].exitcode for k in dead]}) before the rollout began"
+                )
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{present} of {self.obstacles} workers were up after {timeout} s")
             time.sleep(0.05)
 
-    def worker_command(self, j: int) -> str:
-        """The command line that starts obstacle ``j``'s worker on another machine."""
-        extra = "".join(f" --{k.replace('_', '-')} {v}" for k, v in self.worker_options.items())
-        return f"python -m envopt.worker --policy {self.policy_path} --world {self.world} --obstacle {j} --endpoint {self.endpoint} --namespace {self.namespace}{extra}"
+    def worker_command(self, k: int) -> str:
+        """The command line that starts worker ``k`` (of obstacle ``k``, or of host ``k``'s
+        obstacles) on another machine."""
+        extra = "".join(f" --{o.replace('_', '-')} {v}" for o, v in self.worker_options.items())
+        which = obstacles_arg(self.groups[k])
+        return (
+            f"python -m envopt.worker --policy {self.policy_path} --world {self.world} {which} --endpoint {self.endpoint} --namespace {self.namespace}{extra}"
+        )
 
     def _await_workers(self, timeout: float) -> None:
         if self.log is not None:
-            print(f"envopt.rollout: world {self.world} is up; waiting {timeout:.0f} s for its {self.obstacles} workers:", file=self.log, flush=True)
-            for j in range(self.obstacles):
-                print(f"  {self.worker_command(j)}", file=self.log, flush=True)
+            hosts = f" in {len(self.groups)} hosts" if len(self.groups) < self.obstacles else ""
+            print(f"envopt.rollout: world {self.world} is up; waiting {timeout:.0f} s for its {self.obstacles} workers{hosts}:", file=self.log, flush=True)
+            for k in range(len(self.groups)):
+                print(f"  {self.worker_command(k)}", file=self.log, flush=True)
         deadline = time.monotonic() + timeout
         while (present := self.present()) < self.obstacles:
             if time.monotonic() > deadline:
@@ -172,22 +205,30 @@ class Launcher:
                 raise TimeoutError(f"{self.present()} of {self.obstacles} workers came back within {timeout} s")
             time.sleep(0.05)
 
-    def _spawn(self, j: int) -> BaseProcess:
+    def _spawn(self, k: int) -> BaseProcess:
+        group = self.groups[k]
+        which = group[0] if len(group) == 1 else group
         p = self._ctx.Process(
-            target=run_in_process, args=(self.policy_path, self.world, j, self.endpoint, self.namespace, self.reports, self.worker_options), daemon=True
+            target=run_in_process, args=(self.policy_path, self.world, which, self.endpoint, self.namespace, self.reports, self.worker_options), daemon=True
         )
         p.start()
         return p
 
+    def host_of(self, j: int) -> int:
+        """The index in ``workers`` of the process that serves obstacle ``j``."""
+        return next(k for k, g in enumerate(self.groups) if j in g)
+
     def restart_worker(self, j: int) -> None:
-        """Starts obstacle ``j``'s worker again (after it died or was killed)."""
+        """Starts obstacle ``j``'s worker again (after it died or was killed): its host's, with
+        all the host's obstacles."""
         if not self.spawn_workers:
             raise RuntimeError("this launcher does not run the workers: restart it where it runs")
-        old = self.workers[j]
+        k = self.host_of(j)
+        old = self.workers[k]
         if old.is_alive():
             old.terminate()
         old.join(5.0)
-        self.workers[j] = self._spawn(j)
+        self.workers[k] = self._spawn(k)
 
     def present(self) -> int:
         """How many workers' liveliness tokens the router knows."""

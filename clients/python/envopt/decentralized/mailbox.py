@@ -25,11 +25,14 @@ class Mailbox:
         # Every message frame that reached the subscriber, before any check (the traffic).
         self.received = 0
         self.refused = 0
+        # Of those, the ones handed over by an obstacle of the same host (:meth:`deliver`).
+        self.local = 0
 
     def put(self, payload: bytes, key_expr: str | None = None) -> None:
         """One message frame; with ``key_expr`` (``…/msg/<to>/<from>/<layer>``), refused unless it
         names this worker as receiver and the body's sender and round."""
-        self.received += 1
+        with self._cv:  # the subscriber's thread and the host's (deliver) both count
+            self.received += 1
         try:
             f = P.decode(payload)
             sender, layer = int(f.body["obstacle"]), int(f.body["layer"])
@@ -45,7 +48,18 @@ class Mailbox:
             return
         if sender == self.me:
             return
-        key = (f.episode, f.step, layer)
+        self._store((f.episode, f.step, layer), sender, h, pos)
+
+    def deliver(self, key: tuple[int, int, int], sender: int, hidden: np.ndarray, position: np.ndarray) -> None:
+        """A message of an obstacle of the same host, handed over in the process: the values
+        it would have put on the wire (float32), for ``key`` = (episode, step, layer)."""
+        with self._cv:
+            self.received += 1
+            self.local += 1
+        if sender != self.me:
+            self._store(key, sender, hidden, position)
+
+    def _store(self, key: tuple[int, int, int], sender: int, h: np.ndarray, pos: np.ndarray) -> None:
         with self._cv:
             got = self._got.setdefault(key, {})
             got[sender] = (h, pos)

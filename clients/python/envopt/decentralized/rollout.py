@@ -2,12 +2,14 @@
 
     python -m envopt.rollout --policy FILE --obstacles M --episodes E [--mode lockstep|realtime]
         [--deadline-ms D] [--period-ms P] [--endpoint EP | --spawn-daemon] [--seed S] [--out DIR]
+        [--obstacles-per-worker N]
     python -m envopt.rollout --sweep --policy FILE --obstacles M --episodes E --out DIR
         [--periods 10,20,50,100] [--drops 0.1,0.3,0.5] [--delays 10,30,100] [--base-period-ms 50]
 
 The launcher creates the world, starts one :mod:`envopt.worker` per obstacle (``multiprocessing``
-with the spawn start method: a fresh interpreter and its own zenoh session each), waits until
-every worker's liveliness token is present, then drives the episodes: it resets the world with
+with the spawn start method: a fresh interpreter and its own zenoh session each), or with
+``--obstacles-per-worker N`` ⌈M / N⌉ worker hosts of N obstacles each (one batched forward per
+step each), waits until every obstacle's liveliness token is present, then drives the episodes: it resets the world with
 seed ``S + k`` for episode ``k`` (the seeds ``envopt.evaluate`` gives its trials) and waits for
 the episode's summary on ``…/episode``. Nothing else passes through the launcher: observations
 go from the daemon to each worker and actions back, and the daemon steps the world when every
@@ -86,6 +88,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="start no workers: print their command lines and wait for them (on any host that reaches the router)",
     )
+    p.add_argument(
+        "--obstacles-per-worker",
+        type=int,
+        default=1,
+        help="run N obstacles in each worker process (hosts; ⌈M / N⌉ of them), one batched forward per step (default 1: a process per obstacle)",
+    )
     p.add_argument("--start-timeout-s", type=float, default=120.0, help="how long to wait for the workers to come up (default: 120 s)")
     p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the scenario's, 500)")
     g = p.add_argument_group("sweep", "--sweep: the same trials under each realtime period and each injected fault (see envopt.sweep)")
@@ -96,8 +104,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     g.add_argument("--base-period-ms", type=int, default=50, help="the realtime period of the drop and delay runs (default 50)")
     g.add_argument("--fault-seed", type=int, default=0, help="seed of the dropped actions")
     a = p.parse_args(argv)
-    if a.episodes < 1 or a.obstacles < 1:
-        print("envopt.rollout: --episodes and --obstacles must be positive", file=sys.stderr)
+    if a.episodes < 1 or a.obstacles < 1 or a.obstacles_per_worker < 1:
+        print("envopt.rollout: --episodes, --obstacles and --obstacles-per-worker must be positive", file=sys.stderr)
         return 2
     config = f"max_steps = {a.max_steps}\n" if a.max_steps is not None else ""
     if a.max_steps is not None and a.max_steps < 1:
@@ -140,6 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 world=a.world,
                 spawn_workers=not a.external_workers,
                 log=sys.stderr,
+                obstacles_per_worker=a.obstacles_per_worker,
             )
             rows = []
             for s in seeds:
