@@ -1,30 +1,38 @@
 """Decentralized rollouts in numbers, in one run: lockstep step latency against the centralized
-single-world step, the cost of a communication round, and the shortest realtime period.
+single-world step, the cost of a communication round, the traffic per worker, the daemon's own
+per-step cost, and the shortest realtime period.
 
 0. ``worker_cli``: one bare ``python -m envopt.worker`` (no launcher): exec to its token, and
    its resident memory (medians of 5 starts).
-1. ``decentralized_lockstep``, per obstacle count (default 10, 14, 18) and GNN depth K (default
-   1 and 2): a lockstep world with one worker process per obstacle (``envopt.rollout.Launcher``),
-   and the same policy stepping a centralized world through ``EnvOptEnv(num_worlds=1)`` (K = 1:
-   each row alone; K > 1: the K-layer forward over the world's rows); the episodes alternate
-   (same seeds). The per-step wall time is the interval between obstacle 0's observation
-   messages for the lockstep world (p50, p90), timed around ``env.step`` plus the policy for the
-   centralized one. ``ratio`` is lockstep p50 over centralized p50 (``target_met``: ≤ 2 at 10
-   obstacles, K = 1). The workers decide every ``action_repeat`` steps and hold in between, so
-   the steps at which they decide are reported apart (``lockstep_decision_step_p50_us``); for
-   K > 1, ``added_per_round_us`` is that p50 over K = 1's, per communication round, and
+1. ``decentralized_lockstep``, per obstacle count (default 10, 18, 100, 1000), GNN depth K
+   (default 1 and 2) and layout: ``processes`` (one worker process per obstacle, the default of
+   ``envopt.rollout``; only up to ``--processes-up-to`` obstacles) and ``hosts`` (``--hosts``
+   worker hosts, ``--obstacles-per-worker`` ⌈m / hosts⌉, one batched forward per step each).
+   Counts above 18 are scaled worlds at the paper's density: ``online.scale = m / 10`` tiles of
+   the 10-obstacle arena (``--base-obstacles``). The same policy steps a centralized world of
+   the same config through the control key (``Client.step``, the policy's batched forward at
+   decision steps); the episodes alternate (same seeds). The per-step wall time is the interval
+   between obstacle 0's observation messages for the lockstep world (p50, p90), timed around
+   ``step`` plus the policy for the centralized one. ``ratio`` is lockstep p50 over centralized
+   p50. The workers decide every ``action_repeat`` steps and hold in between, so the steps at
+   which they decide are reported apart (``lockstep_decision_step_p50_us``); for K > 1,
+   ``added_per_round_us`` is that p50 over K = 1's (same layout), per communication round,
    ``round_wait_us_p50`` the workers' own wait for their neighbours in a round, and
-   ``messages_per_worker_round`` the message frames that reached a worker per round (its
-   neighbours only; ``…_hear_all`` is the m − 1 of a subscription to all). Also the
-   workers' start-up time (spawn to liveliness token), resident memory and decision time.
-2. ``decentralized_realtime``, per count (default 10 and 18): the shortest of the candidate
-   periods at which no worker missed a decision (an answer after its tick, or none) in 20
-   episodes of at most 100 steps; the periods tried on the way and their misses.
+   ``messages_per_worker_round`` the message frames that reached an obstacle's worker per round
+   (its neighbours only; ``…_local`` of them handed over within a host). ``daemon_step_us``: the
+   daemon's own per-step cost by part (simulation, observations, publications), from the
+   episode messages' ``timing`` when the daemon sends it. ``steps_per_s``: lockstep steps per
+   second over whole episodes.
+2. ``decentralized_realtime``, per count (default 10 and 18) and layout: the shortest of the
+   candidate periods (default 2, 3, 5, 10, 20, 50 ms) at which no worker missed a decision (an
+   answer after its tick, or none) in 20 episodes of at most 100 steps; the periods tried on
+   the way and their misses.
 
 One JSON line per row.
 
-ENVOPT_BIN=target/release/envopt python clients/python/bench/decentralized.py [--obstacles 10,14,18] [--layers 1,2] [--episodes 3]
-    [--realtime-obstacles 10,18] [--realtime-periods 5,10,20,50] [--realtime-episodes 20]
+ENVOPT_BIN=target/release/envopt python clients/python/bench/decentralized.py [--obstacles 10,18,100,1000] [--layers 1,2]
+    [--episodes 3] [--hosts 2] [--processes-up-to 18] [--max-steps 500] [--big-max-steps 100]
+    [--realtime-obstacles 10,18] [--realtime-periods 2,3,5,10,20,50] [--realtime-episodes 20]
 """
 
 import argparse
@@ -53,47 +61,79 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def centralized_steps(policy: PolicyFile, endpoint: str, obstacles: int, seeds) -> list[float]:
-    """Per-step wall times of EnvOptEnv(num_worlds=1) with the same policy (numpy), the policy's
-    forward included at decision steps (as a worker's decision is in the lockstep step)."""
-    import torch
+def world_config(m: int, base: int) -> tuple[int, str]:
+    """(scale, extra config) of the bench's world of ``m`` obstacles: the paper's arena up to 18,
+    ``online.scale = m / base`` tiles of a ``base``-obstacle arena above."""
+    if m <= 18:
+        return 1, ""
+    if m % base:
+        raise SystemExit(f"--obstacles {m}: must be a multiple of --base-obstacles {base} above 18")
+    return m // base, ""
 
-    from envopt.torchrl import EnvOptEnv
 
-    torch.set_num_threads(1)
-    env = EnvOptEnv(num_worlds=1, obstacles=obstacles, endpoint=endpoint)
+def centralized_steps(policy: PolicyFile, endpoint: str, m: int, scale: int, config: str, seeds) -> list[float]:
+    """Per-step wall times of one centralized world of the same config stepped through the control
+    key (``Client.step``), the policy's forward (batched over the rows, as a host computes it)
+    included at decision steps (as a worker's decision is in the lockstep step)."""
+    from envopt import Client
+    from envopt.rollout import online_config
+
+    client = Client(endpoint, timeout=60.0)
+    world = "bench-central"
     out = []
     try:
+        client.create(world, "online_continuous", online_config(m, scale) + config)
         for seed in seeds:
-            td = env.reset_worlds([seed])
-            step = 0
-            while not env._done.all():
+            obs, episode = client.reset(world, seed)
+            step, actions = 0, np.zeros((m, 2), np.float32)
+            while True:
                 t = time.perf_counter()
                 if step % policy.action_repeat == 0:
-                    obs = td.get(("obstacles", "observation")).numpy()[0]
-                    act = torch.as_tensor(policy.deployed_actions(obs))[None]
-                td.set(("obstacles", "action"), act)
-                td = env.step(td)["next"]
+                    actions = batched_actions(policy, obs)
+                obs, _, outcome = client.step(world, episode, step, actions)
                 out.append(time.perf_counter() - t)
-                step += 1
+                step = outcome["step"]
+                if outcome["terminated"] or outcome["truncated"]:
+                    break
+        client.close_world(world)
     finally:
-        env.close()
+        client.close()
     return out
 
 
-def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: dict) -> dict:
+def batched_actions(policy: PolicyFile, obs: np.ndarray) -> np.ndarray:
+    """One world's actions [m, 2] (float32) in one forward: K = 1 row by row in what it
+    computes, K > 1 over the graph of the ids (a worker's within 1e-5)."""
+    if policy.layers == 1:
+        return np.asarray(policy.head(policy.first_layer(obs)), np.float32)
+    return np.asarray(policy.act(obs), np.float32)
+
+
+def p50(xs) -> float:
+    return float(np.median(xs)) if len(xs) else float("nan")
+
+
+def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, a, k1_p50: dict) -> dict:
     from conftest import online_spec
 
-    path = random_policy_file(pathlib.Path(tmp) / f"p{m}-{layers}.npz", online_spec(daemon.endpoint, m), seed=m, layers=layers)
+    scale, extra = world_config(m, a.base_obstacles)
+    steps_cfg = f"max_steps = {a.max_steps if m <= 18 else a.big_max_steps}\n"
+    config = extra + steps_cfg
+    per_worker = 1 if layout == "processes" else -(-m // a.hosts)
+    path = random_policy_file(pathlib.Path(tmp) / f"p{m}-{layers}.npz", online_spec(daemon.endpoint, min(m, 18)), seed=m, layers=layers)
     policy = PolicyFile.load(path)
-    seeds = [1_000_000 + k for k in range(episodes)]
+    seeds = [1_000_000 + k for k in range(a.episodes)]
     t = time.perf_counter()
-    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=2_000)
+    launcher = Launcher(
+        str(path), m, daemon.endpoint, deadline_ms=max(2_000, 5 * m), config=config, obstacles_per_worker=per_worker, scale=scale, start_timeout=600.0
+    )
     startup = time.perf_counter() - t
     # Step latency: the intervals between obstacle 0's observation messages (one per step,
     # published as the step ends), within each episode.
     arrivals: list = []
     sub = launcher.client.session.declare_subscriber(f"envopt/default/{launcher.world}/obs/0", lambda _s, box=arrivals: box.append(time.perf_counter()))
+    timings: list = []
+    timing_sub = launcher.client.session.declare_subscriber(f"envopt/default/{launcher.world}/episode", lambda x, box=timings: box.append(x.payload.to_bytes()))
     intervals, decision_steps = [], []
     try:
         rss = [rss_mib(w.pid) for w in launcher.workers]
@@ -101,7 +141,7 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
         for s in seeds:
             arrivals.clear()
             t = time.perf_counter()
-            row = launcher.episode(s)
+            row = launcher.episode(s, timeout=600.0)
             seconds += time.perf_counter() - t
             steps += row["steps"]
             defaulted += row["defaulted"]
@@ -110,56 +150,84 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, episodes: int, k1_p50: d
             decision_steps += gaps[:: policy.action_repeat]
     finally:
         sub.undeclare()
+        timing_sub.undeclare()
         launcher.close()
-    reports = [launcher.reports.get(timeout=10) for _ in range(m)]
-    central = centralized_steps(policy, daemon.endpoint, m, seeds)
-    c50, p50 = float(np.median(central)), float(np.median(intervals))
+    reports = [launcher.reports.get(timeout=30) for _ in range(m)]
+    central = centralized_steps(policy, daemon.endpoint, m, scale, config, seeds)
+    c50, l50 = p50(central), p50(intervals)
     row = {
         "bench": "decentralized_lockstep",
         "obstacles": m,
+        "scale": scale,
         "layers": layers,
-        "episodes": episodes,
+        "layout": layout,
+        "workers": len(launcher.groups),
+        "obstacles_per_worker": per_worker,
+        "episodes": a.episodes,
+        "steps": steps,
         "defaulted": defaulted,
-        "lockstep_step_mean_us": seconds / max(steps, 1) * 1e6,
-        "lockstep_step_p50_us": p50 * 1e6,
+        "steps_per_s": steps / seconds if seconds else None,
+        "lockstep_step_p50_us": l50 * 1e6,
         "lockstep_step_p90_us": float(np.percentile(intervals, 90)) * 1e6,
-        "lockstep_decision_step_p50_us": float(np.median(decision_steps)) * 1e6,
+        "lockstep_decision_step_p50_us": p50(decision_steps) * 1e6,
         "centralized_step_p50_us": c50 * 1e6,
         "centralized_step_p90_us": float(np.percentile(central, 90)) * 1e6,
-        "ratio": p50 / c50,
+        "ratio": l50 / c50,
+        "daemon_step_us": daemon_timing(timings),
         "workers_startup_s": startup,
         "worker_rss_mib_median": float(np.median(rss)),
-        "worker_decision_us_p50": float(np.median([r["decision_us_p50"] for r in reports if r.get("decision_us_p50")])),
+        "worker_decision_us_p50": p50([r["decision_us_p50"] for r in reports if r.get("decision_us_p50")]),
     }
     if layers == 1:
-        k1_p50[m] = float(np.median(decision_steps))
-        if m == 10:
-            row["target_met"] = bool(row["ratio"] <= 2.0)
+        k1_p50[(m, layout)] = p50(decision_steps)
     else:
         waits = [w for r in reports for w in r["round_us_p50"] if w is not None]
-        row["round_wait_us_p50"] = float(np.median(waits)) if waits else None
+        row["round_wait_us_p50"] = p50(waits) if waits else None
         row["missing_messages"] = sum(r["missing_messages"] for r in reports)
         row["expected_messages"] = sum(r["expected_messages"] for r in reports)
-        # Traffic: the message frames that reached a worker per round, against the m − 1 every
-        # worker heard while it subscribed to all of its world's messages.
-        row["messages_per_worker_round"] = sum(r["messages_received"] for r in reports) / max(sum(r["rounds"] for r in reports), 1)
+        rounds = max(sum(r["rounds"] for r in reports), 1)
+        # Traffic: the message frames that reached an obstacle's worker per round (its listed
+        # neighbours'), against the m − 1 of the wildcard subscription before.
+        row["messages_per_worker_round"] = sum(r["messages_received"] for r in reports) / rounds
+        row["messages_per_worker_round_local"] = sum(r.get("messages_local", 0) for r in reports) / rounds
         row["messages_per_worker_round_hear_all"] = m - 1
-        if m in k1_p50:
-            row["added_per_round_us"] = (float(np.median(decision_steps)) - k1_p50[m]) / (layers - 1) * 1e6
+        if (m, layout) in k1_p50:
+            row["added_per_round_us"] = (p50(decision_steps) - k1_p50[(m, layout)]) / (layers - 1) * 1e6
     return row
 
 
-def realtime_row(daemon, tmp: str, m: int, periods, episodes: int) -> dict:
+def daemon_timing(frames: list) -> dict | None:
+    """The daemon's per-step µs by part over the run's episodes, from the episode messages'
+    ``timing`` (absent from daemons that do not send it)."""
+    from envopt import protocol as P
+
+    totals: dict[str, float] = {}
+    steps = 0
+    for b in frames:
+        timing = P.decode(b).body.get("timing")
+        if not isinstance(timing, dict):
+            continue
+        steps += int(timing.get("steps", 0))
+        for k, v in timing.items():
+            if k != "steps" and isinstance(v, (int, float)):
+                totals[k] = totals.get(k, 0.0) + float(v)
+    if not steps:
+        return None
+    return {k: round(v / steps, 1) for k, v in totals.items()}
+
+
+def realtime_row(daemon, tmp: str, m: int, layout: str, a) -> dict:
     """The shortest candidate period with no missed decision over ``episodes`` episodes."""
     from conftest import online_spec
 
     path = random_policy_file(pathlib.Path(tmp) / f"r{m}.npz", online_spec(daemon.endpoint, m), seed=m)
+    per_worker = 1 if layout == "processes" else -(-m // a.hosts)
     tried = []
     shortest = None
-    for period in sorted(periods):
-        launcher = Launcher(str(path), m, daemon.endpoint, mode="realtime", period_ms=period, config="max_steps = 100\n")
+    for period in sorted(int(x) for x in a.realtime_periods.split(",")):
+        launcher = Launcher(str(path), m, daemon.endpoint, mode="realtime", period_ms=period, config="max_steps = 100\n", obstacles_per_worker=per_worker)
         try:
-            rows = [launcher.episode(1_000_000 + k) for k in range(episodes)]
+            rows = [launcher.episode(1_000_000 + k) for k in range(a.realtime_episodes)]
         finally:
             launcher.close()
         missed, late, steps = sum(r["defaulted"] for r in rows), sum(r["late"] for r in rows), sum(r["steps"] for r in rows)
@@ -167,7 +235,15 @@ def realtime_row(daemon, tmp: str, m: int, periods, episodes: int) -> dict:
         if missed == 0:
             shortest = period
             break
-    return {"bench": "decentralized_realtime", "obstacles": m, "episodes": episodes, "shortest_period_ms": shortest, "tried": tried}
+    return {
+        "bench": "decentralized_realtime",
+        "obstacles": m,
+        "layout": layout,
+        "workers": -(-m // per_worker),
+        "episodes": a.realtime_episodes,
+        "shortest_period_ms": shortest,
+        "tried": tried,
+    }
 
 
 def worker_cli_row(daemon, tmp: str, runs: int = 5) -> dict:
@@ -201,28 +277,38 @@ def worker_cli_row(daemon, tmp: str, runs: int = 5) -> dict:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--obstacles", default="10,14,18")
+    p.add_argument("--obstacles", default="10,18,100,1000")
     p.add_argument("--layers", default="1,2")
     p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--hosts", type=int, default=2, help="worker hosts of the hosts layout (default 2: one per core)")
+    p.add_argument("--processes-up-to", type=int, default=18, help="the processes layout (a process per obstacle) up to this many obstacles")
+    p.add_argument("--base-obstacles", type=int, default=10, help="obstacles per tile of the scaled worlds (above 18)")
+    p.add_argument("--max-steps", type=int, default=500, help="episode length up to 18 obstacles (the scenario's)")
+    p.add_argument("--big-max-steps", type=int, default=100, help="episode length of the scaled worlds")
     p.add_argument("--realtime-obstacles", default="10,18")
-    p.add_argument("--realtime-periods", default="5,10,20,50")
+    p.add_argument("--realtime-periods", default="2,3,5,10,20,50")
     p.add_argument("--realtime-episodes", type=int, default=20)
     a = p.parse_args()
 
     def ints(text):
         return [int(x) for x in text.split(",") if x.strip()]
 
+    def show(row: dict) -> None:
+        print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}), flush=True)
+
     daemon = SpawnedDaemon("--no-state")
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in worker_cli_row(daemon, tmp).items()}), flush=True)
+            show(worker_cli_row(daemon, tmp))
             k1: dict = {}
             for m in ints(a.obstacles):
+                layouts = (["processes"] if m <= a.processes_up_to else []) + ["hosts"]
                 for layers in ints(a.layers):
-                    row = lockstep_row(daemon, tmp, m, layers, a.episodes, k1)
-                    print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}), flush=True)
+                    for layout in layouts:
+                        show(lockstep_row(daemon, tmp, m, layers, layout, a, k1))
             for m in ints(a.realtime_obstacles):
-                print(json.dumps(realtime_row(daemon, tmp, m, ints(a.realtime_periods), a.realtime_episodes)), flush=True)
+                for layout in ("processes", "hosts"):
+                    show(realtime_row(daemon, tmp, m, layout, a))
     finally:
         daemon.stop()
 

@@ -32,9 +32,16 @@ from .worker import GATHER_MS, ROUND_MS
 from .worker_cli import run_in_process
 
 
-def online_config(obstacles: int) -> str:
-    """The world config of ``envopt.evaluate``'s online trials (rewards do not change the motion)."""
-    return f"[online]\nobstacles = {int(obstacles)}\n"
+def online_config(obstacles: int, scale: int = 1) -> str:
+    """The world config of ``envopt.evaluate``'s online trials (rewards do not change the
+    motion); with ``scale`` k > 1, ``obstacles`` in all over k tiles of the arena side by side
+    (``online.scale``: k times the area, the agents and the obstacles, at the same density)."""
+    obstacles, scale = int(obstacles), int(scale)
+    if scale < 1 or obstacles % scale:
+        raise ValueError(f"--scale {scale}: must be positive and divide --obstacles {obstacles}")
+    if scale == 1:
+        return f"[online]\nobstacles = {obstacles}\n"
+    return f"[online]\nobstacles = {obstacles // scale}\nscale = {scale}\n"
 
 
 def _episode_row(summary: P.JSONObject, late: int = 0) -> dict[str, Any]:
@@ -96,6 +103,7 @@ class Launcher:
         spawn_workers: bool = True,
         log: TextIO | None = None,
         obstacles_per_worker: int = 1,
+        scale: int = 1,
     ) -> None:
         if mode not in ("lockstep", "realtime"):
             raise ValueError(f"mode {mode!r}: lockstep or realtime")
@@ -117,8 +125,10 @@ class Launcher:
         self.workers: list = []
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         try:
-            self._create_args = (self.world, "online_continuous", online_config(obstacles) + config, mode, deadline_ms, period_ms)
+            self._create_args = (self.world, "online_continuous", online_config(obstacles, scale) + config, mode, deadline_ms, period_ms)
             self.spec = self.client.create(*self._create_args)
+            if int(self.spec["obstacles"]) != self.obstacles:
+                raise ValueError(f"the world has {self.spec['obstacles']} obstacles, not the {self.obstacles} asked for")
             if int(self.spec["observation"]["width"]) != self.policy.width:
                 raise ValueError(
                     f"the policy reads observations of width {self.policy.width}, the world sends {self.spec['observation']['width']} (another layout)"
@@ -284,14 +294,16 @@ class Launcher:
             del self.client  # closed: getattr above makes close idempotent
 
 
-def centralized(policy: PolicyFile, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "") -> list[dict]:
+def centralized(
+    policy: PolicyFile, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "", scale: int = 1
+) -> list[dict]:
     """The same policy in one process: every ``action_repeat`` steps the world's actions from its
     observation rows as the workers compute them (``PolicyFile.deployed_actions``), held in between."""
     client = Client(endpoint, namespace)
     world = f"rc-{uuid.uuid4().hex[:10]}"
     rows = []
     try:
-        spec = client.create(world, "online_continuous", online_config(obstacles) + config)
+        spec = client.create(world, "online_continuous", online_config(obstacles, scale) + config)
         m = int(spec["obstacles"])
         for seed in seeds:
             obs, episode = client.reset(world, seed)

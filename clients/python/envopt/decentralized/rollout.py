@@ -2,7 +2,7 @@
 
     python -m envopt.rollout --policy FILE --obstacles M --episodes E [--mode lockstep|realtime]
         [--deadline-ms D] [--period-ms P] [--endpoint EP | --spawn-daemon] [--seed S] [--out DIR]
-        [--obstacles-per-worker N]
+        [--obstacles-per-worker N] [--scale K]
     python -m envopt.rollout --sweep --policy FILE --obstacles M --episodes E --out DIR
         [--periods 10,20,50,100] [--drops 0.1,0.3,0.5] [--delays 10,30,100] [--base-period-ms 50]
 
@@ -61,6 +61,8 @@ def _sweep_plan(a: argparse.Namespace) -> list[dict]:
         raise ValueError("--sweep needs --out DIR (it writes sweep.json, sweep.md and sweep.png there)")
     if a.centralized:
         raise ValueError("--sweep runs workers; it cannot be --centralized")
+    if a.scale != 1:
+        raise ValueError("--sweep runs the paper's arena; it takes no --scale")
     periods = _numbers("--periods", a.periods, int, 1, 60_000)
     drops = _numbers("--drops", a.drops, float, 0.0, 1.0)
     delays = _numbers("--delays", a.delays, float, 0.0, 60_000)
@@ -93,6 +95,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         type=int,
         default=1,
         help="run N obstacles in each worker process (hosts; ⌈M / N⌉ of them), one batched forward per step (default 1: a process per obstacle)",
+    )
+    p.add_argument(
+        "--scale",
+        type=int,
+        default=1,
+        help="a world K times the arena (online.scale: K tiles side by side, K times the agents; --obstacles counts them all, K must divide it)",
     )
     p.add_argument("--start-timeout-s", type=float, default=120.0, help="how long to wait for the workers to come up (default: 120 s)")
     p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the scenario's, 500)")
@@ -133,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"wrote {', '.join(os.path.join(a.out, w) for w in written)}")
             return 0
         if a.centralized:
-            rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace, config)
+            rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace, config, a.scale)
         else:
             launcher = Launcher(
                 a.policy,
@@ -149,6 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 spawn_workers=not a.external_workers,
                 log=sys.stderr,
                 obstacles_per_worker=a.obstacles_per_worker,
+                scale=a.scale,
             )
             rows = []
             for s in seeds:
