@@ -149,6 +149,29 @@ def encode(frame: Frame) -> bytes:
     return bytes(out)
 
 
+class ActionEncoder:
+    """The bytes of obstacle actions of one world, as :func:`encode` gives them for
+    ``Frame(world, episode, step, {"kind": "action", "obstacle": j}, {"action": a})`` with ``a``
+    f32 [2], without building the frame (a host sends one per obstacle per step): the header is
+    a template of which only the numbers change."""
+
+    def __init__(self, world: str) -> None:
+        self._head = '{"v":%d,"world":%s,"episode":%%d,"step":%%d,"body":{"kind":"action","obstacle":%%d},"arrays":' % (PROTOCOL_VERSION, json.dumps(world))  # noqa: UP031 (the header's JSON as it is sent)
+
+    def __call__(self, episode: int, step: int, obstacle: int, action: "NDArray[Any]") -> bytes:
+        head = self._head % (episode, step, obstacle)
+        # As encode's fixed point: the offset's digits change the header's length.
+        guess = len(head) + 2
+        while True:
+            offset = _align(PREFIX.size + guess)
+            text = ('%s[{"name":"action","dtype":"f32","shape":[2],"offset":%d,"nbytes":8}]}' % (head, offset)).encode()  # noqa: UP031
+            if len(text) == guess:
+                break
+            guess = len(text)
+        pad = offset - PREFIX.size - len(text)
+        return PREFIX.pack(MAGIC, PROTOCOL_VERSION, len(text)) + text + b"\0" * pad + np.asarray(action, dtype="<f4").reshape(2).tobytes()
+
+
 def decode(buf: "bytes | bytearray | memoryview") -> Frame:
     """The frame in ``buf``; raises :class:`DecodeError` (or :class:`VersionMismatch`)."""
     buf = memoryview(buf).cast("B")

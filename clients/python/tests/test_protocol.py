@@ -165,3 +165,17 @@ def test_the_copied_cases_are_still_those_of_keys_rs():
     assert f'world("{KEYS_RS_RESERVED_WORLD}").is_err()' in text
     assert 'namespace(&"x".repeat(65)).is_err()' in text and len(KEYS_RS_TOO_LONG_NAMESPACE) == 65
     assert f'world("{KEYS_RS_VALID_WORLD}"), Ok("{KEYS_RS_VALID_WORLD}")' in text
+
+
+def test_the_action_encoder_gives_encodes_bytes():
+    """``ActionEncoder`` (a host's action frames from a header template) gives exactly the bytes
+    ``encode`` gives the same frame, across the digit counts that move the array's offset."""
+    for world in ("w", "ro-1234567890", "x" * 40):
+        enc = P.ActionEncoder(world)
+        for episode in (0, 9, 10, 99, 12345, 2**40):
+            for step in (0, 99, 100, 999, 1000, 123456):
+                for j in (0, 7, 10, 999, 100_000):
+                    a = np.array([0.1 * j % 1, -0.25], np.float32)
+                    want = P.encode(P.Frame(world, episode, step, {"kind": "action", "obstacle": j}, {"action": a}))
+                    assert enc(episode, step, j, a) == want, (world, episode, step, j)
+                    assert P.decode(want).arrays["action"].tolist() == a.tolist()

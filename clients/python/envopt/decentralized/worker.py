@@ -142,6 +142,8 @@ class Worker:
         self._inbox: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
         self._expected = set(self.obstacles)
         self._stop = threading.Event()
+        # The action frames' bytes, P.encode's, from a template of the header (~5 µs, not ~25).
+        self._encode_action = P.ActionEncoder(self.world)
         self.counts = {j: _counts() for j in self.obstacles}
         # Per batch: the time of the decisions, and the number of obstacles in it.
         self.decision_s: list[float] = []
@@ -219,11 +221,12 @@ class Worker:
                 except queue.Empty:
                     continue
                 for batch in self._gather(first):
-                    for j, frame in self._answer(batch):
+                    episode, step = batch[0][1].episode, batch[0][1].step
+                    for j, action in self._answer(batch):
                         if self.faults[j].withhold():
                             self.counts[j]["dropped"] += 1
                             continue
-                        senders[j].put(P.encode(frame))
+                        senders[j].put(self._encode_action(episode, step, j, action))
                         self.counts[j]["actions"] += 1
         finally:
             try:
@@ -279,9 +282,9 @@ class Worker:
         self.counts[j]["observations"] += 1
         return f
 
-    def _answer(self, batch: list[tuple[int, P.Frame]]) -> list[tuple[int, P.Frame]]:
-        """The action frames for one step's observations of this worker's obstacles, deciding
-        (all at once) for those whose held decision ran out."""
+    def _answer(self, batch: list[tuple[int, P.Frame]]) -> list[tuple[int, np.ndarray]]:
+        """The actions (f32 [2]) for one step's observations of this worker's obstacles,
+        deciding (all at once) for those whose held decision ran out."""
         episode, step = batch[0][1].episode, batch[0][1].step
         deciding = [(j, f) for j, f in batch if self.holds[j].needs_decision(episode, step)]
         if deciding:
@@ -296,7 +299,7 @@ class Worker:
         for j, _ in batch:
             action = self.holds[j].action
             assert action is not None  # needs_decision is true until the first decision is kept
-            out.append((j, P.Frame(self.world, episode, step, {"kind": "action", "obstacle": j}, {"action": action})))
+            out.append((j, action))
         return out
 
     def _publisher(self, sender: int, to: int, layer: int) -> zenoh.Publisher:
