@@ -3,11 +3,11 @@ namespace a separate host as far as zenoh can tell.
 
     envopt-d<k> 10.201.0.2  the daemon, its own router, listening on tcp/10.201.0.2:7447
         | veth 10.201.0.0/24
-    envopt-r<k> 10.201.0.1 / 10.201.1.1 / 10.201.2.1  a second zenoh router (router.py),
-        |                 \\                          connected to the daemon
-        | 10.201.1.0/24    \\ 10.201.2.0/24
-    envopt-l<k> 10.201.1.2   envopt-w<k> 10.201.2.2
-    the learner              the obstacle workers
+    envopt-r<k> 10.201.0.1 / 10.201.1.1 / 10.201.2.1 / 10.201.3.1  a second zenoh router
+        |                 \\                 \\             (router.py), connected to the daemon
+        | 10.201.1.0/24    \\ 10.201.2.0/24   \\ 10.201.3.0/24
+    envopt-l<k> 10.201.1.2   envopt-w<k> 10.201.2.2   envopt-v<k> 10.201.3.2
+    the learner              the obstacle workers     a second workers' host
 
 No IP forwarding: the learner and the workers reach the daemon only through the router's zenoh
 routing. Needs root and ``ip netns``; skipped with the reason otherwise. Every namespace (and
@@ -18,26 +18,36 @@ crashed run with the same names are deleted first.
 import json
 import os
 import pathlib
+import pickle
 import queue
 import shutil
 import subprocess
 import sys
 import threading
 import time
+import types
 
 import numpy as np
 import pytest
+from envopt.policy import PolicyFile
 
 from conftest import BIN, PY, online_spec, printed_worker_commands, random_policy_file, rollout_argv
+from test_message_passing import compare
 
 HERE = pathlib.Path(__file__).resolve().parent
 TAG = str(os.getpid() % 100_000)
-NS = {role: f"envopt-{role[0]}{TAG}" for role in ("daemon", "router", "learner", "workers")}
+NS = {role: f"envopt-{letter}{TAG}" for role, letter in (("daemon", "d"), ("router", "r"), ("learner", "l"), ("workers", "w"), ("workers2", "v"))}
 # (router end, other end, other namespace, subnet): veth names stay under 15 characters.
-LINKS = [(f"evd{TAG}r", f"evd{TAG}x", "daemon", 0), (f"evl{TAG}r", f"evl{TAG}x", "learner", 1), (f"evw{TAG}r", f"evw{TAG}x", "workers", 2)]
+LINKS = [
+    (f"evd{TAG}r", f"evd{TAG}x", "daemon", 0),
+    (f"evl{TAG}r", f"evl{TAG}x", "learner", 1),
+    (f"evw{TAG}r", f"evw{TAG}x", "workers", 2),
+    (f"evv{TAG}r", f"evv{TAG}x", "workers2", 3),
+]
 DAEMON_EP = "tcp/10.201.0.2:7447"
 LEARNER_EP = "tcp/10.201.1.1:7447"
 WORKER_EP = "tcp/10.201.2.1:7447"
+WORKER2_EP = "tcp/10.201.3.1:7447"
 
 
 def _unavailable() -> str | None:
@@ -137,7 +147,7 @@ def net(tmp_path_factory):
     n = Net(tmp_path_factory.mktemp("netns"))
     try:
         n.start("daemon", [str(BIN), "serve", "--listen", DAEMON_EP, "--no-state"], "daemon.log")
-        n.start("router", [PY, str(HERE / "router.py"), f"{LEARNER_EP},{WORKER_EP}", DAEMON_EP], "router.log", ready="ready")
+        n.start("router", [PY, str(HERE / "router.py"), f"{LEARNER_EP},{WORKER_EP},{WORKER2_EP}", DAEMON_EP], "router.log", ready="ready")
         yield n
     finally:
         n.close()
@@ -190,6 +200,74 @@ def test_a_decentralized_rollout_across_hosts(net, daemon, tmp_path):
     assert [r["seed"] for r in rows] == [1_000_000, 1_000_001] and all(r["defaulted"] == 0 for r in rows), rows
     reports = [json.loads(p.stdout.read().strip().splitlines()[-1]) for p in workers]
     assert all(r["actions"] >= 40 and r["world"] == "mh-ro" for r in reports), reports
+
+
+def printed_commands(log: pathlib.Path, launcher: subprocess.Popen, count: int, timeout: float) -> list[list[str]]:
+    """The first ``count`` worker command lines an ``--external-workers`` launcher wrote to its
+    stderr file ``log`` (kept whole for the failure messages), split as a shell would."""
+    import shlex
+
+    deadline = time.monotonic() + timeout
+    while True:
+        commands = [shlex.split(x.strip()) for x in log.read_text().splitlines() if "envopt.worker" in x]
+        if len(commands) >= count:
+            return commands[:count]
+        if launcher.poll() is not None or time.monotonic() > deadline:
+            raise TimeoutError(f"{len(commands)} of {count} worker command lines within {timeout} s: {log.read_text()[-2000:]}")
+        time.sleep(0.1)
+
+
+def test_two_layer_hosts_in_two_namespaces_act_as_the_centralized_forward_pass(net, daemon, tmp_path):
+    """K = 2, ten obstacles in lockstep served by two worker hosts (obstacles 0-4 and 5-9), each
+    in a namespace of its own behind the router; the launcher and a monitor in the learner's.
+    Every decision equals PolicyFile.act within 1e-5, no listed neighbour's message is missing,
+    nothing is defaulted, and each host heard messages from the other's namespace (received −
+    local > 0 on both): the rounds cross hosts through the router."""
+    m, world, max_steps = 10, "mh-k2", 60
+    apart = run("workers2", ["ip", "route", "get", "10.201.2.2"], timeout=10)
+    assert apart.returncode != 0, f"the second workers' host has a route to the first: {apart.stdout}"
+    path = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, m), seed=2, layers=2)
+    policy = PolicyFile.load(path)
+    recorded = tmp_path / "monitor.pickle"
+    monitor = net.start("learner", [PY, str(HERE / "monitor.py"), LEARNER_EP, world, str(recorded)], "k2-monitor.log", ready="ready", timeout=60)
+    argv = rollout_argv(path, m, "--episodes", "1", "--max-steps", str(max_steps), "--obstacles-per-worker", "5", "--deadline-ms", "5000")
+    argv += ["--endpoint", LEARNER_EP, "--world", world, "--external-workers", "--start-timeout-s", "90", "--out", str(tmp_path / "o")]
+    log = tmp_path / "launcher.log"
+    with open(log, "w") as err:
+        launcher = subprocess.Popen(in_ns("learner", argv), stdout=subprocess.PIPE, stderr=err, text=True)
+    hosts: list[subprocess.Popen] = []
+    try:
+        commands = printed_commands(log, launcher, 2, timeout=90)
+        assert [c[c.index("--obstacles") + 1] for c in commands] == ["0-4", "5-9"], commands
+        for k, (c, role, ep) in enumerate(zip(commands, ("workers", "workers2"), (WORKER_EP, WORKER2_EP), strict=True)):
+            c[c.index("--endpoint") + 1] = ep  # each host reaches the router on its own link
+            with open(tmp_path / f"host{k}.log", "w") as host_err:
+                hosts.append(subprocess.Popen(in_ns(role, [PY, *c[1:]]), stdout=subprocess.PIPE, stderr=host_err, text=True))
+        out, _ = launcher.communicate(timeout=240)
+        assert launcher.returncode == 0, out + log.read_text()[-2000:]
+    finally:
+        for p in [launcher, monitor, *hosts]:
+            if p.poll() is None:
+                p.terminate()
+        outputs = [p.communicate(timeout=20)[0] for p in hosts]
+        monitor.wait(20)
+    row = json.loads((tmp_path / "o" / "results.json").read_text())["episodes"][str(m)]["learned"][0]
+    assert row["defaulted_by_obstacle"] == [0] * m and row["late"] == 0, row
+    seen = pickle.loads(recorded.read_bytes())
+    worst, steps, _ = compare(policy, types.SimpleNamespace(**seen), m)
+    print(f"decision steps compared: {steps}, worst |worker - centralized|: {worst:.2e}")
+    assert steps >= max_steps // policy.action_repeat - 1, steps
+    assert worst <= 1e-5, worst
+    by_host = [[json.loads(x) for x in o.strip().splitlines()] for o in outputs]
+    logs = [(tmp_path / f"host{k}.log").read_text()[-1000:] for k in range(2)]
+    assert [sorted(r["worker"] for r in h) for h in by_host] == [list(range(5)), list(range(5, 10))], logs
+    lines = [r for h in by_host for r in h]
+    assert all(r["host_obstacles"] == 5 for r in lines), lines
+    assert sum(r["expected_messages"] for r in lines) > 0, "obstacles must have had neighbours"
+    assert all(r["missing_messages"] == 0 for r in lines), lines
+    crossed = [sum(r["messages_received"] - r["messages_local"] for r in h) for h in by_host]
+    print(f"messages from the other host's namespace: {crossed}; handed over within a host: {[sum(r['messages_local'] for r in h) for h in by_host]}")
+    assert all(c > 0 for c in crossed), (crossed, lines)
 
 
 def test_a_short_training_across_hosts(net, tmp_path):

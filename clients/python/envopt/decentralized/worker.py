@@ -47,7 +47,6 @@ with probability P (seeded by ``fault_seed`` and the obstacle), ``delay_ms`` sen
 D ms late, without holding up the next decision (:mod:`envopt.decentralized.faults`).
 """
 
-import queue
 import sys
 import threading
 import time
@@ -92,6 +91,42 @@ class Hold:
 
     def keep(self, episode: int, step: int, action: np.ndarray) -> None:
         self.episode, self.decided_at, self.action = episode, step, action
+
+
+class Inbox:
+    """Each obstacle's newest observation (bytes), filled by the subscribers' threads. The host
+    is woken twice a step at most, at a step's first observation and when all it expects are in,
+    not once per obstacle (each wake-up costs a context switch and the GIL's hand-over)."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._pending: dict[int, bytes] = {}
+        self._expected: set[int] = set()
+
+    def put(self, j: int, payload: bytes) -> None:
+        with self._cv:
+            first = not self._pending
+            self._pending[j] = payload
+            if first or self._expected <= self._pending.keys():
+                self._cv.notify()
+
+    def take(self, expected: set[int], gather_s: float, tick: float) -> dict[int, bytes]:
+        """The newest observation of each obstacle that sent one: once those of ``expected``
+        are in, or ``gather_s`` after the first came; {} when none came within ``tick``."""
+        with self._cv:
+            self._expected = expected
+            if not self._pending:
+                self._cv.wait(tick)
+                if not self._pending:
+                    return {}
+            deadline = time.monotonic() + gather_s
+            while not expected <= self._pending.keys():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._cv.wait(left)
+            out, self._pending = self._pending, {}
+            return out
 
 
 def _counts() -> dict[str, int]:
@@ -139,7 +174,7 @@ class Worker:
         self.log = log
         self.holds = {j: Hold(policy.action_repeat) for j in self.obstacles}
         self.mailboxes = {j: Mailbox(j, policy.hidden, policy.layers) for j in self.obstacles}
-        self._inbox: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
+        self._inbox = Inbox()
         self._expected = set(self.obstacles)
         self._stop = threading.Event()
         # The action frames' bytes, P.encode's, from a template of the header (~5 µs, not ~25).
@@ -200,7 +235,7 @@ class Worker:
                 box = self.mailboxes[j]
                 self._declared.append(session.declare_subscriber(P.inbox_key(ns, world, j), lambda s, box=box: box.put(s.payload.to_bytes(), str(s.key_expr))))
         for j in self.obstacles:
-            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), lambda s, j=j: self._inbox.put((j, s.payload.to_bytes()))))
+            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), lambda s, j=j: self._inbox.put(j, s.payload.to_bytes())))
         self._declared += [session.liveliness().declare_token(worker_token(ns, world, j)) for j in self.obstacles]
         self._declared.append(session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True))
 
@@ -216,11 +251,10 @@ class Worker:
                 publisher = session.declare_publisher(P.action_key(self.namespace, self.world, j), congestion_control=zenoh.CongestionControl.BLOCK)
                 senders[j] = self.faults[j].sender(publisher)
             while not self._stop.is_set():
-                try:
-                    first = self._inbox.get(timeout=_TICK)
-                except queue.Empty:
+                pending = self._inbox.take(self._expected, self.gather_s, _TICK)
+                if not pending:
                     continue
-                for batch in self._gather(first):
+                for batch in self._batches(pending):
                     episode, step = batch[0][1].episode, batch[0][1].step
                     for j, action in self._answer(batch):
                         if self.faults[j].withhold():
@@ -239,27 +273,9 @@ class Worker:
                 pass
         return 0
 
-    def _gather(self, first: tuple[int, bytes]) -> list[list[tuple[int, P.Frame]]]:
-        """The observations to answer now, from ``first`` on: each obstacle's newest (realtime:
-        answer the newest only), after waiting up to ``gather_s`` for the expected others; by
-        (episode, step), oldest first. Malformed ones are refused (logged) here."""
-        pending = {first[0]: first[1]}
-        deadline = time.monotonic() + self.gather_s
-        while True:
-            try:
-                j, payload = self._inbox.get_nowait()
-                pending[j] = payload
-                continue
-            except queue.Empty:
-                pass
-            left = deadline - time.monotonic()
-            if self._expected <= pending.keys() or left <= 0:
-                break
-            try:
-                j, payload = self._inbox.get(timeout=left)
-                pending[j] = payload
-            except queue.Empty:
-                break
+    def _batches(self, pending: dict[int, bytes]) -> list[list[tuple[int, P.Frame]]]:
+        """The observations to answer now (each obstacle's newest: realtime answers the newest
+        only) by (episode, step), oldest first. Malformed ones are refused (logged) here."""
         # Whoever did not come is not waited for next time, until it comes again.
         self._expected = set(pending)
         steps: dict[tuple[int, int], list[tuple[int, P.Frame]]] = {}
