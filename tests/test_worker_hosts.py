@@ -177,3 +177,31 @@ def test_bad_obstacle_lists_are_refused_by_name(tmp_path):
         timeout=60,
     )
     assert both.returncode == 2 and "not allowed with" in both.stderr, both.stderr
+
+
+def test_message_publishers_the_obstacles_moved_away_from_are_undeclared(daemon, tmp_path):
+    """A host keeps a declared publisher per (sender, listener, round) while it is used, and
+    undeclares it once no decision used it for ``PRUNE_AFTER`` batches."""
+    import zenoh
+    from envopt.client import open_session, zenoh_config
+    from envopt.decentralized.worker import PRUNE_AFTER
+    from envopt.worker import Worker
+
+    path = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 4), layers=2)
+    worker = Worker(PolicyFile.load(path), "w", [0, 1], daemon.endpoint)
+    session = open_session(zenoh_config(daemon.endpoint, None))
+    try:
+        worker._session = session
+        kept = worker._publisher(0, 2, 1)
+        worker._publisher(1, 3, 1)
+        assert isinstance(kept, zenoh.Publisher) and len(worker._messages) == 2
+        for _ in range(PRUNE_AFTER - 1):
+            worker._decisions += 1
+            worker._publisher(0, 2, 1)
+        assert worker._prune() == 0, "not unused for long enough yet"
+        worker._decisions += 1
+        assert worker._prune() == 1 and list(worker._messages) == [(0, 2, 1)], worker._messages
+        assert worker._publisher(0, 2, 1) is kept
+    finally:
+        worker._messages, worker._session = {}, None
+        session.close()

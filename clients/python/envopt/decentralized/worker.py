@@ -71,6 +71,8 @@ _TICK = 0.05
 ROUND_MS = 100
 # Default wait, after a step's first observation, for the host's other obstacles' observations.
 GATHER_MS = 10
+# Message publishers unused for this many decision batches are undeclared.
+PRUNE_AFTER = 64
 
 
 class Hold:
@@ -186,6 +188,10 @@ class Worker:
         # K > 1: the session, and a declared publisher per (sender, listener, round), kept while it runs.
         self._session: zenoh.Session | None = None
         self._messages: dict[tuple[int, int, int], zenoh.Publisher] = {}
+        # The decision batch each publisher was last used in; unused ones are undeclared (prune).
+        self._used: dict[tuple[int, int, int], int] = {}
+        self._decisions = 0
+        self._warned_listeners = False
         # Per communication round: the wait from publishing to the last neighbour's message.
         self.round_s_seen: list[list[float]] = [[] for _ in range(policy.layers - 1)]
 
@@ -320,13 +326,29 @@ class Worker:
 
     def _publisher(self, sender: int, to: int, layer: int) -> zenoh.Publisher:
         """The declared publisher of ``…/msg/<to>/<sender>/<layer>``: declared at first use and
-        kept, since an obstacle's listeners are few and mostly the same from step to step."""
-        pub = self._messages.get((sender, to, layer))
+        kept while it is used, since an obstacle's listeners are few and mostly the same from step
+        to step (:meth:`_prune` undeclares the ones the obstacles moved away from)."""
+        key = (sender, to, layer)
+        pub = self._messages.get(key)
         if pub is None:
             assert self._session is not None  # set by run() before any observation is answered
-            key = P.message_key(self.namespace, self.world, to, sender, layer)
-            pub = self._messages[(sender, to, layer)] = self._session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+            name = P.message_key(self.namespace, self.world, to, sender, layer)
+            pub = self._messages[key] = self._session.declare_publisher(name, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._used[key] = self._decisions
         return pub
+
+    def _prune(self, unused_for: int = PRUNE_AFTER) -> int:
+        """Undeclares the message publishers no decision used in the last ``unused_for``
+        decision batches (listeners that moved out of reach); how many."""
+        stale = [k for k, used in self._used.items() if self._decisions - used >= unused_for]
+        for k in stale:
+            pub = self._messages.pop(k)
+            del self._used[k]
+            try:
+                pub.undeclare()
+            except zenoh.ZError:
+                pass
+        return len(stale)
 
     def _decide(self, episode: int, step: int, batch: list[tuple[int, P.Frame]]) -> np.ndarray:
         """The actions [n, 2] of the obstacles in ``batch`` (one step's observations), after K − 1
@@ -342,9 +364,17 @@ class Worker:
         js = [j for j, _ in batch]
         listed: list[list[int]] = []
         told: list[list[int]] = []
+        self._decisions += 1
+        if self._decisions % PRUNE_AFTER == 0:
+            self._prune()
         for j, f in batch:
             ids = f.arrays.get("neighbours", np.zeros(0, np.uint32))
-            listeners = f.arrays.get("listeners", np.zeros(0, np.uint32))
+            listeners = f.arrays.get("listeners", None)
+            if listeners is None:
+                if not self._warned_listeners:
+                    self._warned_listeners = True
+                    self._say("the observations carry no listeners (a daemon older than this worker): no round messages are sent, neighbours are masked")
+                listeners = np.zeros(0, np.uint32)
             listed.append(sorted({int(k) for k in ids if k != P.NO_NEIGHBOUR and k != j}) if on_grid else [])
             told.append([int(i) for i in listeners if i != j] if on_grid else [])
         for j in js:
