@@ -10,6 +10,7 @@ then :meth:`Launcher.episode` resets the world with a seed and waits for the epi
 world through its control key.
 """
 
+import collections
 import multiprocessing
 import os
 import queue
@@ -63,6 +64,31 @@ def round_deadline_ms(layers: int, mode: str, deadline_ms: int | None, period_ms
     return min(float(ROUND_MS), budget / 2 / max(layers - 1, 1))
 
 
+class Reports:
+    """The workers' closing reports (one row per obstacle), from the multiprocessing queue they
+    put on. A child cannot exit before what it put has been read (with hundreds of obstacles'
+    rows the pipe fills), so the launcher drains it while its workers exit (:meth:`drain`);
+    :meth:`get` hands out what was drained first."""
+
+    def __init__(self, ctx: Any) -> None:  # noqa: ANN401 (a multiprocessing context)
+        self.queue = ctx.Queue()
+        self._got: collections.deque[dict] = collections.deque()
+
+    def drain(self, wait: float = 0.0) -> None:
+        """Moves what has arrived (waiting up to ``wait`` s for the first row) to the buffer."""
+        try:
+            self._got.append(self.queue.get(timeout=wait) if wait > 0 else self.queue.get_nowait())
+            while True:
+                self._got.append(self.queue.get_nowait())
+        except queue.Empty:
+            return
+
+    def get(self, timeout: float | None = None) -> dict:
+        if self._got:
+            return self._got.popleft()
+        return self.queue.get(timeout=timeout)
+
+
 def host_groups(obstacles: int, per_worker: int) -> list[list[int]]:
     """The obstacles of each of the ⌈obstacles / per_worker⌉ worker processes, in order."""
     if per_worker < 1:
@@ -114,7 +140,7 @@ class Launcher:
         self.client = Client(endpoint, namespace, timeout=timeout)
         self.world = P.check_id("world", world) if world is not None else f"ro-{uuid.uuid4().hex[:10]}"
         self.spawn_workers, self.log = bool(spawn_workers), log
-        self.reports = None
+        self.reports: Reports | None = None
         self.worker_options = dict(worker_options or {})
         if self.policy.layers > 1 and "round_ms" not in self.worker_options:
             self.worker_options["round_ms"] = round_deadline_ms(self.policy.layers, mode, deadline_ms, period_ms)
@@ -158,7 +184,7 @@ class Launcher:
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
         self._ctx = multiprocessing.get_context("spawn")
-        self.reports = self._ctx.Queue()
+        self.reports = Reports(self._ctx)
         self.workers = [self._spawn(k) for k in range(len(self.groups))]
         deadline = time.monotonic() + timeout
         while (present := self.present()) < self.obstacles:
@@ -218,8 +244,11 @@ class Launcher:
     def _spawn(self, k: int) -> BaseProcess:
         group = self.groups[k]
         which = group[0] if len(group) == 1 else group
+        assert self.reports is not None  # made by _start_workers, the only caller's caller
         p = self._ctx.Process(
-            target=run_in_process, args=(self.policy_path, self.world, which, self.endpoint, self.namespace, self.reports, self.worker_options), daemon=True
+            target=run_in_process,
+            args=(self.policy_path, self.world, which, self.endpoint, self.namespace, self.reports.queue, self.worker_options),
+            daemon=True,
         )
         p.start()
         return p
@@ -237,7 +266,7 @@ class Launcher:
         old = self.workers[k]
         if old.is_alive():
             old.terminate()
-        old.join(5.0)
+        self._join([old])
         self.workers[k] = self._spawn(k)
 
     def present(self) -> int:
@@ -273,15 +302,27 @@ class Launcher:
             elif kind == "episode":
                 return _episode_row(f.body["summary"], late)
 
+    def _join(self, processes: list[BaseProcess], timeout: float = 10.0) -> None:
+        """Waits for ``processes`` to exit, reading their reports meanwhile; SIGKILLs those still
+        alive after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while any(p.is_alive() for p in processes) and time.monotonic() < deadline:
+            if self.reports is not None:
+                self.reports.drain(wait=0.05)
+            else:
+                time.sleep(0.05)
+        for p in processes:
+            if p.is_alive():
+                p.kill()
+            p.join(5.0)
+        if self.reports is not None:
+            self.reports.drain()
+
     def close(self) -> None:
         for p in self.workers:
             if p.is_alive():
                 p.terminate()  # SIGTERM: the worker exits 0 within a second
-        for p in self.workers:
-            p.join(5.0)
-            if p.is_alive():
-                p.kill()
-                p.join(5.0)
+        self._join(self.workers)
         self.workers = []
         c = getattr(self, "client", None)
         if c is not None:

@@ -50,7 +50,7 @@ D ms late, without holding up the next decision (:mod:`envopt.decentralized.faul
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
@@ -129,6 +129,15 @@ class Inbox:
                 self._cv.wait(left)
             out, self._pending = self._pending, {}
             return out
+
+
+def direct(callback: "Callable[[zenoh.Sample], None]") -> "zenoh.handlers.Callback[zenoh.Sample]":
+    """``callback`` run in the zenoh thread that received the sample (``indirect=False``), not in
+    a Python thread of its own per subscription: a host of 500 obstacles would otherwise have
+    500 threads contending for the GIL at every step (1 000 obstacles in two hosts: the daemon's
+    publications took 56 ms a step against 27 ms direct, 5.3 against 7.8 steps/s, one run
+    each). The callbacks only store bytes under a lock."""
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def _counts() -> dict[str, int]:
@@ -239,9 +248,11 @@ class Worker:
         if self.policy.layers > 1:
             for j in self.obstacles:
                 box = self.mailboxes[j]
-                self._declared.append(session.declare_subscriber(P.inbox_key(ns, world, j), lambda s, box=box: box.put(s.payload.to_bytes(), str(s.key_expr))))
+                self._declared.append(
+                    session.declare_subscriber(P.inbox_key(ns, world, j), direct(lambda s, box=box: box.put(s.payload.to_bytes(), str(s.key_expr))))
+                )
         for j in self.obstacles:
-            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), lambda s, j=j: self._inbox.put(j, s.payload.to_bytes())))
+            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), direct(lambda s, j=j: self._inbox.put(j, s.payload.to_bytes()))))
         self._declared += [session.liveliness().declare_token(worker_token(ns, world, j)) for j in self.obstacles]
         self._declared.append(session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True))
 
