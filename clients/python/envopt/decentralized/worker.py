@@ -96,34 +96,37 @@ class Hold:
 
 
 class Inbox:
-    """Each obstacle's newest observation (bytes), filled by the subscribers' threads. The host
-    is woken twice a step at most, at a step's first observation and when all it expects are in,
+    """Each obstacle's newest observation (decoded by the subscribers' callbacks as it arrives,
+    while the daemon still publishes the others'), filled by zenoh's threads. The host is woken
+    twice a step at most, at a step's first observation and when all it expects are in,
     not once per obstacle (each wake-up costs a context switch and the GIL's hand-over)."""
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
-        self._pending: dict[int, bytes] = {}
+        self._pending: dict[int, P.Frame] = {}
         self._expected: set[int] = set()
+        self._last = 0.0
 
-    def put(self, j: int, payload: bytes) -> None:
+    def put(self, j: int, frame: P.Frame) -> None:
         with self._cv:
             first = not self._pending
-            self._pending[j] = payload
+            self._pending[j] = frame
+            self._last = time.monotonic()
             if first or self._expected <= self._pending.keys():
                 self._cv.notify()
 
-    def take(self, expected: set[int], gather_s: float, tick: float) -> dict[int, bytes]:
+    def take(self, expected: set[int], gather_s: float, tick: float) -> dict[int, P.Frame]:
         """The newest observation of each obstacle that sent one: once those of ``expected``
-        are in, or ``gather_s`` after the first came; {} when none came within ``tick``."""
+        are in, or when none came for ``gather_s`` (the daemon puts a step's observations one
+        after the other: 1 000 of them take it tens of ms); {} when none came within ``tick``."""
         with self._cv:
             self._expected = expected
             if not self._pending:
                 self._cv.wait(tick)
                 if not self._pending:
                     return {}
-            deadline = time.monotonic() + gather_s
             while not expected <= self._pending.keys():
-                left = deadline - time.monotonic()
+                left = self._last + gather_s - time.monotonic()
                 if left <= 0:
                     break
                 self._cv.wait(left)
@@ -252,7 +255,7 @@ class Worker:
                     session.declare_subscriber(P.inbox_key(ns, world, j), direct(lambda s, box=box: box.put(s.payload.to_bytes(), str(s.key_expr))))
                 )
         for j in self.obstacles:
-            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), direct(lambda s, j=j: self._inbox.put(j, s.payload.to_bytes()))))
+            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), direct(lambda s, j=j: self._received(j, s.payload.to_bytes()))))
         self._declared += [session.liveliness().declare_token(worker_token(ns, world, j)) for j in self.obstacles]
         self._declared.append(session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True))
 
@@ -290,17 +293,22 @@ class Worker:
                 pass
         return 0
 
-    def _batches(self, pending: dict[int, bytes]) -> list[list[tuple[int, P.Frame]]]:
+    def _batches(self, pending: dict[int, P.Frame]) -> list[list[tuple[int, P.Frame]]]:
         """The observations to answer now (each obstacle's newest: realtime answers the newest
-        only) by (episode, step), oldest first. Malformed ones are refused (logged) here."""
+        only) by (episode, step), oldest first."""
         # Whoever did not come is not waited for next time, until it comes again.
         self._expected = set(pending)
         steps: dict[tuple[int, int], list[tuple[int, P.Frame]]] = {}
-        for j, payload in sorted(pending.items()):
-            f = self._observation(j, payload)
-            if f is not None:
-                steps.setdefault((f.episode, f.step), []).append((j, f))
+        for j, f in sorted(pending.items()):
+            steps.setdefault((f.episode, f.step), []).append((j, f))
         return [steps[k] for k in sorted(steps)]
+
+    def _received(self, j: int, payload: bytes) -> None:
+        """An observation sample of obstacle ``j`` (zenoh's thread): decoded and checked, then
+        into the inbox; malformed ones are refused (logged) here."""
+        f = self._observation(j, payload)
+        if f is not None:
+            self._inbox.put(j, f)
 
     def _observation(self, j: int, payload: bytes) -> P.Frame | None:
         try:
