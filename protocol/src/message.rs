@@ -157,6 +157,47 @@ pub struct Spec {
     pub bounds: [f64; 4],
     /// The offline scenario's design grid; `None` (null) online.
     pub grid: Option<GridSpec>,
+    /// Online `scale`: copies ("tiles") of the base arena side by side along x, each with its
+    /// own agents (`agents / scale` of them, contiguous ids) and obstacles (`obstacles / scale`,
+    /// contiguous ids). Absent: 1 (and a spec with scale 1 is encoded as before it existed).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub scale: u32,
+    /// Size [width, height] (m) of one tile when `scale` > 1: tile t spans
+    /// x ∈ [bounds[0] + t·width, bounds[0] + (t+1)·width]. Absent with scale 1 (the tile is
+    /// `bounds`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tile: Option<[f64; 2]>,
+}
+
+fn one() -> u32 {
+    1
+}
+
+fn is_one(v: &u32) -> bool {
+    *v == 1
+}
+
+/// What the daemon spent on a world's episode, by part, in µs (totals over the episode; the
+/// per-step cost is a total divided by `steps`). Sent with the episode's summary on
+/// `…/episode`; absent from peers that do not measure.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EpisodeTiming {
+    /// Steps of the episode.
+    pub steps: u32,
+    /// Building the world at the reset that began the episode (placement).
+    pub reset_us: f64,
+    /// The scenario's steps (actuators, planning, integration, contacts, rewards).
+    pub simulation_us: f64,
+    /// Building observations: centralized, every step's observation rows; decentralized, every
+    /// obstacle's observation message (row, neighbours, listeners) after the reset and each step
+    /// but the last.
+    pub observations_us: f64,
+    /// Encoding and putting the world's publications (decentralized observations and states;
+    /// not the replies to requests), up to this message.
+    pub publications_us: f64,
+    /// Publications put, up to this message.
+    pub publications: u64,
 }
 
 /// The offline scenario's design phase: the observation is `planes × height × width` values
@@ -286,9 +327,11 @@ pub enum Body {
         obstacle: u32,
         layer: u32,
     },
-    /// A finished episode.
+    /// A finished episode, and what the daemon spent on it (absent: not measured).
     Episode {
         summary: EpisodeSummary,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        timing: Option<EpisodeTiming>,
     },
     /// Full world state. Arrays: `agents` f32 [n, 7] (x, y, vx, vy, radius, goal x, goal y),
     /// `obstacles` f32 [m, 6] (x, y, vx, vy, half width, half height).

@@ -141,6 +141,19 @@ fn golden() -> Vec<(&'static str, Frame)> {
         max_observed_obstacles: 8,
         bounds: [0.0, 0.0, 10.0, 10.0],
         grid: None,
+        scale: 1,
+        tile: None,
+    };
+    // `online.scale = 3`: three 10 × 10 tiles along x.
+    let scaled = Spec {
+        agents: 12,
+        obstacles: 6,
+        observation: SpaceSpec { rows: 6, ..spec.observation.clone() },
+        action: SpaceSpec { rows: 6, ..spec.action.clone() },
+        bounds: [0.0, 0.0, 30.0, 10.0],
+        scale: 3,
+        tile: Some([10.0, 10.0]),
+        ..spec.clone()
     };
     let offline = Spec {
         scenario: "offline_grid".into(),
@@ -184,6 +197,7 @@ fn golden() -> Vec<(&'static str, Frame)> {
         ("step_reply.bin", step_reply()),
         ("spec_reply.bin", Frame::new("w0", 0, 0, Body::SpecReply { spec })),
         ("spec_reply_offline.bin", Frame::new("g0", 0, 0, Body::SpecReply { spec: offline })),
+        ("spec_reply_scaled.bin", Frame::new("w1", 0, 0, Body::SpecReply { spec: scaled })),
         (
             "error.bin",
             Frame::new(
@@ -225,6 +239,26 @@ fn golden() -> Vec<(&'static str, Frame)> {
                         defaulted: vec![0, 3],
                         ..Default::default()
                     },
+                    timing: None,
+                },
+            ),
+        ),
+        (
+            "episode_timing.bin",
+            Frame::new(
+                "w0",
+                2,
+                200,
+                Body::Episode {
+                    summary: EpisodeSummary { seed: 8, steps: 200, ..Default::default() },
+                    timing: Some(EpisodeTiming {
+                        steps: 200,
+                        reset_us: 812.5,
+                        simulation_us: 40960.25,
+                        observations_us: 10240.5,
+                        publications_us: 20480.75,
+                        publications: 2000,
+                    }),
                 },
             ),
         ),

@@ -50,7 +50,7 @@ async fn main() -> Result<(), Error> {
                     agents[1]
                 );
             }
-            Body::Episode { summary } => println!(
+            Body::Episode { summary, .. } => println!(
                 "{} episode {} ended: SPL {:.3} PCTSpeed {:.3}",
                 sample.key_expr(),
                 h.episode,

@@ -86,8 +86,10 @@ pub fn online_targets(s: &OnlineContinuous) -> (Vec<Vec2>, ConstructiveReport) {
     let r_hat = world.agents.iter().map(|a| a.radius).fold(0.0, f64::max);
     let corridors: Vec<Corridor> = world.agents.iter().map(|a| Corridor::of_agent(a.start, a.goal, r_hat)).collect();
     let in_corridor = |r: &Rect| corridors.iter().any(|k| k.meets(r));
-    let regions = [c.start_region.rect(), c.goal_region.rect()];
-    let bounds = c.bounds.rect();
+    let tiling = c.tiling();
+    let regions: Vec<Rect> =
+        tiling.every_tile(&c.start_region).into_iter().chain(tiling.every_tile(&c.goal_region)).collect();
+    let bounds = c.world_bounds().rect();
     let mut targets: Vec<Vec2> = world.obstacles.iter().map(|o| o.rect.center).collect();
     let displaced: Vec<usize> = (0..targets.len()).filter(|&j| in_corridor(&world.obstacles[j].rect)).collect();
     let mut report = ConstructiveReport { displaced: displaced.len(), placed: 0 };

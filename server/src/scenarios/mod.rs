@@ -5,7 +5,7 @@
 //!   moves in [`grid_move`], its cells and shortest paths in [`grid_path`].
 //! - [`online_continuous`] (§V-B): obstacles move while the agents move, each on local
 //!   information within the communication radius ([`observation`]), placed at random
-//!   ([`placement`]).
+//!   ([`placement`]); [`online_world`] builds its world, `online.scale` tiles of the arena.
 //! - [`scenario`]: the trait, its actions and transitions; [`kind`]: which scenario.
 //! - [`config`]: every parameter in one TOML file ([`ScenarioConfig`]), with the rewards
 //!   ([`rewards`]) and the bounds every config is checked against ([`checks`]).
@@ -25,6 +25,7 @@ pub mod observation;
 pub mod offline_config;
 pub mod offline_grid;
 pub mod online_continuous;
+pub mod online_world;
 pub mod placement;
 pub mod rewards;
 pub mod scenario;

@@ -11,9 +11,13 @@
 //! obstacle_mask[O]
 //! ```
 //! Neighbours are those whose centre lies within the radius, nearest first (ties by index).
+//! They are found through a [`NeighbourIndex`] of the state (uniform grids with cells of the
+//! radius), so observing all m obstacles costs O(m) rather than O(m²) for bounded density;
+//! the index only narrows the candidates, the radius test and the order are exact.
 
 use serde::{Deserialize, Serialize};
 
+use crate::sim::spatial::UniformGrid;
 use crate::sim::{Vec2, World};
 
 pub const OWN_FEATURES: usize = 6;
@@ -59,31 +63,48 @@ impl LocalObservation {
     }
 }
 
-/// What obstacle `j` observes within `radius`.
-pub fn observe(world: &World, j: usize, radius: f64, layout: ObservationLayout) -> LocalObservation {
+/// Agent positions and obstacle centres of one state, in uniform grids: rebuilt after every
+/// reset and step (O(n + m)), then shared by all m observations of that state.
+#[derive(Clone, Debug, Default)]
+pub struct NeighbourIndex {
+    agents: UniformGrid,
+    obstacles: UniformGrid,
+}
+
+impl NeighbourIndex {
+    pub fn rebuild(&mut self, world: &World, radius: f64) {
+        self.agents.rebuild_points(world.agents.iter().map(|a| a.position), radius);
+        self.obstacles.rebuild_points(world.obstacles.iter().map(|o| o.rect.center), radius);
+    }
+}
+
+/// What obstacle `j` observes within `radius`, given the `index` of the same state.
+pub fn observe(world: &World, index: &NeighbourIndex, j: usize, radius: f64, layout: ObservationLayout) -> LocalObservation {
     let me = &world.obstacles[j];
     let c = me.rect.center;
     let r_sq = radius * radius;
+    // The grid query is a box test on cells; a little slack keeps a body at exactly the radius
+    // from being dropped by rounding there. The exact test below decides.
+    let reach = radius * (1.0 + 1e-9) + 1e-12;
     let nearest = |items: &mut Vec<(f64, usize)>, max: usize| {
         items.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         items.truncate(max);
     };
-    let mut agents: Vec<(f64, usize)> = world
-        .agents
-        .iter()
-        .enumerate()
-        .map(|(i, a)| ((a.position - c).norm_squared(), i))
-        .filter(|&(d, _)| d <= r_sq)
-        .collect();
+    let mut agents: Vec<(f64, usize)> = Vec::new();
+    index.agents.for_each_near(c, reach, |i| {
+        let d = (world.agents[i].position - c).norm_squared();
+        if d <= r_sq {
+            agents.push((d, i));
+        }
+    });
     nearest(&mut agents, layout.max_agents);
-    let mut obstacles: Vec<(f64, usize)> = world
-        .obstacles
-        .iter()
-        .enumerate()
-        .filter(|&(k, _)| k != j)
-        .map(|(k, o)| ((o.rect.center - c).norm_squared(), k))
-        .filter(|&(d, _)| d <= r_sq)
-        .collect();
+    let mut obstacles: Vec<(f64, usize)> = Vec::new();
+    index.obstacles.for_each_near(c, reach, |k| {
+        let d = (world.obstacles[k].rect.center - c).norm_squared();
+        if k != j && d <= r_sq {
+            obstacles.push((d, k));
+        }
+    });
     nearest(&mut obstacles, layout.max_obstacles);
     let rel = |p: Vec2| p - c;
     LocalObservation {

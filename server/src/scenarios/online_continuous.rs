@@ -15,19 +15,18 @@
 //! - local_j = −collision_penalty · (stopped moves + agents overlapping obstacle j)
 //!   − [energy_saving] speed_penalty · ‖u_j‖ / u_max.
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::checks::{count_in_range, non_negative, positive, MAX_BODIES, MAX_THREADS};
 use super::kind::ScenarioKind;
-use super::observation::{observe, LocalObservation, ObservationLayout};
-use super::placement::{discs_in_region, rects_in_region, Region};
+use super::observation::{observe, LocalObservation, NeighbourIndex, ObservationLayout};
+use super::online_world::{build_world, Tiling};
+use super::placement::Region;
 use super::rewards::RewardConfig;
 use super::scenario::{Action, Scenario, Transition};
 use crate::completeness::Regions;
 use crate::metrics::{self, EpisodeSummary};
-use crate::sim::{Agent, Obstacle, OrcaParams, Rect, SimError, StepReport, Vec2, World, WorldConfig};
+use crate::sim::{OrcaParams, Rect, SimError, StepReport, Vec2, World};
 
 /// Parameters of the online scenario. The paper fixes the acceleration limit (0.1), the
 /// communication radius (2) and the episode length (500); everything else is ours.
@@ -80,6 +79,11 @@ pub struct OnlineConfig {
     pub starts: Option<Vec<[f64; 2]>>,
     /// Fixed goal positions instead of random ones (default: none).
     pub goals: Option<Vec<[f64; 2]>>,
+    /// Copies ("tiles") of the arena side by side along x, each with `agents` agents and
+    /// `obstacles` obstacles drawn as in one arena: k tiles make a world k times larger in area
+    /// with k times the bodies at the same density (see `online_world`). Not with `starts` or
+    /// `goals` (default: 1).
+    pub scale: usize,
 }
 
 impl Default for OnlineConfig {
@@ -108,12 +112,13 @@ impl Default for OnlineConfig {
             threads: 1,
             starts: None,
             goals: None,
+            scale: 1,
         }
     }
 }
 
 /// Checks explicit positions: inside `region` (with the agent's radius) and not overlapping.
-pub(crate) fn check_positions(
+pub(super) fn check_positions(
     field: &str,
     points: &[[f64; 2]],
     count: usize,
@@ -184,6 +189,7 @@ impl OnlineConfig {
                 return Err(SimError::config(name, "must lie inside online.bounds"));
             }
         }
+        self.validate_scale()?;
         if let Some(s) = &self.starts {
             check_positions("online.starts", s, self.agents, self.agent_radius, &self.start_region.rect())?;
         }
@@ -191,6 +197,47 @@ impl OnlineConfig {
             check_positions("online.goals", g, self.agents, self.agent_radius, &self.goal_region.rect())?;
         }
         Ok(())
+    }
+
+    /// `online.scale`: at least 1, with random starts and goals, and small enough that the
+    /// bodies and the widened bounds stay within the limits every config is held to.
+    fn validate_scale(&self) -> Result<(), SimError> {
+        let most = MAX_BODIES / self.agents.max(self.obstacles).max(1);
+        count_in_range("online.scale", self.scale, false, most)?;
+        if self.scale > 1 && (self.starts.is_some() || self.goals.is_some()) {
+            return Err(SimError::config(
+                "online.scale",
+                "must be 1 with online.starts or online.goals (they place the agents of one arena)",
+            ));
+        }
+        let right = self.world_bounds().max[0];
+        if !(right.abs() <= super::checks::MAX_COORDINATE) {
+            return Err(SimError::config(
+                "online.scale",
+                format!("widens online.bounds to x = {right}, beyond {:e}", super::checks::MAX_COORDINATE),
+            ));
+        }
+        Ok(())
+    }
+
+    /// How the arena is tiled (`scale` copies of `bounds` along x).
+    pub fn tiling(&self) -> Tiling {
+        Tiling::of(self)
+    }
+
+    /// The world's bounds: `bounds` widened over every tile.
+    pub fn world_bounds(&self) -> Region {
+        self.tiling().widen(&self.bounds)
+    }
+
+    /// Agents of the whole world (`scale × agents`).
+    pub fn total_agents(&self) -> usize {
+        self.agents.saturating_mul(self.scale.max(1))
+    }
+
+    /// Obstacles of the whole world (`scale × obstacles`).
+    pub fn total_obstacles(&self) -> usize {
+        self.obstacles.saturating_mul(self.scale.max(1))
     }
 
     pub fn observation_layout(&self) -> ObservationLayout {
@@ -204,7 +251,8 @@ impl OnlineConfig {
     /// position is within `extent + reach`, a goal offset within the diagonal plus `reach`, a
     /// neighbour within the communication radius, and speeds, sizes and masks are smaller.
     pub fn value_bound(&self) -> f64 {
-        let (lo, hi) = (self.bounds.min, self.bounds.max);
+        let bounds = self.world_bounds();
+        let (lo, hi) = (bounds.min, bounds.max);
         let extent = lo.iter().chain(hi.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
         let diagonal = (hi[0] - lo[0]).hypot(hi[1] - lo[1]);
         let reach =
@@ -218,6 +266,8 @@ pub struct OnlineContinuous {
     pub config: OnlineConfig,
     pub rewards: RewardConfig,
     world: World,
+    /// Where the bodies of `world` are, for the observations (rebuilt with every change).
+    index: NeighbourIndex,
     seed: u64,
     terminated: bool,
     truncated: bool,
@@ -229,10 +279,13 @@ impl OnlineContinuous {
         config.validate()?;
         rewards.validate()?;
         let world = build_world(&config, 0)?;
+        let mut index = NeighbourIndex::default();
+        index.rebuild(&world, config.communication_radius);
         Ok(Self {
             config,
             rewards,
             world,
+            index,
             seed: 0,
             terminated: false,
             truncated: false,
@@ -250,7 +303,7 @@ impl OnlineContinuous {
 
     /// Obstacle `j`'s local observation.
     pub fn observe(&self, j: usize) -> LocalObservation {
-        observe(&self.world, j, self.config.communication_radius, self.config.observation_layout())
+        observe(&self.world, &self.index, j, self.config.communication_radius, self.config.observation_layout())
     }
 
     /// Team reward of the transition from `before` (agent positions and arrival before the step).
@@ -276,69 +329,6 @@ impl OnlineContinuous {
     }
 }
 
-fn build_world(config: &OnlineConfig, seed: u64) -> Result<World, SimError> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let r = config.agent_radius;
-    // Paper §III setup: starts (and goals) at least 2r̂ apart as discs and 2r̂ from the
-    // region's boundary, i.e. centres 4r̂ apart.
-    let starts = match &config.starts {
-        Some(s) => check_positions("online.starts", s, config.agents, r, &config.start_region.rect())?,
-        None => discs_in_region(
-            &mut rng,
-            &config.start_region.rect(),
-            config.agents,
-            r,
-            2.0 * r,
-            4.0 * r,
-            "online.start_region",
-        )?,
-    };
-    let goals = match &config.goals {
-        Some(g) => check_positions("online.goals", g, config.agents, r, &config.goal_region.rect())?,
-        None => discs_in_region(
-            &mut rng,
-            &config.goal_region.rect(),
-            config.agents,
-            r,
-            2.0 * r,
-            4.0 * r,
-            "online.goal_region",
-        )?,
-    };
-    let half = Vec2::new(config.obstacle_size[0], config.obstacle_size[1]) * 0.5;
-    let avoid = [config.start_region.rect(), config.goal_region.rect()];
-    let rects = rects_in_region(
-        &mut rng,
-        &config.obstacle_region.rect(),
-        config.obstacles,
-        half,
-        config.obstacle_gap,
-        &avoid,
-        "online.obstacles",
-    )?;
-    let agents = starts
-        .iter()
-        .zip(&goals)
-        .map(|(&s, &g)| {
-            let mut a = Agent::new(s, g, r, config.agent_max_speed, config.goal_tolerance);
-            a.pref_speed = config.agent_pref_speed.min(config.agent_max_speed);
-            a
-        })
-        .collect();
-    let obstacles = rects
-        .into_iter()
-        .map(|rect| Obstacle::new(rect, config.obstacle_max_speed, config.obstacle_max_accel))
-        .collect();
-    let wc = WorldConfig {
-        time_step: config.time_step,
-        bounds: config.bounds.rect(),
-        orca: config.orca.clone(),
-        threads: config.threads,
-        walls: true,
-    };
-    World::new(wc, agents, obstacles)
-}
-
 impl Scenario for OnlineContinuous {
     fn kind(&self) -> ScenarioKind {
         ScenarioKind::OnlineContinuous
@@ -346,6 +336,7 @@ impl Scenario for OnlineContinuous {
 
     fn reset(&mut self, seed: u64) -> Result<(), SimError> {
         self.world = build_world(&self.config, seed)?;
+        self.index.rebuild(&self.world, self.config.communication_radius);
         self.seed = seed;
         self.terminated = false;
         self.truncated = false;
@@ -369,6 +360,7 @@ impl Scenario for OnlineContinuous {
         };
         let before: Vec<(Vec2, bool)> = self.world.agents.iter().map(|a| (a.position, a.arrived())).collect();
         let report = self.world.step(desired)?;
+        self.index.rebuild(&self.world, self.config.communication_radius);
         let team = self.team_reward(&before);
         let rw = &self.rewards;
         let rewards = self
@@ -402,9 +394,9 @@ impl Scenario for OnlineContinuous {
     fn regions(&self) -> Regions {
         let c = &self.config;
         Regions {
-            environment: c.bounds.rect(),
-            starts: vec![c.start_region.rect()],
-            goals: vec![c.goal_region.rect()],
+            environment: c.world_bounds().rect(),
+            starts: c.tiling().every_tile(&c.start_region),
+            goals: c.tiling().every_tile(&c.goal_region),
             obstacles: self.world.obstacles.iter().map(|o| o.rect).collect(),
             agent_radii: self.world.agents.iter().map(|a| a.radius).collect(),
             agent_max_speed: c.agent_max_speed,

@@ -1,6 +1,8 @@
 //! Seeded random placement of bodies without overlap (rejection sampling with a bounded number
 //! of attempts, so an impossible request fails with an error instead of looping).
 
+use std::collections::HashMap;
+
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -27,31 +29,9 @@ pub fn discs_in_region(
     spacing: f64,
     field: &str,
 ) -> Result<Vec<Vec2>, SimError> {
-    let margin = radius + clearance;
-    let inner_half = region.half_extents - Vec2::new(margin, margin);
-    if inner_half.x < 0.0 || inner_half.y < 0.0 {
-        return Err(SimError::config(field, format!("region is too small for agents of radius {radius}")));
-    }
-    let inner = Rect::new(region.center, inner_half);
-    let mut out: Vec<Vec2> = Vec::new();
-    for _ in 0..count {
-        let mut placed = false;
-        for _ in 0..ATTEMPTS_PER_BODY {
-            let p = uniform_in(rng, &inner);
-            if out.iter().all(|q| (p - *q).norm() >= spacing) {
-                out.push(p);
-                placed = true;
-                break;
-            }
-        }
-        if !placed {
-            return Err(SimError::config(
-                field,
-                format!("could not place {count} agents {spacing} m apart in the region"),
-            ));
-        }
-    }
-    Ok(out)
+    let mut placed = PlacedDiscs::new(spacing);
+    placed.add_in_region(rng, region, count, radius, clearance, field)?;
+    Ok(placed.centres)
 }
 
 /// `count` rectangles of `half_extents` inside `region`, at least `gap` apart from each other
@@ -65,30 +45,161 @@ pub fn rects_in_region(
     avoid: &[Rect],
     field: &str,
 ) -> Result<Vec<Rect>, SimError> {
-    let inner_half = region.half_extents - half_extents;
-    if inner_half.x < 0.0 || inner_half.y < 0.0 {
-        return Err(SimError::config(field, "obstacles are larger than their region"));
+    let mut placed = PlacedRects::new(half_extents, gap);
+    placed.add_in_region(rng, region, count, avoid, field)?;
+    Ok(placed.rects)
+}
+
+/// Disc centres placed so far, at least `spacing` apart: each candidate is tested against the
+/// centres in its own and the 8 neighbouring cells only (cells are a little larger than
+/// `spacing`), so placing `n` discs costs O(n) tests rather than O(n²). Whether a candidate is
+/// accepted is exactly what testing it against every centre would say, so the random draws,
+/// and the layout, are the same as with that test.
+pub struct PlacedDiscs {
+    pub centres: Vec<Vec2>,
+    spacing: f64,
+    index: CellIndex,
+}
+
+impl PlacedDiscs {
+    pub fn new(spacing: f64) -> Self {
+        Self { centres: Vec::new(), spacing, index: CellIndex::new(spacing) }
     }
-    let inner = Rect::new(region.center, inner_half);
-    let mut out: Vec<Rect> = Vec::new();
-    for k in 0..count {
-        let mut placed = false;
-        for _ in 0..ATTEMPTS_PER_BODY {
-            let r = Rect::new(uniform_in(rng, &inner), half_extents);
-            if out.iter().chain(avoid).all(|q| !r.aabb_near(q, gap)) {
-                out.push(r);
-                placed = true;
-                break;
+
+    /// Adds `count` discs of `radius` inside `region`, each at least `clearance` from its
+    /// boundary and `spacing` from every disc placed before (in this call or an earlier one).
+    pub fn add_in_region(
+        &mut self,
+        rng: &mut ChaCha8Rng,
+        region: &Rect,
+        count: usize,
+        radius: f64,
+        clearance: f64,
+        field: &str,
+    ) -> Result<(), SimError> {
+        let margin = radius + clearance;
+        let inner_half = region.half_extents - Vec2::new(margin, margin);
+        if inner_half.x < 0.0 || inner_half.y < 0.0 {
+            return Err(SimError::config(field, format!("region is too small for agents of radius {radius}")));
+        }
+        let inner = Rect::new(region.center, inner_half);
+        let spacing = self.spacing;
+        for _ in 0..count {
+            let mut placed = false;
+            for _ in 0..ATTEMPTS_PER_BODY {
+                let p = uniform_in(rng, &inner);
+                let centres = &self.centres;
+                if !self.index.any_near(p, |k| (p - centres[k]).norm() < spacing) {
+                    self.index.insert(p, self.centres.len());
+                    self.centres.push(p);
+                    placed = true;
+                    break;
+                }
+            }
+            if !placed {
+                return Err(SimError::config(
+                    field,
+                    format!("could not place {count} agents {spacing} m apart in the region"),
+                ));
             }
         }
-        if !placed {
-            return Err(SimError::config(
-                field,
-                format!("could not place obstacle {} of {count} without overlap: too many for the region", k + 1),
-            ));
-        }
+        Ok(())
     }
-    Ok(out)
+}
+
+/// Rectangles of one size placed so far, at least `gap` apart (indexed like [`PlacedDiscs`]).
+pub struct PlacedRects {
+    pub rects: Vec<Rect>,
+    half_extents: Vec2,
+    gap: f64,
+    index: CellIndex,
+}
+
+impl PlacedRects {
+    pub fn new(half_extents: Vec2, gap: f64) -> Self {
+        // Two rectangles closer than `gap` have centres within 2·half + gap on each axis.
+        let reach = 2.0 * half_extents.x.max(half_extents.y) + gap;
+        Self { rects: Vec::new(), half_extents, gap, index: CellIndex::new(reach) }
+    }
+
+    /// Adds `count` rectangles inside `region`, at least `gap` from every rectangle placed
+    /// before (in this call or an earlier one) and from every rectangle in `avoid`.
+    pub fn add_in_region(
+        &mut self,
+        rng: &mut ChaCha8Rng,
+        region: &Rect,
+        count: usize,
+        avoid: &[Rect],
+        field: &str,
+    ) -> Result<(), SimError> {
+        let half_extents = self.half_extents;
+        let inner_half = region.half_extents - half_extents;
+        if inner_half.x < 0.0 || inner_half.y < 0.0 {
+            return Err(SimError::config(field, "obstacles are larger than their region"));
+        }
+        let inner = Rect::new(region.center, inner_half);
+        let gap = self.gap;
+        for k in 0..count {
+            let mut placed = false;
+            for _ in 0..ATTEMPTS_PER_BODY {
+                let r = Rect::new(uniform_in(rng, &inner), half_extents);
+                let rects = &self.rects;
+                if !avoid.iter().any(|q| r.aabb_near(q, gap)) && !self.index.any_near(r.center, |i| r.aabb_near(&rects[i], gap))
+                {
+                    self.index.insert(r.center, self.rects.len());
+                    self.rects.push(r);
+                    placed = true;
+                    break;
+                }
+            }
+            if !placed {
+                return Err(SimError::config(
+                    field,
+                    format!("could not place obstacle {} of {count} without overlap: too many for the region", k + 1),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Points hashed into square cells of at least `reach`: every point within `reach` of a query
+/// (on each axis) lies in the query's cell or one of its 8 neighbours. Unbounded (a map of the
+/// occupied cells), so a sparse region costs nothing; the map's order is never observed.
+struct CellIndex {
+    cell: f64,
+    cells: HashMap<(i64, i64), Vec<usize>>,
+}
+
+impl CellIndex {
+    fn new(reach: f64) -> Self {
+        // 0.1 % larger than the reach, so that rounding in the division cannot push a point
+        // within reach two cells away; the floor keeps a zero reach finite.
+        Self { cell: (reach * 1.001).max(1e-9), cells: HashMap::new() }
+    }
+
+    fn key(&self, p: Vec2) -> (i64, i64) {
+        // `as` saturates: far-out coordinates share an edge cell, which stays correct.
+        ((p.x / self.cell).floor() as i64, (p.y / self.cell).floor() as i64)
+    }
+
+    fn insert(&mut self, p: Vec2, item: usize) {
+        let key = self.key(p);
+        self.cells.entry(key).or_default().push(item);
+    }
+
+    /// Whether `hit` holds for any item in the cells around `p`.
+    fn any_near(&self, p: Vec2, mut hit: impl FnMut(usize) -> bool) -> bool {
+        let (cx, cy) = self.key(p);
+        for y in cy.saturating_sub(1)..=cy.saturating_add(1) {
+            for x in cx.saturating_sub(1)..=cx.saturating_add(1) {
+                if self.cells.get(&(x, y)).is_some_and(|items| items.iter().any(|&k| hit(k))) {
+                    return true;
+                }
+            }
+        }
+        false
+    }
 }
 
 /// An axis-aligned region in config files: `{ min = [x, y], max = [x, y] }`.

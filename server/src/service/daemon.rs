@@ -256,7 +256,16 @@ fn tempfile_probe(dir: &std::path::Path) -> std::io::Result<()> {
     std::fs::remove_file(probe)
 }
 
-async fn publish_one(session: &zenoh::Session, p: Publication) {
+async fn publish_one(session: &zenoh::Session, mut p: Publication) {
+    let start = std::time::Instant::now();
+    let summary = match (&mut p.frame.header.body, &p.meter) {
+        // Every earlier publication of the episode has been put: its totals are complete.
+        (envopt_protocol::Body::Episode { timing, .. }, Some(meter)) => {
+            *timing = Some(meter.0.timing());
+            true
+        }
+        _ => false,
+    };
     let bytes = encode(&p.frame);
     let put = session.put(&p.key, bytes);
     let put = if p.droppable {
@@ -266,6 +275,9 @@ async fn publish_one(session: &zenoh::Session, p: Publication) {
     };
     if let Err(e) = put.await {
         warn!(key = %p.key, error = %e, "publish failed");
+    }
+    if let Some(meter) = p.meter.as_ref().filter(|_| !summary) {
+        meter.0.publication(start.elapsed());
     }
 }
 

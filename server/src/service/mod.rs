@@ -16,8 +16,8 @@
 //!   live owner tokens; [`counters`]: what the daemon counts ([`ServeReport`]).
 //! - [`registry`]: the only place that turns requests, actions and ticks into replies and
 //!   publications (no network): admission and leases, the batched step, the decentralized path.
-//! - [`world_entry`]: one world and its wire conversions; [`recording`]: what `--record`
-//!   writes.
+//! - [`world_entry`]: one world and its wire conversions (its spec in `world_spec`);
+//!   [`recording`]: what `--record` writes; [`timing`]: what each world's episode costs, by part.
 //! - [`decentralized`]: the lockstep/realtime bookkeeping, a pure state machine.
 //! - [`limits`], [`request`]: the daemon's limits; scopes, typed errors and publications.
 
@@ -32,7 +32,9 @@ mod owners;
 pub mod recording;
 pub mod registry;
 pub mod request;
+pub mod timing;
 pub mod world_entry;
+mod world_spec;
 
 pub use config::{user_message, zenoh_config, ServeConfig, ServeError, DEFAULT_LISTEN};
 pub use counters::ServeReport;

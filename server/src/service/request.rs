@@ -30,6 +30,9 @@ pub struct Publication {
     /// Monitoring data (state, realtime observations) may be dropped under congestion; the rest
     /// may not.
     pub droppable: bool,
+    /// The episode meter its encoding and put are added to (observations and states), or, for
+    /// an episode summary, whose totals it carries (see [`timing`](super::timing)).
+    pub meter: Option<super::timing::Meter>,
 }
 
 /// A reply, encoded: its bytes, and what the daemon logs and counts about it.

@@ -1,15 +1,16 @@
 //! One world of the daemon: a scenario plus its episode bookkeeping, and the conversions between
 //! the scenario and the wire (specs, flat observation rows, action rows, state arrays).
 
-use envopt_protocol::{
-    Array, DType, EpisodeSummary, ErrorCode, GridSpec, Mode, SpaceSpec, Spec, StepInfo, WorldOutcome, WorldRef,
-};
+use envopt_protocol::{Array, EpisodeSummary, ErrorCode, Mode, Spec, StepInfo, WorldOutcome, WorldRef};
 
 use crate::scenarios::offline_grid::Phase;
 use crate::scenarios::{Action, AnyScenario, GridMove, Scenario, ScenarioConfig, ScenarioKind};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
 
 use super::decentralized::Decentral;
+use super::timing::Meter;
+use super::world_spec::spec_of;
 use crate::sim::Vec2;
 
 pub use super::request::RequestError;
@@ -46,6 +47,9 @@ pub struct WorldEntry {
     /// When the world is closed unless its owner shows a token again (`None`: the owner is
     /// there, or there is no lease).
     pub lease_expires: Option<std::time::Instant>,
+    /// What the current episode has cost, by part (a fresh meter at every reset, so that
+    /// publications still queued from the last episode count there).
+    pub meter: Meter,
 }
 
 /// A world's last centralized step: what it answered and what it replied.
@@ -100,6 +104,7 @@ impl LastStep {
 
 /// Step outcome of one world.
 pub struct WorldStep {
+    /// Observation rows (empty for a decentralized world, which publishes messages instead).
     pub observations: Vec<f32>,
     pub rewards: Vec<f32>,
     pub terminated: bool,
@@ -128,6 +133,7 @@ impl WorldEntry {
             finished_recording: None,
             owner: None,
             lease_expires: None,
+            meter: Meter::default(),
         })
     }
 
@@ -142,14 +148,26 @@ impl WorldEntry {
         }
     }
 
+    /// Starts an episode; returns its first observation rows.
     pub fn reset(&mut self, seed: u64) -> Result<Vec<f32>, RequestError> {
+        let start = Instant::now();
         self.scenario.as_dyn_mut().reset(seed)?;
+        self.meter = Meter::default();
+        self.meter.0.reset(start.elapsed());
         self.episode += 1;
         self.seed = seed;
         self.ready = true;
         self.last_step = None;
         self.recording = self.record.then(|| Recording { seed, ..Default::default() });
-        Ok(self.observations())
+        Ok(self.timed_observations())
+    }
+
+    /// [`observations`](Self::observations), timed.
+    fn timed_observations(&self) -> Vec<f32> {
+        let start = Instant::now();
+        let rows = self.observations();
+        self.meter.0.observations(start.elapsed());
+        rows
     }
 
     /// Observation rows, flattened.
@@ -196,7 +214,7 @@ impl WorldEntry {
         let w = self.scenario.as_dyn().world();
         // Before the first reset the world is empty: count what the config asks for.
         let asked = match &self.scenario {
-            AnyScenario::Online(s) => s.config.agents + s.config.obstacles,
+            AnyScenario::Online(s) => s.config.total_agents() + s.config.total_obstacles(),
             AnyScenario::Offline(s) => s.config.agents + s.config.obstacles,
         };
         asked.max(w.agents.len() + w.obstacles.len())
@@ -350,6 +368,7 @@ impl WorldEntry {
     /// offline navigation: the daemon sets it when it stops, so that a long request does not
     /// hold up its exit. The world is then left mid-episode.
     pub fn apply_unless(&mut self, action: &Checked, cancel: &AtomicBool) -> Result<WorldStep, RequestError> {
+        let start = Instant::now();
         let mut t = self.scenario.as_dyn_mut().step(&action.action)?;
         let mut info = StepInfo::default();
         if let AnyScenario::Offline(s) = &mut self.scenario {
@@ -360,6 +379,7 @@ impl WorldEntry {
                 t = s.step(&Action::Wait)?;
             }
         }
+        self.meter.0.step(start.elapsed());
         if let AnyScenario::Online(s) = &self.scenario {
             let r = s.last_report();
             info.blocked = r.blocked.iter().enumerate().filter(|(_, b)| **b).map(|(j, _)| j as u32).collect();
@@ -383,7 +403,8 @@ impl WorldEntry {
             }
         }
         Ok(WorldStep {
-            observations: self.observations(),
+            // A decentralized step publishes observation messages instead (built and timed there).
+            observations: if self.decentral.is_some() { Vec::new() } else { self.timed_observations() },
             rewards: t.rewards.iter().map(|&r| r as f32).collect(),
             terminated: t.terminated,
             truncated: t.truncated,
@@ -419,85 +440,5 @@ impl WorldEntry {
             Array::f32("agents", &[w.agents.len() as u32, 7], &agents),
             Array::f32("obstacles", &[w.obstacles.len() as u32, 6], &obstacles),
         ]
-    }
-}
-
-fn spec_of(scenario: &AnyScenario, mode: Mode) -> Spec {
-    match scenario {
-        AnyScenario::Online(s) => {
-            let c = &s.config;
-            let m = s.num_obstacles() as u32;
-            Spec {
-                scenario: ScenarioKind::OnlineContinuous.name().into(),
-                mode,
-                agents: c.agents as u32,
-                obstacles: m,
-                observation: SpaceSpec {
-                    rows: m,
-                    width: c.observation_layout().flat_len() as u32,
-                    dtype: DType::F32,
-                    low: Some(-c.value_bound() as f32),
-                    high: Some(c.value_bound() as f32),
-                    discrete: None,
-                },
-                action: SpaceSpec {
-                    rows: m,
-                    width: 2,
-                    dtype: DType::F32,
-                    low: Some(-c.obstacle_max_speed as f32),
-                    high: Some(c.obstacle_max_speed as f32),
-                    discrete: None,
-                },
-                max_steps: c.max_steps,
-                time_step: c.time_step,
-                communication_radius: c.communication_radius,
-                max_observed_agents: c.max_observed_agents as u32,
-                max_observed_obstacles: c.max_observed_obstacles as u32,
-                bounds: [c.bounds.min[0], c.bounds.min[1], c.bounds.max[0], c.bounds.max[1]],
-                grid: None,
-            }
-        }
-        AnyScenario::Offline(s) => {
-            let c = &s.config;
-            Spec {
-                scenario: ScenarioKind::OfflineGrid.name().into(),
-                mode,
-                agents: c.agents as u32,
-                obstacles: s.num_obstacles() as u32,
-                observation: SpaceSpec {
-                    rows: 1,
-                    width: (c.planes() * c.width * c.height) as u32,
-                    dtype: DType::F32,
-                    low: Some(0.0),
-                    high: Some(1.0),
-                    discrete: None,
-                },
-                action: SpaceSpec {
-                    rows: 1,
-                    width: 1,
-                    dtype: DType::F32,
-                    low: Some(0.0),
-                    high: Some(4.0),
-                    discrete: Some(5),
-                },
-                max_steps: c.max_steps,
-                time_step: c.time_step,
-                communication_radius: 0.0,
-                max_observed_agents: 0,
-                max_observed_obstacles: 0,
-                bounds: [0.0, 0.0, c.width as f64 * c.cell_size, c.height as f64 * c.cell_size],
-                grid: Some(GridSpec {
-                    width: c.width as u32,
-                    height: c.height as u32,
-                    planes: c.planes() as u32,
-                    cell_size: c.cell_size,
-                    rounds: c.rounds as u32,
-                    turns: (c.rounds * c.obstacles) as u32,
-                    // Turn k moves obstacle k mod m (offline_grid.rs).
-                    turn_order: (0..c.obstacles as u32).collect(),
-                    corridor_plane: c.corridor_plane,
-                }),
-            }
-        }
     }
 }

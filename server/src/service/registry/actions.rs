@@ -88,6 +88,7 @@ impl Registry {
                             }),
                         ),
                         droppable: false,
+                        meter: None,
                     });
                 }
                 if !over {

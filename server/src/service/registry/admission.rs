@@ -134,7 +134,7 @@ impl Registry {
                         format!("world {world:?}: {field}")
                     })?;
                 }
-                (c.online.agents.saturating_add(c.online.obstacles), 1u64)
+                (c.online.total_agents().saturating_add(c.online.total_obstacles()), 1u64)
             }
             // The last design turn runs the whole navigation within its request.
             ScenarioKind::OfflineGrid => {

@@ -13,13 +13,21 @@ impl Registry {
         let Some(e) = self.worlds.get(world) else { return Vec::new() };
         let mut out = Vec::new();
         if self.publish_state && self.state_wanted {
-            out.push(Publication { key: keys::state(&self.namespace, world), frame: state_frame(e), droppable: true });
+            out.push(Publication {
+                key: keys::state(&self.namespace, world),
+                frame: state_frame(e),
+                droppable: true,
+                meter: Some(e.meter.clone()),
+            });
         }
         if let Some(summary) = finished {
+            // The publisher completes the publications part when it encodes this message.
+            let timing = Some(e.meter.0.timing());
             out.push(Publication {
                 key: keys::episode(&self.namespace, world),
-                frame: Frame::new(world, e.episode, e.step_index(), Body::Episode { summary }),
+                frame: Frame::new(world, e.episode, e.step_index(), Body::Episode { summary, timing }),
                 droppable: false,
+                meter: Some(e.meter.clone()),
             });
         }
         out
@@ -36,7 +44,8 @@ pub(super) fn state_frame(e: &WorldEntry) -> Frame {
 /// the obstacle's `neighbours` (the ids in its slots) and its `listeners`, the inverse relation:
 /// the obstacles whose `neighbours` list it, ascending, so that its worker sends its round
 /// messages to exactly the workers that wait for them.
-pub(super) fn observation_publications(ns: &str, e: &WorldEntry) -> Vec<Publication> {
+pub fn observation_publications(ns: &str, e: &WorldEntry) -> Vec<Publication> {
+    let start = std::time::Instant::now();
     let droppable = e.mode == Mode::Realtime;
     let m = e.spec.obstacles as usize;
     let observed: Vec<(Vec<f32>, Vec<u32>)> = (0..m).map(|j| e.local_observation(j)).collect();
@@ -47,19 +56,23 @@ pub(super) fn observation_publications(ns: &str, e: &WorldEntry) -> Vec<Publicat
             listeners[j as usize].push(i as u32);
         }
     }
-    observed
+    let step = e.step_index();
+    let out = observed
         .into_iter()
         .zip(listeners)
         .enumerate()
         .map(|(j, ((row, neighbours), listeners))| Publication {
             key: keys::observation(ns, &e.id, j as u32),
-            frame: Frame::new(&e.id, e.episode, e.step_index(), Body::Observation { obstacle: j as u32 })
+            frame: Frame::new(&e.id, e.episode, step, Body::Observation { obstacle: j as u32 })
                 .with(Array::f32("observation", &[row.len() as u32], &row))
                 .with(Array::u32("neighbours", &[neighbours.len() as u32], &neighbours))
                 .with(Array::u32("listeners", &[listeners.len() as u32], &listeners)),
             droppable,
+            meter: Some(e.meter.clone()),
         })
-        .collect()
+        .collect();
+    e.meter.0.observations(start.elapsed());
+    out
 }
 
 pub(super) fn rejected(ns: &str, world: &str, episode: u64, step: u64, obstacle: u32, e: RequestError) -> Publication {
@@ -72,5 +85,6 @@ pub(super) fn rejected(ns: &str, world: &str, episode: u64, step: u64, obstacle:
             Body::Event(Event::Rejected { obstacle, code: e.code, message: e.message }),
         ),
         droppable: false,
+        meter: None,
     }
 }
