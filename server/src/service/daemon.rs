@@ -9,14 +9,14 @@ use std::time::Duration;
 
 use envopt_protocol::{encode, keys, ErrorCode};
 use tokio::sync::{mpsc, watch};
-use tracing::{error, info, warn};
-use zenoh::qos::{CongestionControl, Priority};
+use tracing::{error, info};
 
 use super::config::{zenoh_config, zerr, ServeConfig, ServeError};
 use super::counters::{ServeReport, Shared};
 use super::ingress::{literal, queue_action, queue_query, Incoming, QUEUE_CAPACITY};
 use super::namespace::{LoopContext, Namespace};
 use super::owners::OwnerTable;
+use super::publisher::Publishers;
 use super::registry::{Registry, WorldDefaults};
 use super::request::{Publication, RequestError, Scope};
 
@@ -152,8 +152,9 @@ impl Daemon {
         let publisher = {
             let session = session.clone();
             tokio::spawn(async move {
+                let mut publishers = Publishers::default();
                 while let Some(p) = pub_rx.recv().await {
-                    publish_one(&session, p).await;
+                    publishers.publish(&session, p).await;
                 }
             })
         };
@@ -254,31 +255,6 @@ fn tempfile_probe(dir: &std::path::Path) -> std::io::Result<()> {
     let probe = dir.join(format!(".envopt-probe-{}", std::process::id()));
     std::fs::write(&probe, b"")?;
     std::fs::remove_file(probe)
-}
-
-async fn publish_one(session: &zenoh::Session, mut p: Publication) {
-    let start = std::time::Instant::now();
-    let summary = match (&mut p.frame.header.body, &p.meter) {
-        // Every earlier publication of the episode has been put: its totals are complete.
-        (envopt_protocol::Body::Episode { timing, .. }, Some(meter)) => {
-            *timing = Some(meter.0.timing());
-            true
-        }
-        _ => false,
-    };
-    let bytes = encode(&p.frame);
-    let put = session.put(&p.key, bytes);
-    let put = if p.droppable {
-        put.congestion_control(CongestionControl::Drop).priority(Priority::DataLow)
-    } else {
-        put.congestion_control(CongestionControl::Block)
-    };
-    if let Err(e) = put.await {
-        warn!(key = %p.key, error = %e, "publish failed");
-    }
-    if let Some(meter) = p.meter.as_ref().filter(|_| !summary) {
-        meter.0.publication(start.elapsed());
-    }
 }
 
 /// How long the daemon may take to stop after SIGINT or SIGTERM before it exits regardless.

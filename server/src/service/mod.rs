@@ -13,7 +13,8 @@
 //!   [`run_blocking`] with its signals.
 //! - [`config`]: [`ServeConfig`] and the zenoh configuration made of it.
 //! - `namespace`: one namespace's loop; `ingress`: the zenoh callbacks' queues; `owners`: the
-//!   live owner tokens; [`counters`]: what the daemon counts ([`ServeReport`]).
+//!   live owner tokens; `publisher`: encoding and putting publications (declared publishers);
+//!   [`counters`]: what the daemon counts ([`ServeReport`]).
 //! - [`registry`]: the only place that turns requests, actions and ticks into replies and
 //!   publications (no network): admission and leases, the batched step, the decentralized path.
 //! - [`world_entry`]: one world and its wire conversions (its spec in `world_spec`);
@@ -29,6 +30,7 @@ mod ingress;
 pub mod limits;
 mod namespace;
 mod owners;
+mod publisher;
 pub mod recording;
 pub mod registry;
 pub mod request;
