@@ -22,7 +22,8 @@ fn field_of(e: SimError) -> String {
 
 #[test]
 fn every_agent_starts_and_ends_in_its_tile_and_obstacles_keep_their_gap_across_borders() {
-    let (k, c) = (6, scaled(6));
+    // A wide gap, so that a placement blind to the neighbouring tile would break it often.
+    let (k, c) = (6, OnlineConfig { obstacles: 6, obstacle_gap: 1.0, ..scaled(6) });
     let tiling = Tiling::of(&c);
     assert_eq!((tiling.width, tiling.height), (10.0, 10.0));
     let mut border_pairs = 0;
@@ -47,7 +48,7 @@ fn every_agent_starts_and_ends_in_its_tile_and_obstacles_keep_their_gap_across_b
             for (i, p) in w.obstacles[..j].iter().enumerate() {
                 assert!(!o.rect.aabb_near(&p.rect, c.obstacle_gap), "seed {seed}: obstacles {i} and {j} closer than the gap");
                 // Pairs of neighbouring tiles that a border-blind placement could have overlapped.
-                if i / c.obstacles != t && (o.rect.center.x - p.rect.center.x).abs() < 1.0 + c.obstacle_gap + 0.5 {
+                if i / c.obstacles != t && (o.rect.center.x - p.rect.center.x).abs() < 1.0 + c.obstacle_gap + 0.2 {
                     border_pairs += 1;
                 }
             }
