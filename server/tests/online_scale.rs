@@ -23,11 +23,11 @@ fn field_of(e: SimError) -> String {
 #[test]
 fn every_agent_starts_and_ends_in_its_tile_and_obstacles_keep_their_gap_across_borders() {
     // A wide gap, so that a placement blind to the neighbouring tile would break it often.
-    let (k, c) = (6, OnlineConfig { obstacles: 6, obstacle_gap: 1.0, ..scaled(6) });
+    let (k, c) = (6, OnlineConfig { obstacles: 6, obstacle_gap: 0.5, ..scaled(6) });
     let tiling = Tiling::of(&c);
     assert_eq!((tiling.width, tiling.height), (10.0, 10.0));
     let mut border_pairs = 0;
-    for seed in 0..8 {
+    for seed in 0..16 {
         let mut s = OnlineContinuous::new(c.clone(), RewardConfig::default()).unwrap();
         s.reset(seed).unwrap();
         let w = s.world();
