@@ -189,9 +189,9 @@ pub struct EpisodeTiming {
     pub reset_us: f64,
     /// The scenario's steps (actuators, planning, integration, contacts, rewards).
     pub simulation_us: f64,
-    /// Building observations: centralized, every step's observation rows; decentralized, every
-    /// obstacle's observation message (row, neighbours, listeners) after the reset and each step
-    /// but the last.
+    /// Building observations: centralized, the observation rows after the reset and every step;
+    /// decentralized, every obstacle's observation message (row, neighbours, listeners) after
+    /// the reset and every step but the last (one set per step).
     pub observations_us: f64,
     /// Encoding and putting the world's publications (decentralized observations and states;
     /// not the replies to requests), up to this message.

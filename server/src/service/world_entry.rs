@@ -159,7 +159,9 @@ impl WorldEntry {
         self.ready = true;
         self.last_step = None;
         self.recording = self.record.then(|| Recording { seed, ..Default::default() });
-        Ok(self.timed_observations())
+        // A decentralized world's reset reply carries rows too, but its workers act on the
+        // observation messages, which are what its meter counts.
+        Ok(if self.decentral.is_some() { self.observations() } else { self.timed_observations() })
     }
 
     /// [`observations`](Self::observations), timed.

@@ -1,7 +1,7 @@
 //! What a world publishes after a reset or step: its state, a finished episode's summary, each
 //! obstacle's observation (decentralized modes) and rejected actions.
 
-use envopt_protocol::{keys, Array, Body, Event, Frame, Mode};
+use envopt_protocol::{keys, Array, Body, EpisodeTiming, Event, Frame, Mode};
 
 use super::worlds::Registry;
 use crate::service::request::{Publication, RequestError};
@@ -21,8 +21,9 @@ impl Registry {
             });
         }
         if let Some(summary) = finished {
-            // The publisher completes the publications part when it encodes this message.
-            let timing = Some(e.meter.0.timing());
+            // The publications part is the publisher's to fill in, when it encodes this message
+            // (only it knows when every earlier publication has been put).
+            let timing = Some(EpisodeTiming { publications_us: 0.0, publications: 0, ..e.meter.0.timing() });
             out.push(Publication {
                 key: keys::episode(&self.namespace, world),
                 frame: Frame::new(world, e.episode, e.step_index(), Body::Episode { summary, timing }),
