@@ -4,7 +4,7 @@
 
 use envopt::scenarios::online_world::Tiling;
 use envopt::scenarios::placement::{uniform_in, PlacedRects};
-use envopt::scenarios::{OnlineConfig, OnlineContinuous, RewardConfig, Scenario, Action};
+use envopt::scenarios::{Action, OnlineConfig, OnlineContinuous, RewardConfig, Scenario};
 use envopt::sim::{Rect, SimError, Vec2};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -35,8 +35,14 @@ fn every_agent_starts_and_ends_in_its_tile_and_obstacles_keep_their_gap_across_b
         assert_eq!(w.config.bounds, Rect::from_corners(Vec2::zeros(), Vec2::new(60.0, 10.0)));
         for (i, a) in w.agents.iter().enumerate() {
             let t = i / c.agents;
-            assert!(tiling.shift(&c.start_region, t).rect().contains_disc(a.start, a.radius), "agent {i} starts in tile {t}");
-            assert!(tiling.shift(&c.goal_region, t).rect().contains_disc(a.goal, a.radius), "agent {i} ends in tile {t}");
+            assert!(
+                tiling.shift(&c.start_region, t).rect().contains_disc(a.start, a.radius),
+                "agent {i} starts in tile {t}"
+            );
+            assert!(
+                tiling.shift(&c.goal_region, t).rect().contains_disc(a.goal, a.radius),
+                "agent {i} ends in tile {t}"
+            );
             for (k2, b) in w.agents[..i].iter().enumerate() {
                 assert!((a.start - b.start).norm() >= 4.0 * a.radius, "seed {seed}: starts {k2} and {i}");
                 assert!((a.goal - b.goal).norm() >= 4.0 * a.radius, "seed {seed}: goals {k2} and {i}");
@@ -46,7 +52,10 @@ fn every_agent_starts_and_ends_in_its_tile_and_obstacles_keep_their_gap_across_b
             let t = j / c.obstacles;
             assert!(tiling.shift(&c.obstacle_region, t).rect().contains_rect(&o.rect), "obstacle {j} in tile {t}");
             for (i, p) in w.obstacles[..j].iter().enumerate() {
-                assert!(!o.rect.aabb_near(&p.rect, c.obstacle_gap), "seed {seed}: obstacles {i} and {j} closer than the gap");
+                assert!(
+                    !o.rect.aabb_near(&p.rect, c.obstacle_gap),
+                    "seed {seed}: obstacles {i} and {j} closer than the gap"
+                );
                 // Pairs of neighbouring tiles that a border-blind placement could have overlapped.
                 if i / c.obstacles != t && (o.rect.center.x - p.rect.center.x).abs() < 1.0 + c.obstacle_gap + 0.2 {
                     border_pairs += 1;
@@ -109,7 +118,10 @@ fn brute_force(s: &OnlineContinuous, j: usize) -> (Vec<usize>, Vec<usize>) {
         .filter(|&(k, _)| k != j)
         .map(|(k, o)| ((o.rect.center - c).norm_squared(), k))
         .filter(|&(d, _)| d <= r_sq);
-    (sorted(agents.collect(), s.config.max_observed_agents), sorted(obstacles.collect(), s.config.max_observed_obstacles))
+    (
+        sorted(agents.collect(), s.config.max_observed_agents),
+        sorted(obstacles.collect(), s.config.max_observed_obstacles),
+    )
 }
 
 #[test]
@@ -128,7 +140,9 @@ fn grid_observations_are_the_brute_force_ones_at_every_step() {
             listed += obstacles.len();
             agents_seen += agents.len();
         }
-        let v: Vec<Vec2> = (0..m).map(|j| Vec2::new(0.1 * (j as f64 + step as f64 * 0.1).cos(), 0.1 * (j as f64 * 1.7).sin())).collect();
+        let v: Vec<Vec2> = (0..m)
+            .map(|j| Vec2::new(0.1 * (j as f64 + step as f64 * 0.1).cos(), 0.1 * (j as f64 * 1.7).sin()))
+            .collect();
         s.step(&Action::Velocities(v)).unwrap();
     }
     assert!(listed > 40 * m && agents_seen > 0, "the lists were long enough to test ({listed}, {agents_seen})");
@@ -150,7 +164,9 @@ fn indexed_placement_is_the_exhaustive_placement() {
     }
     let region = Rect::from_corners(Vec2::new(-3.0, 2.0), Vec2::new(37.0, 12.0));
     for (seed, (half, gap, count)) in
-        [(Vec2::new(0.5, 0.5), 0.1, 60), (Vec2::new(0.2, 0.9), 0.0, 80), (Vec2::new(1.0, 0.3), 0.7, 40)].into_iter().enumerate()
+        [(Vec2::new(0.5, 0.5), 0.1, 60), (Vec2::new(0.2, 0.9), 0.0, 80), (Vec2::new(1.0, 0.3), 0.7, 40)]
+            .into_iter()
+            .enumerate()
     {
         let mut a = ChaCha8Rng::seed_from_u64(seed as u64);
         let mut b = ChaCha8Rng::seed_from_u64(seed as u64);

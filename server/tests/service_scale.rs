@@ -39,15 +39,14 @@ fn a_world_of_1000_obstacles_resets_and_steps_in_every_mode() {
         let (reply, publications) = r.handle(&Scope::World("w".into()), requests::reset("w", 2));
         let reply = reply.frame().unwrap();
         assert_eq!(reply.array("observations").unwrap().shape, vec![1000, spec.observation.width], "{mode:?}");
-        let observations = |p: &[Publication]| p.iter().filter(|p| matches!(p.frame.header.body, Body::Observation { .. })).count();
+        let observations =
+            |p: &[Publication]| p.iter().filter(|p| matches!(p.frame.header.body, Body::Observation { .. })).count();
         let mut timing = None;
         for step in 0..3u64 {
             let publications = match mode {
                 Mode::Centralized => {
-                    let (reply, publications) = r.handle(
-                        &Scope::World("w".into()),
-                        requests::step("w", 1, step, &vec![0.05f32; 2000], 2),
-                    );
+                    let (reply, publications) =
+                        r.handle(&Scope::World("w".into()), requests::step("w", 1, step, &vec![0.05f32; 2000], 2));
                     let outcomes = step_reply::outcomes(&reply.frame().unwrap()).expect("a step reply");
                     assert_eq!(outcomes[0].step, step + 1, "{mode:?}");
                     publications
@@ -90,10 +89,12 @@ async fn the_episode_message_carries_every_part_of_a_realtime_episode() {
         .unwrap();
     let episodes = s.declare_subscriber(keys::episode("default", "rt")).await.unwrap();
     let config = "[online]\nscale = 3\nmax_steps = 20\n";
-    let create = requests::create("rt", "online_continuous").with_config(config).with_mode(Mode::Realtime).with_period_ms(5);
+    let create =
+        requests::create("rt", "online_continuous").with_config(config).with_mode(Mode::Realtime).with_period_ms(5);
     request(&s, &keys::namespace_ctl("default"), &create.frame()).await;
     request(&s, &keys::world_ctl("default", "rt"), &requests::reset("rt", 9)).await;
-    let sample = tokio::time::timeout(Duration::from_secs(10), episodes.recv_async()).await.expect("an episode").unwrap();
+    let sample =
+        tokio::time::timeout(Duration::from_secs(10), episodes.recv_async()).await.expect("an episode").unwrap();
     let Body::Episode { summary, timing } = decode(&sample.payload().to_bytes()).unwrap().header.body else {
         panic!("not an episode")
     };

@@ -44,6 +44,9 @@ pub use rewards::RewardConfig;
 pub use scenario::{Action, Scenario, Transition};
 
 /// A scenario of either kind (the controllers need to know which one they drive).
+// One per world, made once: the 400-odd bytes the online variant has over the offline one
+// (its neighbour index) cost nothing, and a box would add a pointer chase to every step.
+#[allow(clippy::large_enum_variant)]
 pub enum AnyScenario {
     Offline(OfflineGrid),
     Online(OnlineContinuous),

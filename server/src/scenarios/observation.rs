@@ -79,7 +79,13 @@ impl NeighbourIndex {
 }
 
 /// What obstacle `j` observes within `radius`, given the `index` of the same state.
-pub fn observe(world: &World, index: &NeighbourIndex, j: usize, radius: f64, layout: ObservationLayout) -> LocalObservation {
+pub fn observe(
+    world: &World,
+    index: &NeighbourIndex,
+    j: usize,
+    radius: f64,
+    layout: ObservationLayout,
+) -> LocalObservation {
     let me = &world.obstacles[j];
     let c = me.rect.center;
     let r_sq = radius * radius;

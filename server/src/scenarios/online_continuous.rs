@@ -211,7 +211,7 @@ impl OnlineConfig {
             ));
         }
         let right = self.world_bounds().max[0];
-        if !(right.abs() <= super::checks::MAX_COORDINATE) {
+        if right.is_nan() || right.abs() > super::checks::MAX_COORDINATE {
             return Err(SimError::config(
                 "online.scale",
                 format!("widens online.bounds to x = {right}, beyond {:e}", super::checks::MAX_COORDINATE),

@@ -144,7 +144,8 @@ impl PlacedRects {
             for _ in 0..ATTEMPTS_PER_BODY {
                 let r = Rect::new(uniform_in(rng, &inner), half_extents);
                 let rects = &self.rects;
-                if !avoid.iter().any(|q| r.aabb_near(q, gap)) && !self.index.any_near(r.center, |i| r.aabb_near(&rects[i], gap))
+                if !avoid.iter().any(|q| r.aabb_near(q, gap))
+                    && !self.index.any_near(r.center, |i| r.aabb_near(&rects[i], gap))
                 {
                     self.index.insert(r.center, self.rects.len());
                     self.rects.push(r);

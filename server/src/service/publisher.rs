@@ -49,12 +49,7 @@ impl Publishers {
             self.sweep(start);
             let slot = (p.key.clone(), p.droppable);
             if !self.declared.contains_key(&slot) {
-                match session
-                    .declare_publisher(p.key.clone())
-                    .congestion_control(congestion)
-                    .priority(priority)
-                    .await
-                {
+                match session.declare_publisher(p.key.clone()).congestion_control(congestion).priority(priority).await {
                     Ok(publisher) => {
                         self.declared.insert(slot.clone(), (publisher, start));
                     }
