@@ -123,6 +123,7 @@ examples: build
 bench: setup build
 	$(CARGO) bench --bench orca
 	$(CARGO) bench --bench daemon
+	$(CARGO) bench --bench scale
 	$(VENV)/bin/pip install --quiet vmas==1.5.2
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/env_throughput.py
 	ENVOPT_BIN=$(BIN) ENVOPT_FLOOR_BIN=target/release/examples/z_floor $(PY) clients/python/bench/step_floor.py

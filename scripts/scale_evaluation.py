@@ -37,16 +37,27 @@ from envopt.rollout import Launcher  # noqa: E402
 BASELINES = ("none", "heuristic", "heuristic_paper")
 
 
-def learned(policy: str, m: int, scale: int, seeds: list[int], endpoint: str, hosts: int) -> tuple[list[dict], float]:
-    """The decentralized episodes (lockstep, worker hosts) and their wall time."""
+def learned(policy: str, m: int, scale: int, seeds: list[int], endpoint: str, hosts: int, tile_width: float | None = None) -> tuple[list[dict], float]:
+    """The decentralized episodes (lockstep, worker hosts) and their wall time; ``tile_width``:
+    the workers read their own position within its tile (``PolicyFile.in_tiles``)."""
     t = time.perf_counter()
-    launcher = Launcher(policy, m, endpoint, deadline_ms=max(5_000, 10 * m), obstacles_per_worker=math.ceil(m / hosts), scale=scale, start_timeout=600.0)
+    options = {} if tile_width is None else {"tile_width": tile_width}
+    launcher = Launcher(
+        policy,
+        m,
+        endpoint,
+        deadline_ms=max(5_000, 10 * m),
+        obstacles_per_worker=math.ceil(m / hosts),
+        scale=scale,
+        start_timeout=600.0,
+        worker_options=options,
+    )
     try:
         rows = []
         for s in seeds:
             rows.append(launcher.episode(s, timeout=3_600.0))
             print(
-                f"  learned m={m} seed={s}: SPL {rows[-1]['spl']:.3f} PCTSpeed {rows[-1]['pct_speed']:.3f} steps {rows[-1]['steps']}",
+                f"  learned{'' if tile_width is None else ' (tile frame)'} m={m} seed={s}: SPL {rows[-1]['spl']:.3f} PCTSpeed {rows[-1]['pct_speed']:.3f} steps {rows[-1]['steps']}",
                 file=sys.stderr,
                 flush=True,
             )
@@ -78,7 +89,18 @@ def main() -> int:
     p.add_argument("--out", default="scale-eval")
     p.add_argument("--endpoint", default=None)
     p.add_argument("--spawn-daemon", action="store_true")
+    p.add_argument(
+        "--frames",
+        default="absolute,tile",
+        help="the learned policy's own-position input: absolute (as the world gives it: x up to 10·k, beyond what it was trained on), "
+        "tile (within its tile: PolicyFile.in_tiles(--tile-width)); each is its own method, learned and learned_tile",
+    )
+    p.add_argument("--tile-width", type=float, default=10.0, help="metres, the arena the policy was trained on (default 10)")
     a = p.parse_args()
+    frames = [f for f in a.frames.split(",") if f]
+    if not frames or set(frames) - {"absolute", "tile"}:
+        print(f"scale_evaluation: --frames {a.frames!r}: absolute, tile or both", file=sys.stderr)
+        return 2
     counts = [int(x) for x in a.counts.split(",") if x.strip()]
     fewer = {int(k): int(v) for k, v in (x.split("=") for x in a.trials_at.split(",") if x.strip())}
     bad = [m for m in counts if m % a.base]
@@ -96,7 +118,9 @@ def main() -> int:
             scale = m // a.base
             seeds = [a.seed + k for k in range(fewer.get(m, a.trials))]
             episodes[m], seconds[m] = {}, {}
-            episodes[m]["learned"], seconds[m]["learned"] = learned(a.policy, m, scale, seeds, endpoint, a.hosts)
+            for frame in frames:
+                name, width = ("learned", None) if frame == "absolute" else ("learned_tile", a.tile_width)
+                episodes[m][name], seconds[m][name] = learned(a.policy, m, scale, seeds, endpoint, a.hosts, width)
             for c in [c for c in a.controllers.split(",") if c]:
                 episodes[m][c], seconds[m][c] = baseline(c, a.base, scale, seeds, binary)
                 print(f"  {c} m={m}: {len(episodes[m][c])} trials in {seconds[m][c]:.0f} s", file=sys.stderr, flush=True)
@@ -104,15 +128,19 @@ def main() -> int:
         if daemon is not None:
             daemon.stop()
     results = {m: {name: summarize(eps) for name, eps in methods.items()} for m, methods in episodes.items()}
-    paired = paired_results(episodes)
+    # learned − each baseline; learned_tile − each baseline and − learned (what the tile frame changes).
+    without_tile = {m: {k: v for k, v in ms.items() if k != "learned_tile"} for m, ms in episodes.items()}
+    paired = {"learned": paired_results(without_tile, "learned"), "learned_tile": paired_results(episodes, "learned_tile")}
+    paired = {ref: pr for ref, pr in paired.items() if pr}
     command = "  ".join(["python"] + [shlex.quote(x) for x in sys.argv])
     md = "\n\n".join(
         [
             f"Command: `{command}`",
             f"Policy: `{a.policy}` ({policy!r}); trials: seeds {a.seed}.. ({', '.join(f'{len(next(iter(v.values())))} at {m}' for m, v in episodes.items())}); "
-            f"learned: decentralized, lockstep, {a.hosts} worker hosts; baselines: `envopt simulate`.",
+            f"learned: decentralized, lockstep, {a.hosts} worker hosts, its own position as the world gives it; "
+            f"learned_tile: the same, its own position within its {a.tile_width:g} m tile; baselines: `envopt simulate`.",
             table(results),
-            paired_table(paired),
+            *[f"Paired, {ref} − each other method:\n\n" + paired_table(pr) for ref, pr in paired.items()],
             "Wall time (s): " + "; ".join(f"{m}: " + ", ".join(f"{k} {v:.0f}" for k, v in s.items()) for m, s in seconds.items()),
         ]
     )

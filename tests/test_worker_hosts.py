@@ -3,6 +3,7 @@
 same keys and tokens as their obstacles' separate workers."""
 
 import json
+import pickle
 import subprocess
 import threading
 
@@ -205,3 +206,46 @@ def test_message_publishers_the_obstacles_moved_away_from_are_undeclared(daemon,
     finally:
         worker._messages, worker._session = {}, None
         session.close()
+
+
+def test_a_host_of_500_obstacles_exits_with_every_report_read(daemon, tmp_path):
+    """A scaled world (``scale = 50``, 500 obstacles) served by one host: its 500 closing rows,
+    one queue item each, are more than the queue's pipe holds, so the host exits only once the
+    launcher has read them (it blocked on a full pipe and was SIGKILLed before the launcher
+    drained the queue while its workers exit). Every row arrives, and the host exits by itself
+    (0), not by the launcher's SIGKILL."""
+    m = 500
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 10), seed=3)
+    launcher = Launcher(str(policy), m, daemon.endpoint, deadline_ms=5_000, config="max_steps = 6\n", obstacles_per_worker=m, scale=50)
+    hosts = list(launcher.workers)
+    try:
+        assert len(hosts) == 1
+        row = launcher.episode(1_000_000, timeout=120.0)
+    finally:
+        launcher.close()
+    assert row["defaulted"] == 0, row
+    assert [p.exitcode for p in hosts] == [0], "the host exited by itself"
+    seen = reports(launcher, m)
+    assert sorted(seen) == list(range(m))
+    assert sum(len(pickle.dumps(r)) for r in seen.values()) > 2 * 65_536, "the rows are more than a pipe buffer"
+
+
+def test_hosts_in_the_tile_frame_equal_the_centralized_run_in_it(daemon, tmp_path):
+    """A scaled world (``scale = 2``: 20 obstacles, x up to 20 m) with the workers' own position
+    read within its 10 m tile (``tile_width``, as ``envopt.rollout --tile-width``): the episodes
+    equal the centralized run in the same frame, and differ from the absolute frame's."""
+    m, seeds = 20, [1_000_000]
+    policy = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 10), seed=5)
+    launcher = Launcher(str(policy), m, daemon.endpoint, deadline_ms=5_000, obstacles_per_worker=10, scale=2, worker_options={"tile_width": 10.0})
+    try:
+        assert "--tile-width 10.0" in launcher.worker_command(0)
+        ours = [launcher.episode(s, timeout=120.0) for s in seeds]
+    finally:
+        launcher.close()
+    tiled = centralized(PolicyFile.load(policy), m, seeds, daemon.endpoint, scale=2, tile_width=10.0)
+    absolute = centralized(PolicyFile.load(policy), m, seeds, daemon.endpoint, scale=2)
+    for a, b in zip(ours, tiled, strict=True):
+        assert a["defaulted"] == 0, a
+        for key in METRICS:
+            assert a[key] == b[key], (key, a, b)
+    assert [a["obstacle_travel"] for a in ours] != [b["obstacle_travel"] for b in absolute], "the frame changed the actions"

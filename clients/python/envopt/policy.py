@@ -23,6 +23,7 @@ here but live in :mod:`envopt.learn.checkpoint`.
 """
 
 import json
+import math
 import os
 from collections.abc import Mapping
 from typing import Any, Self
@@ -126,6 +127,8 @@ class PolicyFile:
             self.max_agents, self.max_obstacles = int(layout["max_agents"]), int(layout["max_obstacles"])
             self.radius, self.speed, self.extent = float(scales["radius"]), float(scales["speed"]), float(scales["extent"])
             self.center = np.asarray(scales["center"], dtype=np.float64).reshape(2)
+            # None: the own position as the world gives it; a width: within its tile (in_tiles).
+            self.tile_width: float | None = None
             self.meta["high"], self.meta["action_repeat"] = float(self.meta["high"]), int(self.meta["action_repeat"])
         except (KeyError, TypeError, ValueError) as e:
             raise ValueError(f"{source}: metadata incomplete or malformed ({type(e).__name__}: {e})") from None
@@ -234,13 +237,27 @@ class PolicyFile:
         a, o, lead = self.max_agents, self.max_obstacles, obs.shape[:-1]
         r, v, e = self.radius, self.speed, self.extent
         _, agents, agent_mask, obstacles, obstacle_mask = split_rows(obs, a, o)
-        own = np.concatenate([(obs[..., 0:2] - self.center) / e, obs[..., 2:4] / v, obs[..., 4:6] / r], -1)
+        position = obs[..., 0:2]
+        if self.tile_width is not None:
+            position = np.stack([np.mod(position[..., 0], self.tile_width), position[..., 1]], -1)
+        own = np.concatenate([(position - self.center) / e, obs[..., 2:4] / v, obs[..., 4:6] / r], -1)
         # agents: offset, velocity, goal offset, radius, arrived, is_agent = 1; obstacles: offset, velocity, half extents, 0, 0, 0
         na = np.concatenate(
             [agents[..., 0:2] / r, agents[..., 2:4] / v, agents[..., 4:6] / e, agents[..., 6:7] / r, agents[..., 7:8], np.ones((*lead, a, 1))], -1
         )
         no = np.concatenate([obstacles[..., 0:2] / r, obstacles[..., 2:4] / v, obstacles[..., 4:6] / r, np.zeros((*lead, o, 3))], -1)
         return own, np.concatenate([na, no], -2), np.concatenate([agent_mask, obstacle_mask], -1)
+
+    def in_tiles(self, width: float | None) -> "PolicyFile":
+        """Reads each obstacle's own position within its tile of a scaled world
+        (``online.scale``: tiles ``width`` metres wide side by side along x): x modulo
+        ``width``. A policy trained on one arena sees its own x in that arena's range only;
+        every other input (neighbours, goals) is relative already. ``None`` undoes it. Returns
+        the policy."""
+        if width is not None and not (math.isfinite(width) and width > 0):
+            raise ValueError(f"tile width {width}: must be a positive number of metres")
+        self.tile_width = None if width is None else float(width)
+        return self
 
     def first_layer(self, obs: ArrayLike) -> np.ndarray:
         """Layer 1 from each obstacle's own observation: [..., D] → h [..., hidden] (``GNN.local``)."""

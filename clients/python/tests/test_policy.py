@@ -202,6 +202,29 @@ def test_act_local_needs_one_layer_and_one_row():
         random_policy(2).layer(2, np.zeros(8), np.zeros((1, 8)), np.zeros((1, 2)), np.ones(1))
 
 
+def test_in_tiles_reads_the_own_position_within_its_tile():
+    """A scaled world's obstacle 30 m along x (tile 3) acts, in the tile frame, as the same
+    obstacle at the same place in tile 0; without it, its own x is out of the trained range and
+    the action differs. Only the own x changes: y and the (relative) neighbours do not."""
+    policy, rows = random_policy(1, seed=4), random_rows(6, seed=4)
+    shifted = rows.copy()
+    shifted[:, 0] += 30.0
+    base = policy.act(rows)
+    assert not np.allclose(policy.act(shifted), base, atol=1e-6), "the absolute x is an input"
+    policy.in_tiles(10.0)
+    assert policy.tile_width == 10.0
+    # (x + 30 in float32, as the daemon sends it, is rounded: 1e-9 here)
+    np.testing.assert_allclose(policy.act(shifted), base, rtol=0, atol=1e-7)
+    np.testing.assert_array_equal(policy.act(rows), base)
+    flipped = rows.copy()
+    flipped[:, 1] += 30.0
+    assert not np.allclose(policy.act(flipped), base, atol=1e-6), "y is not wrapped"
+    assert policy.in_tiles(None).tile_width is None
+    for bad in (0.0, -10.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="tile width"):
+            random_policy(1).in_tiles(bad)
+
+
 def test_loading_and_acting_need_no_torch(tmp_path):
     policy = random_policy(2, seed=5)
     policy.save(tmp_path / "p.npz")

@@ -336,10 +336,19 @@ class Launcher:
 
 
 def centralized(
-    policy: PolicyFile, obstacles: int, seeds: Sequence[int], endpoint: str, namespace: str = "default", config: str = "", scale: int = 1
+    policy: PolicyFile,
+    obstacles: int,
+    seeds: Sequence[int],
+    endpoint: str,
+    namespace: str = "default",
+    config: str = "",
+    scale: int = 1,
+    tile_width: float | None = None,
 ) -> list[dict]:
     """The same policy in one process: every ``action_repeat`` steps the world's actions from its
-    observation rows as the workers compute them (``PolicyFile.deployed_actions``), held in between."""
+    observation rows as the workers compute them (``PolicyFile.deployed_actions``), held in between.
+    ``tile_width``: as the workers' option (:meth:`PolicyFile.in_tiles`)."""
+    policy.in_tiles(tile_width)
     client = Client(endpoint, namespace)
     world = f"rc-{uuid.uuid4().hex[:10]}"
     rows = []

@@ -2,7 +2,7 @@
 
     python -m envopt.rollout --policy FILE --obstacles M --episodes E [--mode lockstep|realtime]
         [--deadline-ms D] [--period-ms P] [--endpoint EP | --spawn-daemon] [--seed S] [--out DIR]
-        [--obstacles-per-worker N] [--scale K]
+        [--obstacles-per-worker N] [--scale K [--tile-width 10]]
     python -m envopt.rollout --sweep --policy FILE --obstacles M --episodes E --out DIR
         [--periods 10,20,50,100] [--drops 0.1,0.3,0.5] [--delays 10,30,100] [--base-period-ms 50]
 
@@ -102,6 +102,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=1,
         help="a world K times the arena (online.scale: K tiles side by side, K times the agents; --obstacles counts them all, K must divide it)",
     )
+    p.add_argument(
+        "--tile-width",
+        type=float,
+        default=None,
+        help="with --scale: the policy reads its own position within its tile of this width, m (10 for the paper's arena; PolicyFile.in_tiles)",
+    )
     p.add_argument("--start-timeout-s", type=float, default=120.0, help="how long to wait for the workers to come up (default: 120 s)")
     p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the scenario's, 500)")
     g = p.add_argument_group("sweep", "--sweep: the same trials under each realtime period and each injected fault (see envopt.sweep)")
@@ -141,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"wrote {', '.join(os.path.join(a.out, w) for w in written)}")
             return 0
         if a.centralized:
-            rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace, config, a.scale)
+            rows = centralized(PolicyFile.load(a.policy), a.obstacles, seeds, endpoint, a.namespace, config, a.scale, a.tile_width)
         else:
             launcher = Launcher(
                 a.policy,
@@ -158,6 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 log=sys.stderr,
                 obstacles_per_worker=a.obstacles_per_worker,
                 scale=a.scale,
+                worker_options={} if a.tile_width is None else {"tile_width": a.tile_width},
             )
             rows = []
             for s in seeds:

@@ -166,8 +166,11 @@ class Worker:
         fault_seed: int = 0,
         zenoh_config: str | None = None,
         gather_ms: float = GATHER_MS,
+        tile_width: float | None = None,
     ) -> None:
         self.zenoh_file = zenoh_config
+        if tile_width is not None:
+            policy.in_tiles(tile_width)
         self.policy, self.world = policy, check_id("world", world)
         served = [int(obstacles)] if isinstance(obstacles, (int, np.integer)) else [int(j) for j in obstacles]
         if not served:

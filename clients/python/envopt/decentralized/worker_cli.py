@@ -70,6 +70,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     connection.add_arguments(p, zenoh_config=True)
     p.add_argument("--round-ms", type=float, default=ROUND_MS, help=f"K > 1: wait this long for the neighbours' messages of a round (default {ROUND_MS})")
     p.add_argument("--gather-ms", type=float, default=GATHER_MS, help=f"a host: wait this long for its obstacles' observations of a step (default {GATHER_MS})")
+    p.add_argument(
+        "--tile-width",
+        type=float,
+        default=None,
+        help="a scaled world (online.scale): read the own position within its tile of this width, m (PolicyFile.in_tiles)",
+    )
     p.add_argument("--drop", type=float, default=0.0, help="fault injection: withhold each action with this probability")
     p.add_argument("--delay-ms", type=float, default=0.0, help="fault injection: send every action this much later")
     p.add_argument("--fault-seed", type=int, default=0, help="seed of the --drop draws")
@@ -102,6 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             fault_seed=a.fault_seed,
             zenoh_config=a.zenoh_config,
             gather_ms=a.gather_ms,
+            tile_width=a.tile_width,
         )
     except (ValueError, FileNotFoundError, OSError) as e:
         print(f"envopt.worker: {e}", file=sys.stderr)
@@ -138,7 +145,8 @@ def run_in_process(
     """Entry point of a worker (or host) started by ``multiprocessing`` (the launcher's spawn
     context): the command line's behaviour, SIGTERM included, with the closing report of each
     obstacle put on ``reports`` (a multiprocessing queue) instead of stdout. ``options``: the
-    :class:`Worker` keywords ``round_ms``, ``gather_ms``, ``drop``, ``delay_ms``, ``fault_seed``."""
+    :class:`Worker` keywords ``round_ms``, ``gather_ms``, ``drop``, ``delay_ms``, ``fault_seed``,
+    ``tile_width``."""
     from ..policy import PolicyFile
 
     worker = Worker(PolicyFile.load(policy_path), world, obstacles, endpoint, namespace, **(options or {}))
