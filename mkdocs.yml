@@ -86,6 +86,7 @@ nav:
       - Offline, 400 000 frames: results_offline.md
       - Energy saving: energy/energy.md
       - BenchMARL MAPPO: benchmarl/README.md
+      - At scale, 100 and 1 000 obstacles: results/scale/scale.md
       - Each seed:
           - Online 400 000, seed 0: results_online_400k/seed0.md
           - Online 400 000, seed 1: results_online_400k/seed1.md
