@@ -61,14 +61,14 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-def world_config(m: int, base: int) -> tuple[int, str]:
-    """(scale, extra config) of the bench's world of ``m`` obstacles: the paper's arena up to 18,
-    ``online.scale = m / base`` tiles of a ``base``-obstacle arena above."""
+def world_scale(m: int, base: int) -> int:
+    """``online.scale`` of the bench's world of ``m`` obstacles: 1 (the paper's arena) up to 18,
+    ``m / base`` tiles of a ``base``-obstacle arena above."""
     if m <= 18:
-        return 1, ""
+        return 1
     if m % base:
         raise SystemExit(f"--obstacles {m}: must be a multiple of --base-obstacles {base} above 18")
-    return m // base, ""
+    return m // base
 
 
 def centralized_steps(policy: PolicyFile, endpoint: str, m: int, scale: int, config: str, seeds) -> list[float]:
@@ -116,9 +116,8 @@ def p50(xs) -> float:
 def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, a, k1_p50: dict) -> dict:
     from conftest import online_spec
 
-    scale, extra = world_config(m, a.base_obstacles)
-    steps_cfg = f"max_steps = {a.max_steps if m <= 18 else a.big_max_steps}\n"
-    config = extra + steps_cfg
+    scale = world_scale(m, a.base_obstacles)
+    config = f"max_steps = {a.max_steps if m <= 18 else a.big_max_steps}\n"
     per_worker = 1 if layout == "processes" else -(-m // a.hosts)
     path = random_policy_file(pathlib.Path(tmp) / f"p{m}-{layers}.npz", online_spec(daemon.endpoint, min(m, 18)), seed=m, layers=layers)
     policy = PolicyFile.load(path)

@@ -29,7 +29,7 @@ from ..errors import DaemonUnavailable, EnvOptError
 from ..policy import PolicyFile
 from ..protocol import worker_token
 from ..results import episode_row
-from .worker import GATHER_MS, ROUND_MS
+from .worker import GATHER_MS, ROUND_MS, obstacles_text
 from .worker_cli import run_in_process
 
 
@@ -98,11 +98,7 @@ def host_groups(obstacles: int, per_worker: int) -> list[list[int]]:
 
 def obstacles_arg(group: list[int]) -> str:
     """The worker's command-line flag for ``group``: ``--obstacle J`` or ``--obstacles A-B``."""
-    if len(group) == 1:
-        return f"--obstacle {group[0]}"
-    if group == list(range(group[0], group[-1] + 1)):
-        return f"--obstacles {group[0]}-{group[-1]}"
-    return f"--obstacles {','.join(map(str, group))}"
+    return f"--obstacle{'' if len(group) == 1 else 's'} {obstacles_text(group)}"
 
 
 class Launcher:
@@ -136,6 +132,8 @@ class Launcher:
         if obstacles < 1:
             raise ValueError(f"--obstacles must be positive, got {obstacles}")
         self.policy_path, self.policy = str(policy_path), PolicyFile.load(policy_path)
+        # Checked here, before any session (a bad width is the caller's error, not a worker's that dies at start).
+        self.policy.in_tiles((worker_options or {}).get("tile_width"))
         self.obstacles, self.endpoint, self.namespace, self.mode = int(obstacles), endpoint, namespace, mode
         self.client = Client(endpoint, namespace, timeout=timeout)
         self.world = P.check_id("world", world) if world is not None else f"ro-{uuid.uuid4().hex[:10]}"
@@ -191,7 +189,7 @@ class Launcher:
             dead = [k for k, p in enumerate(self.workers) if p.exitcode is not None]
             if dead:
                 raise RuntimeError(
-                    f"workers of obstacles {[obstacles_arg(self.groups[k]).split()[1] for k in dead]} exited "
+                    f"workers of obstacles {[obstacles_text(self.groups[k]) for k in dead]} exited "
                     f"(status {[self.workers[k].exitcode for k in dead]}) before the rollout began"
                 )
             if time.monotonic() > deadline:
@@ -347,8 +345,10 @@ def centralized(
 ) -> list[dict]:
     """The same policy in one process: every ``action_repeat`` steps the world's actions from its
     observation rows as the workers compute them (``PolicyFile.deployed_actions``), held in between.
-    ``tile_width``: as the workers' option (:meth:`PolicyFile.in_tiles`)."""
-    policy.in_tiles(tile_width)
+    ``tile_width``: as the workers' option (:meth:`PolicyFile.in_tiles`; None leaves ``policy``
+    as it is)."""
+    if tile_width is not None:
+        policy.in_tiles(tile_width)
     client = Client(endpoint, namespace)
     world = f"rc-{uuid.uuid4().hex[:10]}"
     rows = []

@@ -143,6 +143,14 @@ def direct(callback: "Callable[[zenoh.Sample], None]") -> "zenoh.handlers.Callba
     return zenoh.handlers.Callback(callback, indirect=False)
 
 
+def obstacles_text(obstacles: Sequence[int]) -> str:
+    """A sorted obstacle list as ``--obstacles`` spells it: ``3``, ``0-99`` (a run) or ``0,2,7``."""
+    js = list(obstacles)
+    if len(js) == 1:
+        return str(js[0])
+    return f"{js[0]}-{js[-1]}" if js == list(range(js[0], js[-1] + 1)) else ",".join(map(str, js))
+
+
 def _counts() -> dict[str, int]:
     keys = ("observations", "decisions", "actions", "refused", "dropped", "missing_messages", "expected_messages", "rounds")
     return dict.fromkeys(keys, 0)
@@ -212,8 +220,7 @@ class Worker:
 
     @property
     def label(self) -> str:
-        js = self.obstacles
-        return str(js[0]) if len(js) == 1 else f"{js[0]}-{js[-1]}" if js == list(range(js[0], js[-1] + 1)) else ",".join(map(str, js))
+        return obstacles_text(self.obstacles)
 
     def stop(self) -> None:
         self._stop.set()
