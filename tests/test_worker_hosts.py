@@ -249,3 +249,31 @@ def test_hosts_in_the_tile_frame_equal_the_centralized_run_in_it(daemon, tmp_pat
         for key in METRICS:
             assert a[key] == b[key], (key, a, b)
     assert [a["obstacle_travel"] for a in ours] != [b["obstacle_travel"] for b in absolute], "the frame changed the actions"
+
+
+def test_a_host_answers_each_obstacles_newest_well_formed_observation(daemon, tmp_path):
+    """The host's inbox keeps every sample of an obstacle since it last looked (as bytes: the
+    callbacks only store them). Decoded in the host's thread, the newest well-formed one is
+    answered, and malformed ones (garbage, another obstacle's, a wrong width) are refused and
+    counted, without hiding a well-formed one that came before or after them."""
+    import io
+
+    import numpy as np
+    from envopt import protocol as P
+    from envopt.worker import Worker
+
+    path = random_policy_file(tmp_path / "p.npz", online_spec(daemon.endpoint, 4))
+    policy = PolicyFile.load(path)
+    log = io.StringIO()
+    worker = Worker(policy, "w", [0, 1, 2], daemon.endpoint, log=log)
+
+    def obs(j: int, step: int, width: int = policy.width, said: int | None = None) -> bytes:
+        arrays = {"observation": np.full(width, step, np.float32), "neighbours": np.zeros(2, np.uint32), "listeners": np.zeros(0, np.uint32)}
+        return P.encode(P.Frame("w", 1, step, {"kind": "observation", "obstacle": j if said is None else said}, arrays))
+
+    got = worker._newest({0: [obs(0, 3), b"garbage"], 1: [b"EO", obs(1, 4), obs(1, 5)], 2: [obs(2, 6), obs(2, 7, said=1), obs(2, 8, width=3)]})
+    assert {j: f.step for j, f in got.items()} == {0: 3, 1: 5, 2: 6}
+    assert [worker.counts[j]["refused"] for j in (0, 1, 2)] == [1, 1, 2]
+    assert [worker.counts[j]["observations"] for j in (0, 1, 2)] == [1, 2, 1]
+    assert log.getvalue().count("refused a message") == 4
+    assert worker._newest({0: [b"garbage"]}) == {}

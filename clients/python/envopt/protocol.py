@@ -172,8 +172,27 @@ class ActionEncoder:
         return PREFIX.pack(MAGIC, PROTOCOL_VERSION, len(text)) + text + b"\0" * pad + np.asarray(action, dtype="<f4").reshape(2).tobytes()
 
 
+# A header's array list, checked: (name, dtype, count, shape, offset) per array, the first
+# offset and where the last array ends.
+_Layout = tuple[tuple[tuple[str, np.dtype[Any], int, tuple[int, ...], int], ...], int, int]
+# The checked array lists of recent headers, by their JSON text (``,"arrays":[…]}``, the header's
+# end). Frames of one kind differ from step to step in their episode, step and body, but rarely
+# in their arrays: a worker's observations of 98 floats and a few neighbour ids decode in ~9 µs
+# instead of ~24 with the list read from here (json.loads of the rest of the header, a
+# frombuffer per array).
+_LAYOUTS: dict[bytes, _Layout] = {}
+_LAYOUTS_MAX = 4096
+_ARRAYS_KEY = b',"arrays":['
+
+
 def decode(buf: "bytes | bytearray | memoryview") -> Frame:
-    """The frame in ``buf``; raises :class:`DecodeError` (or :class:`VersionMismatch`)."""
+    """The frame in ``buf``; raises :class:`DecodeError` (or :class:`VersionMismatch`).
+
+    A header whose array list was decoded before (the same JSON text, at the header's end, as
+    encoders write it) has only the text before it parsed: the same frame as a full parse,
+    since that text followed by ``}`` is a JSON object only where the list can follow it. Any
+    doubt on that path (a field missing, an offset outside this frame) takes the full parse,
+    so that errors stay those of the full parse."""
     buf = memoryview(buf).cast("B")
     n = len(buf)
     if n < PREFIX.size:
@@ -188,8 +207,40 @@ def decode(buf: "bytes | bytearray | memoryview") -> Frame:
     if hlen > n - PREFIX.size or hlen > MAX_HEADER_BYTES:
         raise DecodeError(f"header length {hlen} exceeds the frame")
     end = PREFIX.size + hlen
+    text = bytes(buf[PREFIX.size : end])
+    cut = text.rfind(_ARRAYS_KEY)
+    layout = _LAYOUTS.get(text[cut:]) if cut > 0 else None
+    if layout is not None:
+        frame = _decode_known(buf, text[:cut] + b"}", layout, end, version)
+        if frame is not None:
+            return frame
+    return _decode_full(buf, text, end, version)
+
+
+def _decode_known(buf: memoryview, head: bytes, layout: _Layout, end: int, version: int) -> Frame | None:
+    """The frame whose header is ``head`` (without its array list) and whose arrays are
+    ``layout``; None where the full parse must decide."""
+    arrays_list, first, last = layout
+    if first < end or last > len(buf):
+        return None
     try:
-        header: JSONObject = json.loads(bytes(buf[PREFIX.size : end]))
+        header: JSONObject = json.loads(head)
+        world, episode, step, body = header["world"], header["episode"], header["step"], header["body"]
+    except (ValueError, KeyError, TypeError):
+        return None
+    if not is_json_object(body):
+        return None
+    arrays: dict[str, NDArray[Any]] = {}
+    for name, dtype, count, shape, offset in arrays_list:
+        a = np.frombuffer(buf, dtype, count, offset)  # (positional: ~1 µs less than by keyword)
+        arrays[name] = a if len(shape) == 1 else a.reshape(shape)
+    return Frame(world=world, episode=episode, step=step, body=body, arrays=arrays, v=version)
+
+
+def _decode_full(buf: memoryview, text: bytes, end: int, version: int) -> Frame:
+    n = len(buf)
+    try:
+        header: JSONObject = json.loads(text)
         world, episode, step = header["world"], header["episode"], header["step"]
         body: JSONObject = header["body"]
         metas: list[JSONObject] = header.get("arrays", [])
@@ -201,6 +252,7 @@ def decode(buf: "bytes | bytearray | memoryview") -> Frame:
     if len(metas) > MAX_ARRAYS:
         raise DecodeError(f"{len(metas)} arrays, more than the {MAX_ARRAYS} allowed")
     arrays: dict[str, NDArray[Any]] = {}
+    checked: list[tuple[str, np.dtype[Any], int, tuple[int, ...], int]] = []
     cursor = end
     for m in metas:
         try:
@@ -213,8 +265,26 @@ def decode(buf: "bytes | bytearray | memoryview") -> Frame:
         if offset < cursor or offset % _ALIGN or offset + nbytes > n or name in arrays:
             raise DecodeError(f"array {name!r}: bad offset {offset}")
         arrays[name] = np.frombuffer(buf, dtype=dtype, count=count, offset=offset).reshape(shape)
+        checked.append((name, dtype, count, shape, offset))
         cursor = offset + nbytes
+    _remember(text, metas, checked, cursor)
     return Frame(world=world, episode=episode, step=step, body=body, arrays=arrays, v=version)
+
+
+def _remember(text: bytes, metas: list[JSONObject], checked: list[tuple[str, np.dtype[Any], int, tuple[int, ...], int]], last: int) -> None:
+    """Keeps a checked array list for :func:`decode`'s short path, when the header ends with it
+    written as encoders write it (and so where ``rfind`` of its key finds it)."""
+    if not checked:
+        return
+    try:
+        tail = b',"arrays":' + json.dumps(metas, separators=(",", ":")).encode() + b"}"
+    except (TypeError, ValueError):
+        return
+    if not text.endswith(tail) or text.rfind(_ARRAYS_KEY) != len(text) - len(tail):
+        return
+    if len(_LAYOUTS) >= _LAYOUTS_MAX:
+        _LAYOUTS.clear()
+    _LAYOUTS[tail] = (tuple(checked), checked[0][4], last)
 
 
 class StepInfo(TypedDict):

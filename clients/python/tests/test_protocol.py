@@ -1,6 +1,8 @@
 """The Python codec against the golden frames the Rust crate writes (protocol/testdata)."""
 
+import json
 import pathlib
+import re
 
 import numpy as np
 import pytest
@@ -179,3 +181,101 @@ def test_the_action_encoder_gives_encodes_bytes():
                     want = P.encode(P.Frame(world, episode, step, {"kind": "action", "obstacle": j}, {"action": a}))
                     assert enc(episode, step, j, a) == want, (world, episode, step, j)
                     assert P.decode(want).arrays["action"].tolist() == a.tolist()
+
+
+def _frame_with_header(raw: bytes, header: bytes) -> bytes:
+    """``raw`` (a frame) with its header text replaced by ``header`` (spaces up to the first
+    array), the arrays' bytes where they were: the array offsets in ``header`` are those of ``raw``."""
+    hlen = P.PREFIX.unpack_from(raw)[2]
+    first = json.loads(raw[P.PREFIX.size : P.PREFIX.size + hlen])["arrays"][0]["offset"]
+    pad = first - P.PREFIX.size - len(header)
+    assert pad >= 0, "the new header must end before the first array"
+    return P.PREFIX.pack(P.MAGIC, P.PROTOCOL_VERSION, len(header)) + header + b" " * pad + raw[first:]
+
+
+def _same(a: P.Frame, b: P.Frame) -> None:
+    assert (a.world, a.episode, a.step, a.body, a.v) == (b.world, b.episode, b.step, b.body, b.v)
+    assert list(a.arrays) == list(b.arrays)
+    for name in a.arrays:
+        x, y = a.arrays[name], b.arrays[name]
+        assert (x.dtype, x.shape) == (y.dtype, y.shape) and x.tobytes() == y.tobytes(), name
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in TESTDATA.glob("*.bin")))
+def test_a_remembered_array_list_decodes_as_the_full_parse(name):
+    """The second frame with a header's array list takes decode's short path (the list read
+    from memory): the same frame as the full parse, arrays still views of the received bytes."""
+    raw = load(name)
+    P._LAYOUTS.clear()
+    first = P.decode(raw)
+    if not first.arrays:
+        assert not P._LAYOUTS
+        return
+    assert len(P._LAYOUTS) == 1, "an encoder's array list is remembered"
+    second = P.decode(bytearray(raw))
+    _same(first, second)
+    received = np.frombuffer(raw, np.uint8)
+    again = P.decode(raw)
+    assert all(np.shares_memory(a, received) for a in again.arrays.values())
+
+
+def test_the_short_path_leaves_every_refusal_to_the_full_parse():
+    """A frame whose array list is remembered but whose head is not a frame's, or whose arrays
+    do not fit it, is refused as the full parse refuses it, not decoded from memory."""
+    raw = load("observation.bin")
+    hlen = P.PREFIX.unpack_from(raw)[2]
+    header = raw[P.PREFIX.size : P.PREFIX.size + hlen]
+    P._LAYOUTS.clear()
+    P.decode(raw)
+    assert len(P._LAYOUTS) == 1
+    cut = header.rfind(b',"arrays":[')
+    # A head without "world": a KeyError on the short path, the full parse's DecodeError.
+    with pytest.raises(P.DecodeError, match="header is not valid JSON"):
+        P.decode(_frame_with_header(raw, header.replace(b'"world"', b'"wurld"', 1)))
+    # A head that is not an object's start: '{' alone closes to {}, the full header does not parse.
+    with pytest.raises(P.DecodeError, match="header is not valid JSON"):
+        P.decode(_frame_with_header(raw, b"{" + header[cut:]))
+    # A body that is not an object.
+    bad_body = re.sub(rb'"body":\{[^}]*\}', b'"body":[1]', header[:cut]) + header[cut:]
+    with pytest.raises(P.DecodeError, match="body must be an object"):
+        P.decode(_frame_with_header(raw, bad_body))
+    # The arrays' bytes cut short: the remembered offsets run past the frame.
+    with pytest.raises(P.DecodeError, match="bad offset"):
+        P.decode(raw[:-4])
+    # A header that grew over the first array's offset (the full parse: offset before the header's end).
+    long_head = header[:cut].replace(b'"world":"', b'"world":"' + b"w" * 64, 1) + header[cut:]
+    grown = P.PREFIX.pack(P.MAGIC, P.PROTOCOL_VERSION, len(long_head)) + long_head + raw[P.PREFIX.size + len(long_head) :]
+    with pytest.raises(P.DecodeError, match="bad offset"):
+        P.decode(grown)
+    # And the remembered list still serves the well-formed frame.
+    _same(P.decode(raw), P.decode(bytes(raw)))
+
+
+def test_a_list_that_is_not_written_as_encoders_write_it_is_not_remembered():
+    """Only array lists at the header's end, in the encoders' compact JSON, are remembered (so
+    that rfind of their key finds them): spaces, another key order or a key after them are
+    decoded in full every time."""
+    raw = load("observation.bin")
+    hlen = P.PREFIX.unpack_from(raw)[2]
+    header = raw[P.PREFIX.size : P.PREFIX.size + hlen]
+    cut = header.rfind(b',"arrays":[')
+    variants = [
+        header[:cut] + b', "arrays": [' + header[cut + len(b',"arrays":[') :],
+        header[:cut] + header[cut:-1] + b',"x":1}',
+    ]
+    for v in variants:
+        P._LAYOUTS.clear()
+        frame = _frame_with_header(raw, v)
+        a, b = P.decode(frame), P.decode(frame)
+        _same(a, b)
+        assert not P._LAYOUTS, v
+
+
+def test_remembered_lists_serve_their_own_headers_only():
+    """With every golden frame's list remembered, each frame decodes to itself again."""
+    P._LAYOUTS.clear()
+    names = sorted(p.name for p in TESTDATA.glob("*.bin"))
+    firsts = {n: P.decode(load(n)) for n in names}
+    assert len(P._LAYOUTS) >= 4
+    for n in reversed(names):
+        _same(P.decode(load(n)), firsts[n])

@@ -96,27 +96,33 @@ class Hold:
 
 
 class Inbox:
-    """Each obstacle's newest observation (decoded by the subscribers' callbacks as it arrives,
-    while the daemon still publishes the others'), filled by zenoh's threads. The host is woken
-    twice a step at most, at a step's first observation and when all it expects are in,
+    """Each obstacle's observation samples since the host last looked, as bytes, filled by
+    zenoh's threads. The callbacks only store them: the host decodes them in its own thread,
+    all of a step's at once (one sample costs a callback ~8 µs this way, against ~35 µs decoding
+    in it, and the GIL is not handed between the two threads at every sample). The host is
+    woken twice a step at most, at a step's first observation and when all it expects are in,
     not once per obstacle (each wake-up costs a context switch and the GIL's hand-over)."""
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
-        self._pending: dict[int, P.Frame] = {}
+        self._pending: dict[int, list[bytes]] = {}
         self._expected: set[int] = set()
         self._last = 0.0
 
-    def put(self, j: int, frame: P.Frame) -> None:
+    def put(self, j: int, payload: bytes) -> None:
         with self._cv:
             first = not self._pending
-            self._pending[j] = frame
+            got = self._pending.get(j)
+            if got is None:
+                self._pending[j] = [payload]
+            else:
+                got.append(payload)
             self._last = time.monotonic()
-            if first or self._expected <= self._pending.keys():
+            if first or (got is None and self._expected <= self._pending.keys()):
                 self._cv.notify()
 
-    def take(self, expected: set[int], gather_s: float, tick: float) -> dict[int, P.Frame]:
-        """The newest observation of each obstacle that sent one: once those of ``expected``
+    def take(self, expected: set[int], gather_s: float, tick: float) -> dict[int, list[bytes]]:
+        """The samples of each obstacle that sent any, oldest first: once those of ``expected``
         are in, or when none came for ``gather_s`` (the daemon puts a step's observations one
         after the other: 1 000 of them take it tens of ms); {} when none came within ``tick``."""
         with self._cv:
@@ -265,7 +271,7 @@ class Worker:
                     session.declare_subscriber(P.inbox_key(ns, world, j), direct(lambda s, box=box: box.put(s.payload.to_bytes(), str(s.key_expr))))
                 )
         for j in self.obstacles:
-            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), direct(lambda s, j=j: self._received(j, s.payload.to_bytes()))))
+            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), direct(lambda s, j=j: self._inbox.put(j, s.payload.to_bytes()))))
         self._declared += [session.liveliness().declare_token(worker_token(ns, world, j)) for j in self.obstacles]
         self._declared.append(session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True))
 
@@ -281,7 +287,10 @@ class Worker:
                 publisher = session.declare_publisher(P.action_key(self.namespace, self.world, j), congestion_control=zenoh.CongestionControl.BLOCK)
                 senders[j] = self.faults[j].sender(publisher)
             while not self._stop.is_set():
-                pending = self._inbox.take(self._expected, self.gather_s, _TICK)
+                samples = self._inbox.take(self._expected, self.gather_s, _TICK)
+                if not samples:
+                    continue
+                pending = self._newest(samples)
                 if not pending:
                     continue
                 for batch in self._batches(pending):
@@ -313,12 +322,17 @@ class Worker:
             steps.setdefault((f.episode, f.step), []).append((j, f))
         return [steps[k] for k in sorted(steps)]
 
-    def _received(self, j: int, payload: bytes) -> None:
-        """An observation sample of obstacle ``j`` (zenoh's thread): decoded and checked, then
-        into the inbox; malformed ones are refused (logged) here."""
-        f = self._observation(j, payload)
-        if f is not None:
-            self._inbox.put(j, f)
+    def _newest(self, samples: dict[int, list[bytes]]) -> dict[int, P.Frame]:
+        """Each obstacle's newest well-formed observation among its samples (realtime answers
+        the newest only; there is one sample per obstacle and step in lockstep). The malformed
+        ones are refused (counted and logged)."""
+        out: dict[int, P.Frame] = {}
+        for j, payloads in samples.items():
+            for payload in payloads:
+                f = self._observation(j, payload)
+                if f is not None:
+                    out[j] = f
+        return out
 
     def _observation(self, j: int, payload: bytes) -> P.Frame | None:
         try:
