@@ -8,6 +8,7 @@ no per-element Python loops.
 
 import json
 import math
+import re
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -157,19 +158,29 @@ class ActionEncoder:
 
     def __init__(self, world: str) -> None:
         self._head = '{"v":%d,"world":%s,"episode":%%d,"step":%%d,"body":{"kind":"action","obstacle":%%d},"arrays":' % (PROTOCOL_VERSION, json.dumps(world))  # noqa: UP031 (the header's JSON as it is sent)
+        # By the header start's length: the prefix and the bytes after it (_after).
+        self._rest: dict[int, tuple[bytes, bytes]] = {}
 
     def __call__(self, episode: int, step: int, obstacle: int, action: "NDArray[Any]") -> bytes:
-        head = self._head % (episode, step, obstacle)
-        # As encode's fixed point: the offset's digits change the header's length.
-        guess = len(head) + 2
+        head = (self._head % (episode, step, obstacle)).encode()
+        rest = self._rest.get(len(head))
+        if rest is None:
+            rest = self._rest[len(head)] = self._after(len(head))
+        prefix, tail = rest
+        return prefix + head + tail + np.asarray(action, dtype="<f4").reshape(2).tobytes()
+
+    def _after(self, n: int) -> tuple[bytes, bytes]:
+        """The prefix, and what follows a header start of ``n`` bytes up to the action's bytes
+        (the array list and the padding), as encode's fixed point gives them: the offset's
+        digits change the header's length. The same for every header start of that length."""
+        guess = n + 2
         while True:
             offset = _align(PREFIX.size + guess)
-            text = ('%s[{"name":"action","dtype":"f32","shape":[2],"offset":%d,"nbytes":8}]}' % (head, offset)).encode()  # noqa: UP031
-            if len(text) == guess:
+            tail = ('[{"name":"action","dtype":"f32","shape":[2],"offset":%d,"nbytes":8}]}' % offset).encode()  # noqa: UP031
+            if n + len(tail) == guess:
                 break
-            guess = len(text)
-        pad = offset - PREFIX.size - len(text)
-        return PREFIX.pack(MAGIC, PROTOCOL_VERSION, len(text)) + text + b"\0" * pad + np.asarray(action, dtype="<f4").reshape(2).tobytes()
+            guess = n + len(tail)
+        return PREFIX.pack(MAGIC, PROTOCOL_VERSION, guess), tail + b"\0" * (offset - PREFIX.size - guess)
 
 
 # A header's array list, checked: (name, dtype, count, shape, offset) per array, the first
@@ -183,6 +194,12 @@ _Layout = tuple[tuple[tuple[str, np.dtype[Any], int, tuple[int, ...], int], ...]
 _LAYOUTS: dict[bytes, _Layout] = {}
 _LAYOUTS_MAX = 4096
 _ARRAYS_KEY = b',"arrays":['
+# The rest of such a header as encoders write it: world an id (no escapes), episode and step
+# plain non-negative integers, then the body (~1 µs against json.loads' ~4).
+_HEAD = re.compile(rb'\{"v":\d{1,5},"world":"([A-Za-z0-9_.\-]{0,64})","episode":(0|[1-9]\d{0,17}),"step":(0|[1-9]\d{0,17}),"body":(\{.*\})\}', re.DOTALL)
+# Bodies of scalar values only, by their JSON text, parsed (each decode returns a copy).
+_BODIES: dict[bytes, JSONObject] = {}
+_BODIES_MAX = 65536
 
 
 def decode(buf: "bytes | bytearray | memoryview") -> Frame:
@@ -223,18 +240,43 @@ def _decode_known(buf: memoryview, head: bytes, layout: _Layout, end: int, versi
     arrays_list, first, last = layout
     if first < end or last > len(buf):
         return None
-    try:
-        header: JSONObject = json.loads(head)
-        world, episode, step, body = header["world"], header["episode"], header["step"], header["body"]
-    except (ValueError, KeyError, TypeError):
-        return None
-    if not is_json_object(body):
-        return None
+    m = _HEAD.fullmatch(head)
+    if m is None:
+        try:
+            header: JSONObject = json.loads(head)
+            world, episode, step, body = header["world"], header["episode"], header["step"], header["body"]
+        except (ValueError, KeyError, TypeError):
+            return None
+        if not is_json_object(body):
+            return None
+    else:
+        world, episode, step = m[1].decode(), int(m[2]), int(m[3])
+        body = _body(m[4])
+        if body is None:
+            return None
     arrays: dict[str, NDArray[Any]] = {}
     for name, dtype, count, shape, offset in arrays_list:
         a = np.frombuffer(buf, dtype, count, offset)  # (positional: ~1 µs less than by keyword)
         arrays[name] = a if len(shape) == 1 else a.reshape(shape)
     return Frame(world=world, episode=episode, step=step, body=body, arrays=arrays, v=version)
+
+
+def _body(text: bytes) -> JSONObject | None:
+    """The object ``text`` holds (a fresh dict), or None where it is not one JSON object."""
+    known = _BODIES.get(text)
+    if known is not None:
+        return dict(known)
+    try:
+        body = json.loads(text)
+    except ValueError:
+        return None
+    if not is_json_object(body):
+        return None
+    if all(v is None or isinstance(v, (str, int, float)) for v in body.values()):
+        if len(_BODIES) >= _BODIES_MAX:
+            _BODIES.clear()
+        _BODIES[text] = dict(body)
+    return body
 
 
 def _decode_full(buf: memoryview, text: bytes, end: int, version: int) -> Frame:

@@ -279,3 +279,54 @@ def test_remembered_lists_serve_their_own_headers_only():
     assert len(P._LAYOUTS) >= 4
     for n in reversed(names):
         _same(P.decode(load(n)), firsts[n])
+
+
+@pytest.mark.parametrize(
+    "head",
+    [
+        b'{"v":2,"world":"w-1_a.b","episode":12,"step":0,"body":{"kind":"observation","obstacle":1}',
+        b'{"v":2,"world":"a\\"b","episode":1,"step":2,"body":{"kind":"observation","obstacle":1}',
+        b'{"v":2,"world":"w","episode":-1,"step":2,"body":{"kind":"observation","obstacle":1}',
+        b'{"v":2,"world":"w","episode":01,"step":2,"body":{"kind":"observation","obstacle":1}',
+        b'{"v":2,"world":"w","episode":1,"step":2.5,"body":{"kind":"observation","obstacle":1}',
+        b'{"v":2,"world":"w","episode":1,"step":2,"body":{"kind":"observation"},"x":{"y":1}',
+        b'{"v":2,"world":"w","episode":1,"step":2,"body":{"kind":"observation","n":[1,{"a":2}]}',
+        b'{"v":2,"world":"w","episode":1,"step":2,"body":{"kind":"observation"} ',
+        b'{"v":2,"world":"w","episode":1,"step":2,"body":{"kind":"observation"},"body":{"kind":"x"}',
+        b'{"v":2,"world":"w","episode":1,"step":2,"body":{"kind":"observation"',
+        b'{"v":2,"world":"w","episode":1,"body":{"kind":"observation"}',
+    ],
+)
+def test_the_short_path_reads_any_head_as_the_full_parse(head):
+    """With the array list remembered, a head is read as the full parse reads it: the encoders'
+    form by a pattern, anything else (escapes, negative or non-integer numbers, extra keys, nested
+    bodies, broken JSON) by json or by the full parse, to the same frame or the same error."""
+    raw = load("observation.bin")
+    hlen = P.PREFIX.unpack_from(raw)[2]
+    header = raw[P.PREFIX.size : P.PREFIX.size + hlen]
+    P._LAYOUTS.clear()
+    P.decode(raw)
+    frame = _frame_with_header(raw, head + header[header.rfind(b',"arrays":[') :])
+    text = frame[P.PREFIX.size : P.PREFIX.size + P.PREFIX.unpack_from(frame)[2]]
+    buf = memoryview(frame).cast("B")
+    try:
+        want = P._decode_full(buf, bytes(text), P.PREFIX.size + len(text), P.PROTOCOL_VERSION)
+    except P.DecodeError as e:
+        with pytest.raises(P.DecodeError) as got:
+            P.decode(frame)
+        assert str(got.value) == str(e)
+        return
+    _same(P.decode(frame), want)
+    _same(P.decode(frame), want)
+
+
+def test_a_decoded_body_is_the_callers_own():
+    """Bodies are remembered by their text: each decode returns a fresh dict, so that a caller
+    who changes one does not change the next frame's."""
+    raw = load("observation.bin")
+    P._LAYOUTS.clear()
+    P._BODIES.clear()
+    for _ in range(4):  # the full parse, the short one parsing the body, then twice from memory
+        f = P.decode(raw)
+        assert f.body == {"kind": "observation", "obstacle": 1}
+        f.body["obstacle"] = 99
