@@ -100,8 +100,10 @@ class Inbox:
     zenoh's threads. The callbacks only store them: the host decodes them in its own thread,
     all of a step's at once (one sample costs a callback ~8 µs this way, against ~35 µs decoding
     in it, and the GIL is not handed between the two threads at every sample). The host is
-    woken twice a step at most, at a step's first observation and when all it expects are in,
-    not once per obstacle (each wake-up costs a context switch and the GIL's hand-over)."""
+    woken once a step, when all it expects are in, not at every sample (each wake-up costs a
+    context switch and the GIL's hand-over; waking at a step's first sample as well cost the
+    callbacks ~80 µs a step at 10 obstacles). Should some never come, it wakes by itself: every
+    ``gather_s`` while observations flow, and takes what came once none came for ``gather_s``."""
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
@@ -111,14 +113,13 @@ class Inbox:
 
     def put(self, j: int, payload: bytes) -> None:
         with self._cv:
-            first = not self._pending
             got = self._pending.get(j)
             if got is None:
                 self._pending[j] = [payload]
             else:
                 got.append(payload)
             self._last = time.monotonic()
-            if first or (got is None and self._expected <= self._pending.keys()):
+            if got is None and self._expected <= self._pending.keys():
                 self._cv.notify()
 
     def take(self, expected: set[int], gather_s: float, tick: float) -> dict[int, list[bytes]]:
@@ -127,15 +128,25 @@ class Inbox:
         after the other: 1 000 of them take it tens of ms); {} when none came within ``tick``."""
         with self._cv:
             self._expected = expected
-            if not self._pending:
-                self._cv.wait(tick)
-                if not self._pending:
-                    return {}
-            while not expected <= self._pending.keys():
-                left = self._last + gather_s - time.monotonic()
-                if left <= 0:
-                    break
-                self._cv.wait(left)
+            now = time.monotonic()
+            # While observations flow, look every gather_s (none of a step may be missed for
+            # longer); else every tick.
+            flowing = now - self._last < tick
+            give_up = now + tick
+            while True:
+                if self._pending:
+                    if expected <= self._pending.keys():
+                        break
+                    left = self._last + gather_s - now
+                    if left <= 0:
+                        break
+                    self._cv.wait(left)
+                else:
+                    left = give_up - now
+                    if left <= 0:
+                        return {}
+                    self._cv.wait(min(left, gather_s) if flowing and gather_s > 0 else left)
+                now = time.monotonic()
             out, self._pending = self._pending, {}
             return out
 

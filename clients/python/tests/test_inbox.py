@@ -1,0 +1,56 @@
+"""A worker host's inbox (``decentralized.worker.Inbox``): the host is woken when every
+observation it expects is in, and by itself when some never come (real threads, no network)."""
+
+import threading
+import time
+
+from envopt.decentralized.worker import Inbox
+
+
+def later(delay: float, *puts: tuple[Inbox, int, bytes]) -> threading.Thread:
+    def run() -> None:
+        time.sleep(delay)
+        for inbox, j, payload in puts:
+            inbox.put(j, payload)
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def test_the_host_is_woken_when_the_expected_are_in_with_every_sample() -> None:
+    inbox = Inbox()
+    later(0.05, (inbox, 0, b"a"), (inbox, 1, b"b"), (inbox, 0, b"c")).join()
+    assert inbox.take({0, 1}, 0.1, 3.0) == {0: [b"a", b"c"], 1: [b"b"]}
+    t = later(0.05, (inbox, 1, b"d"), (inbox, 0, b"e"))
+    start = time.monotonic()
+    assert inbox.take({0, 1}, 10.0, 30.0) == {1: [b"d"], 0: [b"e"]}
+    assert time.monotonic() - start < 5.0, "woken by the last expected sample, not by the gather wait"
+    t.join()
+
+
+def test_nothing_within_the_tick_is_nothing() -> None:
+    inbox = Inbox()
+    start = time.monotonic()
+    assert inbox.take({0}, 0.01, 0.2) == {}
+    assert 0.15 <= time.monotonic() - start < 5.0
+
+
+def test_a_sample_that_never_comes_holds_the_others_up_for_about_the_gather_time_only() -> None:
+    """Observations flow (one came just now); then a step's come for obstacles 0 and 1 but not 2,
+    while the host waits: nobody wakes it at 0's or 1's, yet it takes them within about two
+    gather waits (0.1 s each), not at the tick (3 s)."""
+    inbox = Inbox()
+    inbox.put(2, b"old")
+    assert inbox.take({2}, 0.1, 3.0) == {2: [b"old"]}
+    t = later(0.05, (inbox, 0, b"x"), (inbox, 1, b"y"))
+    got: list[dict[int, list[bytes]]] = []
+    start = time.monotonic()
+    host = threading.Thread(target=lambda: got.append(inbox.take({0, 1, 2}, 0.1, 3.0)), daemon=True)
+    host.start()
+    host.join(10.0)
+    took = time.monotonic() - start
+    t.join()
+    assert not host.is_alive(), "the host never took the samples that came"
+    assert got == [{0: [b"x"], 1: [b"y"]}]
+    assert took < 1.5, f"held up {took:.2f} s"
