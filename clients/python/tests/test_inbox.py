@@ -54,3 +54,29 @@ def test_a_sample_that_never_comes_holds_the_others_up_for_about_the_gather_time
     assert not host.is_alive(), "the host never took the samples that came"
     assert got == [{0: [b"x"], 1: [b"y"]}]
     assert took < 1.5, f"held up {took:.2f} s"
+
+
+class CountingCondition(threading.Condition):
+    def __init__(self) -> None:
+        super().__init__()
+        self.waits = 0
+
+    def wait(self, timeout: float | None = None) -> bool:
+        self.waits += 1
+        return super().wait(timeout)
+
+
+def test_only_a_host_looks_by_itself_between_steps() -> None:
+    """Between steps a host looks every gather wait (a step's first sample wakes nobody); a
+    worker of one obstacle is woken by its one sample and sleeps the whole tick (18 processes
+    waking 100 times a second each cost realtime at 10 obstacles its 20 ms period)."""
+    waits = {}
+    for expected in ({0}, {0, 1}):
+        inbox = Inbox()
+        inbox._cv = cv = CountingCondition()
+        inbox.put(0, b"a")
+        inbox.put(1, b"b")
+        assert inbox.take(expected, 0.01, 3.0)
+        assert inbox.take(expected, 0.01, 0.3) == {}
+        waits[len(expected)] = cv.waits
+    assert waits[1] == 1 and waits[2] >= 10, waits

@@ -129,8 +129,8 @@ class Inbox:
         with self._cv:
             self._expected = expected
             now = time.monotonic()
-            # While observations flow, look every gather_s (none of a step may be missed for
-            # longer); else every tick.
+            # While observations flow, a host looks every gather_s (none of a step may be missed
+            # for longer); else, and a worker of one obstacle (woken by its one sample), every tick.
             flowing = now - self._last < tick
             give_up = now + tick
             while True:
@@ -145,7 +145,7 @@ class Inbox:
                     left = give_up - now
                     if left <= 0:
                         return {}
-                    self._cv.wait(min(left, gather_s) if flowing and gather_s > 0 else left)
+                    self._cv.wait(min(left, gather_s) if flowing and gather_s > 0 and len(expected) > 1 else left)
                 now = time.monotonic()
             out, self._pending = self._pending, {}
             return out
