@@ -11,7 +11,8 @@ per-step cost, and the shortest realtime period.
    Counts above 18 are scaled worlds at the paper's density: ``online.scale = m / 10`` tiles of
    the 10-obstacle arena (``--base-obstacles``). The same policy steps a centralized world of
    the same config through the control key (``Client.step``, the policy's batched forward at
-   decision steps); the episodes alternate (same seeds). The per-step wall time is the interval
+   decision steps); the two worlds' episodes alternate (same seeds), so that both see the
+   machine in the same state. The per-step wall time is the interval
    between obstacle 0's observation messages for the lockstep world (p50, p90), timed around
    ``step`` plus the policy for the centralized one. ``ratio`` is lockstep p50 over centralized
    p50. The workers decide every ``action_repeat`` steps and hold in between, so the steps at
@@ -71,34 +72,42 @@ def world_scale(m: int, base: int) -> int:
     return m // base
 
 
-def centralized_steps(policy: PolicyFile, endpoint: str, m: int, scale: int, config: str, seeds) -> list[float]:
-    """Per-step wall times of one centralized world of the same config stepped through the control
-    key (``Client.step``), the policy's forward (batched over the rows, as a host computes it)
-    included at decision steps (as a worker's decision is in the lockstep step)."""
-    from envopt import Client
-    from envopt.rollout import online_config
+class Centralized:
+    """One centralized world of the same config, stepped through the control key
+    (``Client.step``) an episode at a time, between the lockstep world's episodes of the same
+    seeds (so that both see the machine in the same state: its speed drifts by 2× within an
+    hour). Each step is timed with the policy's forward (batched over the rows, as a host
+    computes it) at decision steps, as a worker's decision is in the lockstep step."""
 
-    client = Client(endpoint, timeout=60.0)
-    world = "bench-central"
-    out = []
-    try:
-        client.create(world, "online_continuous", online_config(m, scale) + config)
-        for seed in seeds:
-            obs, episode = client.reset(world, seed)
-            step, actions = 0, np.zeros((m, 2), np.float32)
-            while True:
-                t = time.perf_counter()
-                if step % policy.action_repeat == 0:
-                    actions = batched_actions(policy, obs)
-                obs, _, outcome = client.step(world, episode, step, actions)
-                out.append(time.perf_counter() - t)
-                step = outcome["step"]
-                if outcome["terminated"] or outcome["truncated"]:
-                    break
-        client.close_world(world)
-    finally:
-        client.close()
-    return out
+    def __init__(self, policy: PolicyFile, endpoint: str, m: int, scale: int, config: str) -> None:
+        from envopt import Client
+        from envopt.rollout import online_config
+
+        self.policy, self.m = policy, m
+        self.client = Client(endpoint, timeout=60.0)
+        self.world = "bench-central"
+        self.client.create(self.world, "online_continuous", online_config(m, scale) + config)
+
+    def episode(self, seed: int) -> list[float]:
+        """The per-step wall times of one episode."""
+        out = []
+        obs, episode = self.client.reset(self.world, seed)
+        step, actions = 0, np.zeros((self.m, 2), np.float32)
+        while True:
+            t = time.perf_counter()
+            if step % self.policy.action_repeat == 0:
+                actions = batched_actions(self.policy, obs)
+            obs, _, outcome = self.client.step(self.world, episode, step, actions)
+            out.append(time.perf_counter() - t)
+            step = outcome["step"]
+            if outcome["terminated"] or outcome["truncated"]:
+                return out
+
+    def close(self) -> None:
+        try:
+            self.client.close_world(self.world)
+        finally:
+            self.client.close()
 
 
 def batched_actions(policy: PolicyFile, obs: np.ndarray) -> np.ndarray:
@@ -133,7 +142,8 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, a, k1_p50: 
     sub = launcher.client.session.declare_subscriber(f"envopt/default/{launcher.world}/obs/0", lambda _s, box=arrivals: box.append(time.perf_counter()))
     timings: list = []
     timing_sub = launcher.client.session.declare_subscriber(f"envopt/default/{launcher.world}/episode", lambda x, box=timings: box.append(x.payload.to_bytes()))
-    intervals, decision_steps = [], []
+    intervals, decision_steps, central = [], [], []
+    centralized = Centralized(policy, daemon.endpoint, m, scale, config)
     try:
         rss = [rss_mib(w.pid) for w in launcher.workers]
         steps, seconds, defaulted = 0, 0.0, 0
@@ -147,12 +157,13 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, a, k1_p50: 
             gaps = list(np.diff(arrivals))  # gap k: from observation k to k + 1, i.e. step k
             intervals += gaps
             decision_steps += gaps[:: policy.action_repeat]
+            central += centralized.episode(s)
     finally:
         sub.undeclare()
         timing_sub.undeclare()
         launcher.close()
+        centralized.close()
     reports = [launcher.reports.get(timeout=30) for _ in range(m)]
-    central = centralized_steps(policy, daemon.endpoint, m, scale, config, seeds)
     c50, l50 = p50(central), p50(intervals)
     row = {
         "bench": "decentralized_lockstep",

@@ -1,10 +1,13 @@
 """A worker host's inbox (``decentralized.worker.Inbox``): the host is woken when every
-observation it expects is in, and by itself when some never come (real threads, no network)."""
+observation it expects is in, and by itself when some never come (real threads; the channels
+are a lone zenoh session's, no network)."""
 
 import threading
 import time
 
-from envopt.decentralized.worker import Inbox
+import zenoh
+
+from envopt.decentralized.worker import _RING, Inbox
 
 
 def later(delay: float, *puts: tuple[Inbox, int, bytes]) -> threading.Thread:
@@ -80,3 +83,64 @@ def test_only_a_host_looks_by_itself_between_steps() -> None:
         assert inbox.take(expected, 0.01, 0.3) == {}
         waits[len(expected)] = cv.waits
     assert waits[1] == 1 and waits[2] >= 10, waits
+
+
+def lone_session() -> zenoh.Session:
+    """A zenoh peer that talks to nobody (no scouting, no listener): its own puts reach its own
+    subscribers, through the same zenoh threads and channels as a router's samples."""
+    import json
+
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([]))
+    return zenoh.open(conf)
+
+
+def test_a_host_takes_its_channels_samples_when_the_bell_rings() -> None:
+    """Obstacles 0 and 1 come through zenoh ring channels (no Python in zenoh's thread), obstacle
+    2 (the last, the bell) through a callback: when the bell's sample comes, the host takes the
+    channels' samples with it, at once (not at the gather wait), and the channels keep the
+    newest samples only."""
+    with lone_session() as s:
+        inbox = Inbox()
+        subs = [s.declare_subscriber(f"t/obs/{j}", zenoh.handlers.RingChannel(_RING)) for j in (0, 1)]
+        for j, sub in enumerate(subs):
+            inbox.attach(j, sub.handler)
+        bell = s.declare_subscriber("t/obs/2", zenoh.handlers.Callback(lambda x: inbox.put(2, x.payload.to_bytes()), indirect=False))
+        got: list[dict[int, list[bytes]]] = []
+        host = threading.Thread(target=lambda: got.append(inbox.take({0, 1, 2}, 10.0, 30.0)), daemon=True)
+        host.start()
+        time.sleep(0.05)
+        start = time.monotonic()
+        for k in range(_RING + 2):
+            s.put("t/obs/0", f"a{k}")
+        s.put("t/obs/1", "b")
+        s.put("t/obs/2", "c")
+        host.join(10.0)
+        took = time.monotonic() - start
+        assert not host.is_alive(), "the bell did not wake the host"
+        assert took < 5.0, f"woken after {took:.2f} s: by the gather wait, not the bell"
+        assert got == [{0: [f"a{k}".encode() for k in range(2, _RING + 2)], 1: [b"b"], 2: [b"c"]}]
+        bell.undeclare()
+
+
+def test_a_host_takes_its_channels_samples_by_itself_when_the_bell_never_rings() -> None:
+    """Observations flow (the bell rang just now), then a step's come for obstacle 0 only, through
+    its channel: nobody wakes the host, yet it takes the sample within about two gather waits
+    (0.1 s each), not at the tick (3 s)."""
+    with lone_session() as s:
+        inbox = Inbox()
+        sub = s.declare_subscriber("t/obs/0", zenoh.handlers.RingChannel(4))
+        inbox.attach(0, sub.handler)
+        inbox.put(1, b"old")
+        assert inbox.take({1}, 0.1, 3.0) == {1: [b"old"]}
+        got: list[dict[int, list[bytes]]] = []
+        start = time.monotonic()
+        host = threading.Thread(target=lambda: got.append(inbox.take({0, 1}, 0.1, 3.0)), daemon=True)
+        host.start()
+        time.sleep(0.03)
+        s.put("t/obs/0", "x")
+        host.join(10.0)
+        took = time.monotonic() - start
+        assert got == [{0: [b"x"]}]
+        assert took < 1.5, f"held up {took:.2f} s"

@@ -71,6 +71,9 @@ _TICK = 0.05
 ROUND_MS = 100
 # Default wait, after a step's first observation, for the host's other obstacles' observations.
 GATHER_MS = 10
+# Observations a host's channel keeps per obstacle between two looks (realtime answers the
+# newest; older ones are dropped first).
+_RING = 8
 # Message publishers unused for this many decision batches are undeclared.
 PRUNE_AFTER = 64
 
@@ -96,22 +99,35 @@ class Hold:
 
 
 class Inbox:
-    """Each obstacle's observation samples since the host last looked, as bytes, filled by
-    zenoh's threads. The callbacks only store them: the host decodes them in its own thread,
-    all of a step's at once (one sample costs a callback ~8 µs this way, against ~35 µs decoding
-    in it, and the GIL is not handed between the two threads at every sample). The host is
-    woken once a step, when all it expects are in, not at every sample (each wake-up costs a
-    context switch and the GIL's hand-over; waking at a step's first sample as well cost the
-    callbacks ~80 µs a step at 10 obstacles). Should some never come, it wakes by itself: every
-    ``gather_s`` while observations flow, and takes what came once none came for ``gather_s``."""
+    """Each obstacle's observation samples since the host last looked, as bytes.
+
+    Two kinds of source fill it. The **bell**, one obstacle's subscription per worker, is a
+    callback run in zenoh's thread: it stores the bytes and wakes the host. Every other obstacle
+    of a host has a **channel** (a zenoh ring channel, :meth:`attach`) that zenoh's thread fills
+    without Python and so without the GIL; the host empties them when it looks. The daemon puts
+    a step's observations in obstacle order, so the host's last obstacle (the bell) comes last
+    and wakes the host once a step, with the others already in their channels. A callback per
+    sample instead took the GIL from the host at every sample: 18 observations and one answer
+    took 764 µs a round trip against 518 µs through channels (medians of 3, ratio 0.68–0.71;
+    ``bench/receive.py``, two processes on the daemon's router). Should some never come, the host looks
+    by itself: every ``gather_s`` while observations flow, and takes what came once none came
+    for ``gather_s``."""
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
         self._pending: dict[int, list[bytes]] = {}
+        self._channels: dict[int, zenoh.Handler[zenoh.Sample]] = {}
         self._expected: set[int] = set()
         self._last = 0.0
 
+    def attach(self, j: int, channel: "zenoh.Handler[zenoh.Sample]") -> None:
+        """Obstacle ``j``'s samples come through ``channel`` (``try_recv``), emptied when the
+        host looks."""
+        self._channels[j] = channel
+
     def put(self, j: int, payload: bytes) -> None:
+        """A sample of the bell (or of any obstacle without a channel): stored, and the host is
+        woken once all it expects that rings the bell are in."""
         with self._cv:
             got = self._pending.get(j)
             if got is None:
@@ -119,8 +135,17 @@ class Inbox:
             else:
                 got.append(payload)
             self._last = time.monotonic()
-            if got is None and self._expected <= self._pending.keys():
+            if got is None and (self._expected - self._channels.keys()) <= self._pending.keys():
                 self._cv.notify()
+
+    def _drain(self, now: float) -> None:
+        """Moves what the channels hold into the pending samples (under the lock)."""
+        for j, channel in self._channels.items():
+            sample = channel.try_recv()
+            while sample is not None:
+                self._pending.setdefault(j, []).append(sample.payload.to_bytes())
+                self._last = now
+                sample = channel.try_recv()
 
     def take(self, expected: set[int], gather_s: float, tick: float) -> dict[int, list[bytes]]:
         """The samples of each obstacle that sent any, oldest first: once those of ``expected``
@@ -134,6 +159,7 @@ class Inbox:
             flowing = now - self._last < tick
             give_up = now + tick
             while True:
+                self._drain(now)
                 if self._pending:
                     if expected <= self._pending.keys():
                         break
@@ -281,8 +307,15 @@ class Worker:
                 self._declared.append(
                     session.declare_subscriber(P.inbox_key(ns, world, j), direct(lambda s, box=box: box.put(s.payload.to_bytes(), str(s.key_expr))))
                 )
+        bell = self.obstacles[-1]  # the last of a step's observations to come (see Inbox)
         for j in self.obstacles:
-            self._declared.append(session.declare_subscriber(P.observation_key(ns, world, j), direct(lambda s, j=j: self._inbox.put(j, s.payload.to_bytes()))))
+            key = P.observation_key(ns, world, j)
+            if j == bell:
+                self._declared.append(session.declare_subscriber(key, direct(lambda s, j=j: self._inbox.put(j, s.payload.to_bytes()))))
+            else:
+                sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(_RING))
+                self._inbox.attach(j, sub.handler)
+                self._declared.append(sub)
         self._declared += [session.liveliness().declare_token(worker_token(ns, world, j)) for j in self.obstacles]
         self._declared.append(session.liveliness().declare_subscriber(P.daemon_token(ns), self._on_daemon, history=True))
 
