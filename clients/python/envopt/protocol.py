@@ -150,37 +150,77 @@ def encode(frame: Frame) -> bytes:
     return bytes(out)
 
 
-class ActionEncoder:
-    """The bytes of obstacle actions of one world, as :func:`encode` gives them for
-    ``Frame(world, episode, step, {"kind": "action", "obstacle": j}, {"action": a})`` with ``a``
-    f32 [2], without building the frame (a host sends one per obstacle per step): the header is
-    a template of which only the numbers change."""
+class FrameEncoder:
+    """The bytes of one kind of frame of one world, as :func:`encode` gives them, without building
+    the frame (a host sends one per obstacle and step, or per obstacle and round): the header is
+    a template of which only the numbers change, and the arrays' shapes are fixed.
 
-    def __init__(self, world: str) -> None:
-        self._head = '{"v":%d,"world":%s,"episode":%%d,"step":%%d,"body":{"kind":"action","obstacle":%%d},"arrays":' % (PROTOCOL_VERSION, json.dumps(world))  # noqa: UP031 (the header's JSON as it is sent)
+    ``body`` is the body's JSON with ``%d`` where its numbers go, as ``json.dumps(body,
+    separators=(",", ":"))`` writes it; ``arrays`` the (name, wire dtype, shape) of each array,
+    in order. :meth:`frame` takes the numbers (episode, step, then the body's) and each array's
+    values (converted to the dtype and checked for size)."""
+
+    def __init__(self, world: str, body: str, arrays: "Sequence[tuple[str, str, tuple[int, ...]]]") -> None:
+        self._head = '{"v":%d,"world":%s,"episode":%%d,"step":%%d,"body":' % (PROTOCOL_VERSION, json.dumps(world)) + body + ',"arrays":'  # noqa: UP031 (the header's JSON as it is sent)
+        self._arrays = [(name, kind, tuple(int(n) for n in shape), _DTYPES[kind]) for name, kind, shape in arrays]
+        self._sizes = [int(np.prod(shape, dtype=np.int64)) * dt.itemsize for _, _, shape, dt in self._arrays]
+        # Between one array's bytes and the next's: the padding to the next aligned offset.
+        self._pads = [b"\0" * (_align(n) - n) for n in self._sizes[:-1]] + [b""]
         # By the header start's length: the prefix and the bytes after it (_after).
         self._rest: dict[int, tuple[bytes, bytes]] = {}
 
-    def __call__(self, episode: int, step: int, obstacle: int, action: "NDArray[Any]") -> bytes:
-        head = (self._head % (episode, step, obstacle)).encode()
+    def frame(self, numbers: tuple[int, ...], values: "Sequence[NDArray[Any]]") -> bytes:
+        head = (self._head % numbers).encode()
         rest = self._rest.get(len(head))
         if rest is None:
             rest = self._rest[len(head)] = self._after(len(head))
         prefix, tail = rest
-        return prefix + head + tail + np.asarray(action, dtype="<f4").reshape(2).tobytes()
+        parts = [prefix, head, tail]
+        for (_, _, shape, dt), size, pad, v in zip(self._arrays, self._sizes, self._pads, values, strict=True):
+            data = np.asarray(v, dtype=dt).tobytes()
+            if len(data) != size:
+                raise ValueError(f"array of {np.shape(v)}: the frame's is {shape}")
+            parts += (data, pad)
+        return b"".join(parts)
 
     def _after(self, n: int) -> tuple[bytes, bytes]:
-        """The prefix, and what follows a header start of ``n`` bytes up to the action's bytes
-        (the array list and the padding), as encode's fixed point gives them: the offset's
+        """The prefix, and what follows a header start of ``n`` bytes up to the first array's
+        bytes (the array list and the padding), as encode's fixed point gives them: the offsets'
         digits change the header's length. The same for every header start of that length."""
         guess = n + 2
         while True:
-            offset = _align(PREFIX.size + guess)
-            tail = ('[{"name":"action","dtype":"f32","shape":[2],"offset":%d,"nbytes":8}]}' % offset).encode()  # noqa: UP031
+            offset = first = _align(PREFIX.size + guess)
+            metas: list[JSONObject] = []
+            for (name, kind, shape, _), size in zip(self._arrays, self._sizes, strict=True):
+                metas.append({"name": name, "dtype": kind, "shape": list(shape), "offset": offset, "nbytes": size})
+                offset = _align(offset + size)
+            tail = (json.dumps(metas, separators=(",", ":")) + "}").encode()
             if n + len(tail) == guess:
                 break
             guess = n + len(tail)
-        return PREFIX.pack(MAGIC, PROTOCOL_VERSION, guess), tail + b"\0" * (offset - PREFIX.size - guess)
+        return PREFIX.pack(MAGIC, PROTOCOL_VERSION, guess), tail + b"\0" * (first - PREFIX.size - guess)
+
+
+class ActionEncoder(FrameEncoder):
+    """Obstacle actions of one world: ``Frame(world, episode, step, {"kind": "action",
+    "obstacle": j}, {"action": a})`` with ``a`` f32 [2]."""
+
+    def __init__(self, world: str) -> None:
+        super().__init__(world, '{"kind":"action","obstacle":%d}', [("action", "f32", (2,))])
+
+    def __call__(self, episode: int, step: int, obstacle: int, action: "NDArray[Any]") -> bytes:
+        return self.frame((episode, step, obstacle), (action,))
+
+
+class MessageEncoder(FrameEncoder):
+    """Round messages (K > 1) of one world: ``Frame(world, episode, step, {"kind": "message",
+    "obstacle": j, "layer": l}, {"hidden": h, "position": p})``, ``h`` f32 [hidden], ``p`` f32 [2]."""
+
+    def __init__(self, world: str, hidden: int) -> None:
+        super().__init__(world, '{"kind":"message","obstacle":%d,"layer":%d}', [("hidden", "f32", (hidden,)), ("position", "f32", (2,))])
+
+    def __call__(self, episode: int, step: int, obstacle: int, layer: int, hidden: "NDArray[Any]", position: "NDArray[Any]") -> bytes:
+        return self.frame((episode, step, obstacle, layer), (hidden, position))
 
 
 # A header's array list, checked: (name, dtype, count, shape, offset) per array, the first

@@ -183,6 +183,25 @@ def test_the_action_encoder_gives_encodes_bytes():
                     assert P.decode(want).arrays["action"].tolist() == a.tolist()
 
 
+def test_the_message_encoder_gives_encodes_bytes():
+    """``MessageEncoder`` (a host's round messages from a header template, two arrays) gives
+    exactly the bytes ``encode`` gives the same frame, across the digit counts that move the
+    offsets and hidden widths that pad between the arrays; a wrong size is refused."""
+    rng = np.random.default_rng(3)
+    for world in ("w", "x" * 40):
+        for hidden in (1, 3, 16, 33):
+            enc = P.MessageEncoder(world, hidden)
+            for episode in (0, 10, 2**40):
+                for step in (0, 99, 100, 123456):
+                    for j, layer in ((0, 1), (10, 2), (100_000, 12)):
+                        h, pos = rng.standard_normal(hidden).astype(np.float32), rng.standard_normal(2).astype(np.float32)
+                        body = {"kind": "message", "obstacle": j, "layer": layer}
+                        want = P.encode(P.Frame(world, episode, step, body, {"hidden": h, "position": pos}))
+                        assert enc(episode, step, j, layer, h, pos) == want, (world, hidden, episode, step, j, layer)
+            with pytest.raises(ValueError, match="the frame's is"):
+                enc(0, 0, 0, 1, np.zeros(hidden + 1, np.float32), np.zeros(2, np.float32))
+
+
 def _frame_with_header(raw: bytes, header: bytes) -> bytes:
     """``raw`` (a frame) with its header text replaced by ``header`` (spaces up to the first
     array), the arrays' bytes where they were: the array offsets in ``header`` are those of ``raw``."""

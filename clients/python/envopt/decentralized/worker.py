@@ -245,8 +245,9 @@ class Worker:
         self._inbox = Inbox()
         self._expected = set(self.obstacles)
         self._stop = threading.Event()
-        # The action frames' bytes, P.encode's, from a template of the header (~5 µs, not ~25).
+        # The action and message frames' bytes, P.encode's, from a template of the header (~2–3 µs, not ~25).
         self._encode_action = P.ActionEncoder(self.world)
+        self._encode_message = P.MessageEncoder(self.world, policy.hidden)
         self.counts = {j: _counts() for j in self.obstacles}
         # Per batch: the time of the decisions, and the number of obstacles in it.
         self.decision_s: list[float] = []
@@ -477,8 +478,7 @@ class Worker:
                         box.deliver((episode, step, layer), j, hidden[b], positions[b])
                         continue
                     if payload is None:
-                        body = {"kind": "message", "obstacle": j, "layer": layer}
-                        payload = P.encode(P.Frame(self.world, episode, step, body, {"hidden": hidden[b], "position": positions[b]}))
+                        payload = self._encode_message(episode, step, j, layer, hidden[b], positions[b])
                     self._publisher(j, i, layer).put(payload)
                 self.counts[j]["rounds"] += int(on_grid)
             start = time.monotonic()
