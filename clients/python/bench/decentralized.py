@@ -7,7 +7,8 @@ per-step cost, and the shortest realtime period.
 1. ``decentralized_lockstep``, per obstacle count (default 10, 18, 100, 1000), GNN depth K
    (default 1 and 2) and layout: ``processes`` (one worker process per obstacle, the default of
    ``envopt.rollout``; only up to ``--processes-up-to`` obstacles) and ``hosts`` (``--hosts``
-   worker hosts, ``--obstacles-per-worker`` ⌈m / hosts⌉, one batched forward per step each).
+   worker hosts, ``--obstacles-per-worker`` ⌈m / hosts⌉, one batched forward per step each;
+   each count of ``--hosts`` its own rows).
    Counts above 18 are scaled worlds at the paper's density: ``online.scale = m / 10`` tiles of
    the 10-obstacle arena (``--base-obstacles``). The same policy steps a centralized world of
    the same config through the control key (``Client.step``, the policy's batched forward at
@@ -32,7 +33,7 @@ per-step cost, and the shortest realtime period.
 One JSON line per row.
 
 ENVOPT_BIN=target/release/envopt python clients/python/bench/decentralized.py [--obstacles 10,18,100,1000] [--layers 1,2]
-    [--episodes 3] [--hosts 2] [--processes-up-to 18] [--max-steps 500] [--big-max-steps 100]
+    [--episodes 3] [--hosts 1,2] [--processes-up-to 18] [--max-steps 500] [--big-max-steps 100]
     [--realtime-obstacles 10,18] [--realtime-periods 2,3,5,10,20,50] [--realtime-episodes 20]
 """
 
@@ -122,12 +123,12 @@ def p50(xs) -> float:
     return float(np.median(xs)) if len(xs) else float("nan")
 
 
-def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, a, k1_p50: dict) -> dict:
+def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, hosts: int, a, k1_p50: dict) -> dict:
     from conftest import online_spec
 
     scale = world_scale(m, a.base_obstacles)
     config = f"max_steps = {a.max_steps if m <= 18 else a.big_max_steps}\n"
-    per_worker = 1 if layout == "processes" else -(-m // a.hosts)
+    per_worker = 1 if layout == "processes" else -(-m // hosts)
     path = random_policy_file(pathlib.Path(tmp) / f"p{m}-{layers}.npz", online_spec(daemon.endpoint, min(m, 18)), seed=m, layers=layers)
     policy = PolicyFile.load(path)
     seeds = [1_000_000 + k for k in range(a.episodes)]
@@ -189,7 +190,7 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, a, k1_p50: 
         "worker_decision_us_p50": p50([r["decision_us_p50"] for r in reports if r.get("decision_us_p50")]),
     }
     if layers == 1:
-        k1_p50[(m, layout)] = p50(decision_steps)
+        k1_p50[(m, layout, per_worker)] = p50(decision_steps)
     else:
         waits = [w for r in reports for w in r["round_us_p50"] if w is not None]
         row["round_wait_us_p50"] = p50(waits) if waits else None
@@ -201,8 +202,8 @@ def lockstep_row(daemon, tmp: str, m: int, layers: int, layout: str, a, k1_p50: 
         row["messages_per_worker_round"] = sum(r["messages_received"] for r in reports) / rounds
         row["messages_per_worker_round_local"] = sum(r.get("messages_local", 0) for r in reports) / rounds
         row["messages_per_worker_round_hear_all"] = m - 1
-        if (m, layout) in k1_p50:
-            row["added_per_round_us"] = (p50(decision_steps) - k1_p50[(m, layout)]) / (layers - 1) * 1e6
+        if (m, layout, per_worker) in k1_p50:
+            row["added_per_round_us"] = (p50(decision_steps) - k1_p50[(m, layout, per_worker)]) / (layers - 1) * 1e6
     return row
 
 
@@ -226,12 +227,12 @@ def daemon_timing(frames: list) -> dict | None:
     return {k: round(v / steps, 1) for k, v in totals.items()}
 
 
-def realtime_row(daemon, tmp: str, m: int, layout: str, a) -> dict:
+def realtime_row(daemon, tmp: str, m: int, layout: str, hosts: int, a) -> dict:
     """The shortest candidate period with no missed decision over ``episodes`` episodes."""
     from conftest import online_spec
 
     path = random_policy_file(pathlib.Path(tmp) / f"r{m}.npz", online_spec(daemon.endpoint, m), seed=m)
-    per_worker = 1 if layout == "processes" else -(-m // a.hosts)
+    per_worker = 1 if layout == "processes" else -(-m // hosts)
     tried = []
     shortest = None
     for period in sorted(int(x) for x in a.realtime_periods.split(",")):
@@ -290,7 +291,11 @@ def main() -> None:
     p.add_argument("--obstacles", default="10,18,100,1000")
     p.add_argument("--layers", default="1,2")
     p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--hosts", type=int, default=2, help="worker hosts of the hosts layout (default 2: one per core)")
+    p.add_argument(
+        "--hosts",
+        default="1,2",
+        help="worker host counts of the hosts layout, each its own rows (default 1,2: on 2 cores the daemon takes one; two hosts exchange K > 1 messages over the wire)",
+    )
     p.add_argument("--processes-up-to", type=int, default=18, help="the processes layout (a process per obstacle) up to this many obstacles")
     p.add_argument("--base-obstacles", type=int, default=10, help="obstacles per tile of the scaled worlds (above 18)")
     p.add_argument("--max-steps", type=int, default=500, help="episode length up to 18 obstacles (the scenario's)")
@@ -314,11 +319,11 @@ def main() -> None:
             for m in ints(a.obstacles):
                 layouts = (["processes"] if m <= a.processes_up_to else []) + ["hosts"]
                 for layers in ints(a.layers):
-                    for layout in layouts:
-                        show(lockstep_row(daemon, tmp, m, layers, layout, a, k1))
+                    for layout, hosts in [(x, h) for x in layouts for h in (ints(a.hosts) if x == "hosts" else [m])]:
+                        show(lockstep_row(daemon, tmp, m, layers, layout, hosts, a, k1))
             for m in ints(a.realtime_obstacles):
-                for layout in ("processes", "hosts"):
-                    show(realtime_row(daemon, tmp, m, layout, a))
+                for layout, hosts in [("processes", m)] + [("hosts", h) for h in ints(a.hosts)]:
+                    show(realtime_row(daemon, tmp, m, layout, hosts, a))
     finally:
         daemon.stop()
 
