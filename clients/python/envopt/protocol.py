@@ -10,8 +10,9 @@ import json
 import math
 import re
 import struct
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, TypedDict, TypeGuard, overload
 
 import numpy as np
@@ -224,8 +225,8 @@ class MessageEncoder(FrameEncoder):
 
 
 # A header's array list, checked: (name, dtype, count, shape, offset) per array, the first
-# offset and where the last array ends.
-_Layout = tuple[tuple[tuple[str, np.dtype[Any], int, tuple[int, ...], int], ...], int, int]
+# offset, where the last array ends, and the shapes by name.
+_Layout = tuple[tuple[tuple[str, np.dtype[Any], int, tuple[int, ...], int], ...], int, int, Mapping[str, tuple[int, ...]]]
 # The checked array lists of recent headers, by their JSON text (``,"arrays":[…]}``, the header's
 # end). Frames of one kind differ from step to step in their episode, step and body, but rarely
 # in their arrays: a worker's observations of 98 floats and a few neighbour ids decode in ~9 µs
@@ -250,6 +251,18 @@ def decode(buf: "bytes | bytearray | memoryview") -> Frame:
     since that text followed by ``}`` is a JSON object only where the list can follow it. Any
     doubt on that path (a field missing, an offset outside this frame) takes the full parse,
     so that errors stay those of the full parse."""
+    return _decode(buf, True)[0]
+
+
+def decode_head(buf: "bytes | bytearray | memoryview") -> "tuple[Frame, Mapping[str, tuple[int, ...]]]":
+    """The frame in ``buf`` as :func:`decode` checks it, and its arrays' shapes by name; on the
+    short path without building the arrays (``Frame.arrays`` is then empty: a worker host
+    answering an obstacle that holds its decision needs the step, not the observation).
+    Raises what :func:`decode` raises, for the same bytes."""
+    return _decode(buf, False)
+
+
+def _decode(buf: "bytes | bytearray | memoryview", views: bool) -> "tuple[Frame, Mapping[str, tuple[int, ...]]]":
     buf = memoryview(buf).cast("B")
     n = len(buf)
     if n < PREFIX.size:
@@ -268,16 +281,17 @@ def decode(buf: "bytes | bytearray | memoryview") -> Frame:
     cut = text.rfind(_ARRAYS_KEY)
     layout = _LAYOUTS.get(text[cut:]) if cut > 0 else None
     if layout is not None:
-        frame = _decode_known(buf, text[:cut] + b"}", layout, end, version)
+        frame = _decode_known(buf, text[:cut] + b"}", layout, end, version, views)
         if frame is not None:
-            return frame
-    return _decode_full(buf, text, end, version)
+            return frame, layout[3]
+    frame = _decode_full(buf, text, end, version)
+    return frame, MappingProxyType({name: a.shape for name, a in frame.arrays.items()})
 
 
-def _decode_known(buf: memoryview, head: bytes, layout: _Layout, end: int, version: int) -> Frame | None:
+def _decode_known(buf: memoryview, head: bytes, layout: _Layout, end: int, version: int, views: bool = True) -> Frame | None:
     """The frame whose header is ``head`` (without its array list) and whose arrays are
-    ``layout``; None where the full parse must decide."""
-    arrays_list, first, last = layout
+    ``layout`` (not built without ``views``); None where the full parse must decide."""
+    arrays_list, first, last, _ = layout
     if first < end or last > len(buf):
         return None
     m = _HEAD.fullmatch(head)
@@ -295,7 +309,7 @@ def _decode_known(buf: memoryview, head: bytes, layout: _Layout, end: int, versi
         if body is None:
             return None
     arrays: dict[str, NDArray[Any]] = {}
-    for name, dtype, count, shape, offset in arrays_list:
+    for name, dtype, count, shape, offset in arrays_list if views else ():
         a = np.frombuffer(buf, dtype, count, offset)  # (positional: ~1 µs less than by keyword)
         arrays[name] = a if len(shape) == 1 else a.reshape(shape)
     return Frame(world=world, episode=episode, step=step, body=body, arrays=arrays, v=version)
@@ -366,7 +380,7 @@ def _remember(text: bytes, metas: list[JSONObject], checked: list[tuple[str, np.
         return
     if len(_LAYOUTS) >= _LAYOUTS_MAX:
         _LAYOUTS.clear()
-    _LAYOUTS[tail] = (tuple(checked), checked[0][4], last)
+    _LAYOUTS[tail] = (tuple(checked), checked[0][4], last, MappingProxyType({c[0]: c[3] for c in checked}))
 
 
 class StepInfo(TypedDict):

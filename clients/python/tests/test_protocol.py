@@ -238,9 +238,12 @@ def test_a_remembered_array_list_decodes_as_the_full_parse(name):
     assert all(np.shares_memory(a, received) for a in again.arrays.values())
 
 
-def test_the_short_path_leaves_every_refusal_to_the_full_parse():
+@pytest.mark.parametrize("head", [False, True], ids=["decode", "decode_head"])
+def test_the_short_path_leaves_every_refusal_to_the_full_parse(head):
     """A frame whose array list is remembered but whose head is not a frame's, or whose arrays
-    do not fit it, is refused as the full parse refuses it, not decoded from memory."""
+    do not fit it, is refused as the full parse refuses it, not decoded from memory; by
+    ``decode_head`` (no arrays built) as by ``decode``."""
+    decode = (lambda b: P.decode_head(b)[0]) if head else P.decode
     raw = load("observation.bin")
     hlen = P.PREFIX.unpack_from(raw)[2]
     header = raw[P.PREFIX.size : P.PREFIX.size + hlen]
@@ -250,24 +253,44 @@ def test_the_short_path_leaves_every_refusal_to_the_full_parse():
     cut = header.rfind(b',"arrays":[')
     # A head without "world": a KeyError on the short path, the full parse's DecodeError.
     with pytest.raises(P.DecodeError, match="header is not valid JSON"):
-        P.decode(_frame_with_header(raw, header.replace(b'"world"', b'"wurld"', 1)))
+        decode(_frame_with_header(raw, header.replace(b'"world"', b'"wurld"', 1)))
     # A head that is not an object's start: '{' alone closes to {}, the full header does not parse.
     with pytest.raises(P.DecodeError, match="header is not valid JSON"):
-        P.decode(_frame_with_header(raw, b"{" + header[cut:]))
+        decode(_frame_with_header(raw, b"{" + header[cut:]))
     # A body that is not an object.
     bad_body = re.sub(rb'"body":\{[^}]*\}', b'"body":[1]', header[:cut]) + header[cut:]
     with pytest.raises(P.DecodeError, match="body must be an object"):
-        P.decode(_frame_with_header(raw, bad_body))
+        decode(_frame_with_header(raw, bad_body))
     # The arrays' bytes cut short: the remembered offsets run past the frame.
     with pytest.raises(P.DecodeError, match="bad offset"):
-        P.decode(raw[:-4])
+        decode(raw[:-4])
     # A header that grew over the first array's offset (the full parse: offset before the header's end).
     long_head = header[:cut].replace(b'"world":"', b'"world":"' + b"w" * 64, 1) + header[cut:]
     grown = P.PREFIX.pack(P.MAGIC, P.PROTOCOL_VERSION, len(long_head)) + long_head + raw[P.PREFIX.size + len(long_head) :]
     with pytest.raises(P.DecodeError, match="bad offset"):
-        P.decode(grown)
+        decode(grown)
     # And the remembered list still serves the well-formed frame.
     _same(P.decode(raw), P.decode(bytes(raw)))
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in TESTDATA.glob("*.bin")))
+def test_the_head_of_a_frame_is_decodes_frame_without_the_arrays(name):
+    """``decode_head`` gives ``decode``'s frame and the arrays' shapes: with the arrays the first
+    time (the full parse), without them from the remembered list, whose shapes are the same."""
+    raw = load(name)
+    P._LAYOUTS.clear()
+    full = P.decode(raw)
+    P._LAYOUTS.clear()
+    cold, cold_shapes = P.decode_head(raw)
+    _same(full, cold)
+    hot, shapes = P.decode_head(bytearray(raw))
+    assert (hot.world, hot.episode, hot.step, hot.body, hot.v) == (full.world, full.episode, full.step, full.body, full.v)
+    want = {k: a.shape for k, a in full.arrays.items()}
+    assert dict(cold_shapes) == dict(shapes) == want
+    if full.arrays:
+        assert hot.arrays == {}, "no array is built on the short path"
+        with pytest.raises(TypeError):
+            shapes["x"] = (1,)  # type: ignore[index]  # the remembered shapes are read-only
 
 
 def test_a_list_that_is_not_written_as_encoders_write_it_is_not_remembered():

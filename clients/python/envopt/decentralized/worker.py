@@ -98,6 +98,27 @@ class Hold:
         self.episode, self.decided_at, self.action = episode, step, action
 
 
+class Observation:
+    """An obstacle's observation as a host first reads it: the header and the arrays' shapes,
+    checked (:func:`protocol.decode_head`), and its bytes. The arrays are decoded when first
+    asked for: an obstacle that holds its decision at this step (two steps in three at the
+    default hold) needs the step it answers, not the observation; an observation's header costs
+    2.3 µs against 6.2 µs for the whole frame, hot."""
+
+    __slots__ = ("_arrays", "_payload", "body", "episode", "step")
+
+    def __init__(self, head: P.Frame, payload: bytes) -> None:
+        self.episode, self.step, self.body = head.episode, head.step, head.body
+        self._payload = payload
+        self._arrays = head.arrays or None
+
+    @property
+    def arrays(self) -> "dict[str, np.ndarray]":
+        if self._arrays is None:
+            self._arrays = P.decode(self._payload).arrays
+        return self._arrays
+
+
 class Inbox:
     """Each obstacle's observation samples since the host last looked, as bytes.
 
@@ -357,21 +378,21 @@ class Worker:
                 pass
         return 0
 
-    def _batches(self, pending: dict[int, P.Frame]) -> list[list[tuple[int, P.Frame]]]:
+    def _batches(self, pending: "dict[int, Observation]") -> "list[list[tuple[int, Observation]]]":
         """The observations to answer now (each obstacle's newest: realtime answers the newest
         only) by (episode, step), oldest first."""
         # Whoever did not come is not waited for next time, until it comes again.
         self._expected = set(pending)
-        steps: dict[tuple[int, int], list[tuple[int, P.Frame]]] = {}
+        steps: dict[tuple[int, int], list[tuple[int, Observation]]] = {}
         for j, f in sorted(pending.items()):
             steps.setdefault((f.episode, f.step), []).append((j, f))
         return [steps[k] for k in sorted(steps)]
 
-    def _newest(self, samples: dict[int, list[bytes]]) -> dict[int, P.Frame]:
+    def _newest(self, samples: dict[int, list[bytes]]) -> "dict[int, Observation]":
         """Each obstacle's newest well-formed observation among its samples (realtime answers
         the newest only; there is one sample per obstacle and step in lockstep). The malformed
         ones are refused (counted and logged)."""
-        out: dict[int, P.Frame] = {}
+        out: dict[int, Observation] = {}
         for j, payloads in samples.items():
             for payload in payloads:
                 f = self._observation(j, payload)
@@ -379,20 +400,19 @@ class Worker:
                     out[j] = f
         return out
 
-    def _observation(self, j: int, payload: bytes) -> P.Frame | None:
+    def _observation(self, j: int, payload: bytes) -> "Observation | None":
         try:
-            f = P.decode(payload)
-            obs = f.arrays["observation"]
-            if f.kind != "observation" or f.body.get("obstacle") != j or obs.shape != (self.policy.width,):
-                raise P.DecodeError(f"expected obstacle {j}'s observation of width {self.policy.width}, got {f.kind} {f.body} {obs.shape}")
-        except (P.DecodeError, KeyError) as e:
+            f, shapes = P.decode_head(payload)
+            if f.kind != "observation" or f.body.get("obstacle") != j or shapes.get("observation") != (self.policy.width,):
+                raise P.DecodeError(f"expected obstacle {j}'s observation of width {self.policy.width}, got {f.kind} {f.body} {shapes.get('observation')}")
+        except P.DecodeError as e:
             self.counts[j]["refused"] += 1
             self._say(f"refused a message: {e}")
             return None
         self.counts[j]["observations"] += 1
-        return f
+        return Observation(f, payload)
 
-    def _answer(self, batch: list[tuple[int, P.Frame]]) -> list[tuple[int, np.ndarray]]:
+    def _answer(self, batch: "list[tuple[int, Observation]]") -> list[tuple[int, np.ndarray]]:
         """The actions (f32 [2]) for one step's observations of this worker's obstacles,
         deciding (all at once) for those whose held decision ran out."""
         episode, step = batch[0][1].episode, batch[0][1].step
@@ -438,11 +458,11 @@ class Worker:
                 pass
         return len(stale)
 
-    def _decide(self, episode: int, step: int, batch: list[tuple[int, P.Frame]]) -> np.ndarray:
+    def _decide(self, episode: int, step: int, batch: "list[tuple[int, Observation]]") -> np.ndarray:
         """The actions [n, 2] of the obstacles in ``batch`` (one step's observations), after K − 1
         rounds with each one's listed neighbours (heard) and its listeners (told)."""
         policy = self.policy
-        obs = np.stack([f.arrays["observation"] for _, f in batch])
+        obs = np.stack([f.arrays["observation"] for _, f in batch])  # decoded now (Observation)
         if policy.layers == 1:
             return policy.head(policy.first_layer(obs))
         h = policy.first_layer(obs)
