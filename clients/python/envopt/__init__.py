@@ -21,6 +21,9 @@ The client (torch-free):
 - ``results``: episode rows, their summaries and the Markdown tables (numpy only).
 - ``layout``: the online observation row's layout, read by the policy and the torch models.
 - ``policy``: :class:`PolicyFile`, the online actor in numpy alone (no torch).
+- ``cpu``: the pinned CPU kernels (torch, MKL, numpy, OpenBLAS, libm) that make training and
+  evaluation give the same bits on any x86-64 CPU; ``python -m envopt.cpu CMD`` runs a command
+  with them.
 
 Environments (torch-free):
 
@@ -63,7 +66,8 @@ Learning (needs the ``torch`` extra):
 Commands: ``python -m envopt.<name>`` for ``worker``, ``rollout`` (the aliases ``worker``,
 ``rollout`` and ``sweep`` re-export ``decentralized``), ``train``, ``evaluate``, ``export``,
 ``report``, ``energy`` and ``seeds`` (aliases that re-export ``learn``: they need torch where
-their module does), ``acl`` and ``view``. ``models`` and ``config`` re-export ``learn.models`` and
+their module does; ``train``, ``evaluate`` and ``energy`` start again with the pinned CPU kernels of ``cpu``), ``acl``,
+``cpu`` and ``view``. ``models`` and ``config`` re-export ``learn.models`` and
 ``learn.config`` under the names they had before ``learn`` existed.
 """
 

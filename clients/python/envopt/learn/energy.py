@@ -201,4 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from ..cpu import reexec_pinned
+
+    reexec_pinned("python -m envopt.energy")
     sys.exit(main())

@@ -36,7 +36,7 @@ import torch
 
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
-from .. import connection  # noqa: E402
+from .. import connection, cpu  # noqa: E402
 from ..daemon import find_binary  # noqa: E402
 from ..policy import PolicyFile  # noqa: E402
 from ..results import KEYS, Episode, Results, Summary, paired_results, paired_table, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
@@ -368,6 +368,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as e:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2
+    cpu.pin_torch()
     torch.set_num_threads(2)
     conn = connection.connect(a, "envopt.evaluate")
     if conn is None:
@@ -388,6 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "energy_checkpoint": a.energy_checkpoint,
                     "seed": a.seed,
                     "trials": a.trials,
+                    "cpu": cpu.status(),
                     "results": results,
                     "paired": diffs,
                     "episodes": episodes,
@@ -409,4 +411,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from ..cpu import reexec_pinned
+
+    reexec_pinned("python -m envopt.evaluate")
     sys.exit(main())

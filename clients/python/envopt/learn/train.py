@@ -38,7 +38,7 @@ from torchrl.envs import Compose, FrameSkipTransform, RewardScaling, Transform, 
 from torchrl.modules import ProbabilisticActor, TanhNormal  # noqa: E402
 from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
-from .. import connection  # noqa: E402
+from .. import connection, cpu  # noqa: E402
 from ..client import DEFAULT_ENDPOINT  # noqa: E402
 from ..errors import EnvOptError  # noqa: E402
 from . import config as C  # noqa: E402
@@ -87,6 +87,7 @@ class Trainer:
 
     def __init__(self, config: C.TrainConfig, endpoint: str = DEFAULT_ENDPOINT, spawn_daemon: bool = False, state: dict[str, Any] | None = None) -> None:
         self.config = config.validate()
+        cpu.pin_torch()
         torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)
         if config.scenario == "online":
@@ -145,6 +146,7 @@ class Trainer:
             "seconds": self.seconds,
             "torch_rng": torch.get_rng_state(),
             "episode_seeds": self.base_env._seeds.bit_generator.state,
+            "cpu": cpu.status(),
         }
 
     def load_state(self, state: dict[str, Any]) -> None:
@@ -435,4 +437,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from ..cpu import reexec_pinned
+
+    reexec_pinned("python -m envopt.train")
     sys.exit(main())
