@@ -22,7 +22,7 @@ build:
 # The main job: the baselines table, then train the online GNN obstacle policy with PPO against
 # the daemon (its own zenoh router on the default endpoint), evaluate it on 10, 14 and 18
 # obstacles and write demo/REPORT.md with the figures. DEMO_BUDGET scales the training (1 is
-# about 7 minutes on 2 idle cores).
+# about 10 minutes on 2 idle cores, pinned CPU kernels).
 demo: build setup
 	scripts/demo.sh
 

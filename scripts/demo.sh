@@ -2,7 +2,7 @@
 # make demo: the baselines table, then the paper's online experiment end to end on the embedded
 # default (the daemon is its own zenoh router): train the GNN obstacle policy with PPO, evaluate
 # it against every controller on 10, 14 and 18 obstacles, write demo/REPORT.md with the figures.
-# DEMO_BUDGET scales the training frames (1 = about 7 minutes on 2 idle cores); DEMO_ENDPOINT moves
+# DEMO_BUDGET scales the training frames (1 = about 10 minutes on 2 idle cores); DEMO_ENDPOINT moves
 # the daemon off the default tcp/127.0.0.1:7447. Exits non-zero when any step fails.
 set -euo pipefail
 cd "$(dirname "$0")/.."

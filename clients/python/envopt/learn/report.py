@@ -123,6 +123,14 @@ def write(run: str, evaluation: str, out: str, command: str = "", figures: str |
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}.",
     ]
+    kernels = data.get("cpu", {}).get("mode")
+    if kernels == "pinned":
+        lines += [
+            "",
+            "CPU kernels: pinned (`envopt.cpu`): the same seed and settings give these numbers, bit for bit, on any x86-64 CPU with the same software.",
+        ]
+    elif kernels == "native":
+        lines += ["", "CPU kernels: this machine's own (`ENVOPT_CPU=native`): these numbers reproduce bit for bit on a CPU of the same kind only."]
     if command:
         lines += ["", "Reproduce with:", "", "```", command, "```"]
     lines += [
