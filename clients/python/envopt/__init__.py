@@ -9,8 +9,9 @@ to this list, to import circles (none, lazy imports included) and to the torch-f
 
 The client (torch-free):
 
-- ``protocol``: frames (prefix, JSON header, little-endian arrays), key expressions and the id
-  check, the same as the Rust crate ``envopt-protocol`` (see ``protocol/README.md``).
+- ``protocol``: frames (prefix, JSON header, little-endian arrays), the same as the Rust crate
+  ``envopt-protocol`` (see ``protocol/README.md``); it re-exports ``keys``.
+- ``keys``: key expressions and the id check, as the crate's ``keys.rs``.
 - ``errors``: typed exceptions carrying the daemon's error code and message.
 - ``client``: :class:`Client`, one zenoh session to a daemon, requests with deadlines.
 - ``state``: :class:`WorldState`, a world's agents and obstacles (``Client.state``).
@@ -19,6 +20,7 @@ The client (torch-free):
   ``--zenoh-config``, ``--spawn-daemon``) and the private daemon of ``--spawn-daemon``.
 - ``acl``: a daemon's zenoh configuration with access control for three roles (``python -m envopt.acl``).
 - ``results``: episode rows, their summaries and the Markdown tables (numpy only).
+- ``trials``: the trial seed ranges, validation (to choose on) and test (to report on).
 - ``layout``: the online observation row's layout, read by the policy and the torch models.
 - ``policy``: :class:`PolicyFile`, the online actor in numpy alone (no torch).
 - ``cpu``: the pinned CPU kernels (torch, MKL, numpy, OpenBLAS, libm) that make training and

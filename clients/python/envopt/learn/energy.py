@@ -25,7 +25,7 @@ from typing import Any, TextIO
 
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
-from .. import connection  # noqa: E402
+from .. import connection, trials  # noqa: E402
 from ..results import Episode, interval, paired, paired_episodes, summarize  # noqa: E402
 from . import config as C  # noqa: E402
 
@@ -155,7 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="training seed (the same for every weight)")
     p.add_argument("--obstacles", default="14", help="counts to evaluate: N, N-M or N,M,... (default: 14, the paper's Fig. 4b)")
     p.add_argument("--trials", type=int, default=20)
-    p.add_argument("--eval-seed", type=int, default=1_000_000)
+    p.add_argument("--split", choices=list(trials.SPLITS), default="validation", help="the trial range (as envopt.evaluate's; default validation)")
+    p.add_argument("--eval-seed", type=int, default=None, help="seed of trial 0 instead of the split's first")
     p.add_argument("--config", help="TOML file of base training settings (as envopt.train's)")
     p.add_argument("--train-only", action="store_true", help="train the weights, evaluate nothing")
     p.add_argument("--out", default="runs/energy_sweep")
@@ -172,6 +173,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError("--frames and --trials must be positive")
         base = C.read_file(a.config) if a.config else {}
         settings(weights[0], a.frames, a.seed, a.out, base)  # refuses bad settings before any training
+        if a.eval_seed is None:
+            a.eval_seed = trials.first_seed(a.split)
     except (ValueError, OSError) as e:
         print(f"envopt.energy: {e}", file=sys.stderr)
         return 2
@@ -190,7 +193,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.makedirs(a.out, exist_ok=True)
     md = table(analysis)
     print(md)
-    meta = {"weights": weights, "frames": a.frames, "seed": a.seed, "trials": a.trials, "eval_seed": a.eval_seed, "base_settings": base}
+    meta = {
+        "weights": weights,
+        "frames": a.frames,
+        "seed": a.seed,
+        "trials": a.trials,
+        "eval_seed": a.eval_seed,
+        "split": trials.split_of(a.eval_seed, a.trials),
+        "base_settings": base,
+    }
     with open(os.path.join(a.out, "energy.json"), "w") as fh:
         json.dump({**meta, "analysis": analysis, "episodes": {m: {f"{w:g}": eps for w, eps in r.items()} for m, r in rows.items()}}, fh, indent=1)
     with open(os.path.join(a.out, "energy.md"), "w") as fh:

@@ -36,7 +36,7 @@ import torch
 
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
-from .. import connection, cpu  # noqa: E402
+from .. import connection, cpu, trials  # noqa: E402
 from ..daemon import find_binary  # noqa: E402
 from ..policy import PolicyFile  # noqa: E402
 from ..results import KEYS, Episode, Results, Summary, paired_results, paired_table, summarize, table  # noqa: E402, F401 (KEYS: part of this module's interface)
@@ -343,7 +343,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--scenario", choices=["online", "offline"], default=None, help="default: the checkpoint's")
     p.add_argument("--obstacles", default="10-18", help="counts to test: N, N-M or N,M,... (default: 10-18)")
     p.add_argument("--trials", type=int, default=20, help="trials per count (default: 20)")
-    p.add_argument("--seed", type=int, default=1_000_000, help="seed of trial 0 (default: 1000000, away from the demo's training seeds)")
+    p.add_argument(
+        "--split",
+        choices=list(trials.SPLITS),
+        default="validation",
+        help="the trial range: validation (seeds 1000000 on, where settings are chosen; the default) or test (seeds 7000000 on, to report on only)",
+    )
+    p.add_argument("--seed", type=int, default=None, help="seed of trial 0 instead of the split's first")
     p.add_argument("--controllers", default=",".join(CONTROLLERS), help="baselines (default: all five)")
     p.add_argument("--out", default="eval", help="folder for results and figures (default: eval)")
     p.add_argument("--no-figures", action="store_true")
@@ -353,6 +359,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         counts = parse_counts(a.obstacles)
         if a.trials < 1:
             raise ValueError(f"--trials must be positive, got {a.trials}")
+        if a.seed is None:
+            a.seed = trials.first_seed(a.split)
         controllers = [c for c in a.controllers.split(",") if c]
         bad = [c for c in controllers if c not in CONTROLLERS]
         if bad:
@@ -389,6 +397,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "energy_checkpoint": a.energy_checkpoint,
                     "seed": a.seed,
                     "trials": a.trials,
+                    "split": trials.split_of(a.seed, a.trials),
                     "cpu": cpu.status(),
                     "results": results,
                     "paired": diffs,

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import trials
 from ..results import paired_table, table
 
 
@@ -144,7 +145,7 @@ def write(run: str, evaluation: str, out: str, command: str = "", figures: str |
         *_where(tr, cfg),
         f"- First fifth of training: mean reward per decision (as the learner saw it: × {cfg['reward_scale']}, summed over the held steps) {tr['first']['reward']:.3f}, SPL {tr['first']['spl']:.3f} (stochastic policy, over the episodes that finished in that fifth, which favours short, successful ones). Last fifth: reward {tr['last']['reward']:.3f}, SPL {tr['last']['spl']:.3f}.",
         "",
-        f"## Evaluation ({data['trials']} trials per count, seeds {data['seed']}..{data['seed'] + data['trials'] - 1}, deterministic policy)",
+        f"## Evaluation ({data['trials']} trials per count, {trials.describe(data['seed'], data['trials'])}, deterministic policy)",
         "",
         table(results),
         "",

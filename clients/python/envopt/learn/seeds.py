@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import trials
 from ..results import KEYS, paired_results
 
 LABELS = {
@@ -95,7 +96,7 @@ def markdown(agg: dict, runs: list[dict]) -> str:
     n = len(runs)
     lines = [
         f"Trained with {n} seeds ({', '.join(seeds)}); evaluated on the same {runs[0]['trials']} trials per count "
-        f"(seeds {runs[0]['seed']}..{runs[0]['seed'] + runs[0]['trials'] - 1}). The learned row is the mean ± std across the training seeds "
+        f"({trials.describe(runs[0]['seed'], runs[0]['trials'])}). The learned row is the mean ± std across the training seeds "
         "of each seed's mean over the trials; the baselines do not depend on the training seed.",
         "",
         "| obstacles | method | " + " | ".join(LABELS[k] for k in KEYS) + " |",
