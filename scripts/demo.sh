@@ -22,8 +22,10 @@ echo "== envopt demo: baselines (20 episodes per scenario and controller)"
 "$BIN" check --scenario offline_grid
 "$BIN" check --scenario online_continuous
 
-echo "== daemon on $ENDPOINT (with the pinned CPU kernels of training: its libm too)"
-"$PY" -m envopt.cpu "$BIN" serve --listen "$ENDPOINT" --no-state &
+echo "== daemon on $ENDPOINT (with the CPU kernels of training, pinned unless ENVOPT_CPU=native: its libm too)"
+# The settings first, so that the daemon starts at once and the check below sees a failed bind.
+PINNED_ENV=$("$PY" -m envopt.cpu)
+(eval "$PINNED_ENV"; exec "$BIN" serve --listen "$ENDPOINT" --no-state) &
 DAEMON=$!
 stop_daemon() {
     if kill -0 "$DAEMON" 2>/dev/null; then

@@ -129,7 +129,8 @@ def status() -> dict[str, Any]:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m envopt.cpu [--] COMMAND [ARG ...]`` runs COMMAND with the pinned kernels (the
     daemon, say, so that its libm is pinned too); without a command, prints the settings as
-    shell ``export`` lines."""
+    shell ``export`` lines. Under ``ENVOPT_CPU=native`` it runs COMMAND as it is and prints
+    nothing."""
     import shlex
 
     args = list(sys.argv[1:] if argv is None else argv)
@@ -138,9 +139,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args[:1] in (["-h"], ["--help"]):
         print((main.__doc__ or "").replace("\n    ", "\n"))
         return 0
-    env = pinned_environ(os.environ)
+    try:
+        native = mode() == NATIVE_MODE
+    except CpuModeError as e:
+        print(f"python -m envopt.cpu: {e}", file=sys.stderr)
+        return 2
+    env = dict(os.environ) if native else pinned_environ(os.environ)
     if not args:
-        for key in [*PINNED, "GLIBC_TUNABLES", MODE]:
+        for key in [] if native else [*PINNED, "GLIBC_TUNABLES", MODE]:
             print(f"export {key}={shlex.quote(env[key])}")
         return 0
     try:

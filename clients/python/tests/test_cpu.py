@@ -147,3 +147,21 @@ def test_two_emulated_cpus_give_the_same_float64_forward_of_an_exported_policy_w
             assert got_mode == mode
     assert digests["native", "this_cpu"] != digests["native", "old_cpu"]
     assert digests["pinned", "this_cpu"] == digests["pinned", "old_cpu"]
+
+
+def test_the_cpu_command_runs_a_command_pinned_or_as_it_is():
+    def run(*argv, **env):
+        environ = {**{k: v for k, v in os.environ.items() if k not in cpu.PINNED and k != cpu.MODE}, **env}
+        return subprocess.run([sys.executable, "-m", "envopt.cpu", *argv], env=environ, capture_output=True, text=True, timeout=60)
+
+    r = run("sh", "-c", "echo $ATEN_CPU_CAPABILITY $ENVOPT_CPU")
+    assert (r.returncode, r.stdout.split()) == (0, ["default", "pinned"]), r.stderr
+    exports = run().stdout
+    assert "export ATEN_CPU_CAPABILITY=default" in exports and "export GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-FMA4" in exports
+    r = run("sh", "-c", "echo ${ATEN_CPU_CAPABILITY:-unset}", ENVOPT_CPU="native")
+    assert (r.returncode, r.stdout.strip()) == (0, "unset")
+    assert run(ENVOPT_CPU="native").stdout == ""
+    r = run("true", ENVOPT_CPU="fast")
+    assert r.returncode == 2 and "ENVOPT_CPU='fast'" in r.stderr
+    r = run("no-such-command-here")
+    assert r.returncode == 127 and "cannot run 'no-such-command-here'" in r.stderr

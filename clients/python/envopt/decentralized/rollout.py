@@ -146,7 +146,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if a.sweep:
             records = sweep.run(a.policy, a.obstacles, seeds, endpoint, a.namespace, plan, a.fault_seed, config=config)
-            meta = {"policy": a.policy, "obstacles": a.obstacles, "seed": a.seed, "trials": a.episodes, "fault_seed": a.fault_seed}
+            meta = {
+                "policy": a.policy,
+                "obstacles": a.obstacles,
+                "seed": a.seed,
+                "trials": a.episodes,
+                "split": trials.split_of(a.seed, a.episodes),
+                "fault_seed": a.fault_seed,
+            }
             written = sweep.write(records, a.out, meta)
             print(sweep.table(records))
             print(f"wrote {', '.join(os.path.join(a.out, w) for w in written)}")
@@ -199,6 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "mode": "centralized" if a.centralized else a.mode,
             "seed": a.seed,
             "trials": a.episodes,
+            "split": trials.split_of(a.seed, a.episodes),
             "results": results,
             "episodes": {a.obstacles: {"learned": rows}},
         }

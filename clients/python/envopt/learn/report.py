@@ -124,14 +124,17 @@ def write(run: str, evaluation: str, out: str, command: str = "", figures: str |
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}.",
     ]
-    kernels = data.get("cpu", {}).get("mode")
-    if kernels == "pinned":
+    evaluated, trained = data.get("cpu", {}).get("mode"), _trained_kernels(run)
+    if evaluated == trained == "pinned":
         lines += [
             "",
-            "CPU kernels: pinned (`envopt.cpu`): the same seed and settings give these numbers, bit for bit, on any x86-64 CPU with the same software.",
+            "CPU kernels: pinned (`envopt.cpu`) in training and evaluation: the same seed and settings give these numbers, bit for bit, on any x86-64 CPU with the same software.",
         ]
-    elif kernels == "native":
-        lines += ["", "CPU kernels: this machine's own (`ENVOPT_CPU=native`): these numbers reproduce bit for bit on a CPU of the same kind only."]
+    elif evaluated or trained:
+        lines += [
+            "",
+            f"CPU kernels: {trained or 'not recorded'} in training, {evaluated or 'not recorded'} in evaluation (`envopt.cpu`): these numbers reproduce bit for bit on a CPU of the same kind only.",
+        ]
     if command:
         lines += ["", "Reproduce with:", "", "```", command, "```"]
     lines += [
@@ -165,6 +168,18 @@ def write(run: str, evaluation: str, out: str, command: str = "", figures: str |
     with open(out, "w") as fh:
         fh.write("\n".join(lines))
     return out
+
+
+def _trained_kernels(run: str) -> str | None:
+    """The CPU kernels the run's checkpoint was trained with (``pinned``, ``native``), or None
+    when it does not say (older checkpoints) or cannot be read."""
+    from .checkpoint import load_checkpoint
+
+    try:
+        cpu = load_checkpoint(os.path.join(run, "checkpoint.pt")).get("cpu")
+    except (OSError, ValueError):
+        return None
+    return cpu.get("mode") if isinstance(cpu, dict) else None
 
 
 def _where(tr: dict[str, Any], cfg: dict[str, Any]) -> list[str]:
