@@ -13,7 +13,7 @@
 //!   `batch_step.rs`, `actions.rs`, `publications.rs`, `worlds.rs`).
 //! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
 //! - [`controllers`]: non-learned obstacle controllers, one file each (none, random, heuristic
-//!   with heuristic_paper, constructive), with `kind.rs` and the `controller.rs` trait.
+//!   with heuristic_paper, heuristic_corridor, constructive), with `kind.rs` and the `controller.rs` trait.
 //! - [`scenarios`]: the paper's offline grid and online continuous scenarios behind one trait
 //!   (`scenario.rs`), with their configs, rewards, checks and the agents' corridor.
 //! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.

@@ -22,7 +22,11 @@ The client (torch-free):
 - ``results``: episode rows, their summaries and the Markdown tables (numpy only).
 - ``trials``: the trial seed ranges, validation (to choose on) and test (to report on).
 - ``layout``: the online observation row's layout, read by the policy and the torch models.
-- ``policy``: :class:`PolicyFile`, the online actor in numpy alone (no torch).
+- ``policy``: :class:`PolicyFile`, the online actor in numpy alone (no torch), and
+  ``load_policy``, either kind of policy file by its format.
+- ``designer``: :class:`DesignerFile`, the offline CNN designer in numpy alone, and its rollout
+  on the daemon's offline worlds.
+- ``npz``: how both policy files are read and written (float32 weights, JSON metadata).
 - ``cpu``: the pinned CPU kernels (torch, MKL, numpy, OpenBLAS, libm) that make training and
   evaluation give the same bits on any x86-64 CPU; ``python -m envopt.cpu CMD`` runs a command
   with them.
@@ -56,7 +60,8 @@ Learning (needs the ``torch`` extra):
 - ``learn`` (needs torch): ``learn.models`` (the GNN actor and critic, the CNN designer),
   ``learn.config`` (the training settings), ``learn.checkpoint`` (reading checkpoints, their
   networks, the actor of a policy file), ``learn.train`` (PPO), ``learn.evaluate`` (the paper's
-  protocol, tables and figures), ``learn.export`` (a checkpoint to a policy file),
+  protocol, tables and figures; with ``--policy``, a policy file without torch), ``learn.export``
+  (a checkpoint to a policy file of either kind),
   ``learn.report`` (the demo's ``REPORT.md``), ``learn.energy`` (the energy-saving sweep),
   ``learn.seeds`` (the spread over training seeds).
 - ``torchrl`` (needs torch): batched TorchRL environments, ``torchrl.env``
@@ -68,7 +73,7 @@ Learning (needs the ``torch`` extra):
 Commands: ``python -m envopt.<name>`` for ``worker``, ``rollout`` (the aliases ``worker``,
 ``rollout`` and ``sweep`` re-export ``decentralized``), ``train``, ``evaluate``, ``export``,
 ``report``, ``energy`` and ``seeds`` (aliases that re-export ``learn``: they need torch where
-their module does; ``train``, ``evaluate`` and ``energy`` start again with the pinned CPU kernels of ``cpu``), ``acl``,
+their module does, ``evaluate --policy`` not; ``train``, ``evaluate`` and ``energy`` start again with the pinned CPU kernels of ``cpu``), ``acl``,
 ``cpu`` and ``view``. ``models`` and ``config`` re-export ``learn.models`` and
 ``learn.config`` under the names they had before ``learn`` existed.
 """

@@ -6,9 +6,37 @@ if __name__ == "__main__":  # the pinned kernels first: numpy, MKL and the loade
 
     reexec_pinned("python -m envopt.evaluate")
 
-from .learn.evaluate import CONTROLLERS, SCENARIO, LearnedPolicy, evaluate, figures, finished_episodes, main, parse_counts, run_controller, trajectory_pair  # noqa: E402
+from .learn.evaluate import (
+    CONTROLLERS,
+    OFFLINE_ONLY,
+    SCENARIO,
+    FilePolicy,
+    LearnedPolicy,
+    default_controllers,
+    evaluate,
+    figures,
+    finished_episodes,
+    main,
+    parse_counts,
+    run_controller,
+    trajectory_pair,
+)  # noqa: E402
 
-__all__ = ["CONTROLLERS", "SCENARIO", "LearnedPolicy", "evaluate", "figures", "finished_episodes", "main", "parse_counts", "run_controller", "trajectory_pair"]
+__all__ = [
+    "CONTROLLERS",
+    "OFFLINE_ONLY",
+    "SCENARIO",
+    "FilePolicy",
+    "LearnedPolicy",
+    "default_controllers",
+    "evaluate",
+    "figures",
+    "finished_episodes",
+    "main",
+    "parse_counts",
+    "run_controller",
+    "trajectory_pair",
+]
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -22,20 +22,22 @@ this module does not import torch; only :meth:`PolicyFile.from_checkpoint` needs
 here but live in :mod:`envopt.learn.checkpoint`.
 """
 
-import json
 import math
 import os
 from collections.abc import Mapping
-from typing import Any, Self
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .layout import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
-from .protocol import is_json_object
+from .npz import META as META  # part of this module's interface
+from .npz import read_npz, write_npz
+
+if TYPE_CHECKING:
+    from .designer import DesignerFile
 
 FORMAT = "envopt-policy-1"
-META = "__meta__"
 # Checkpoints are read by envopt.learn.checkpoint (torch); these names stay importable from here.
 _FROM_CHECKPOINT = ("CHECKPOINT_FORMAT", "build_networks", "load_checkpoint")
 
@@ -74,6 +76,21 @@ def weight_shapes(hidden: int, layers: int) -> dict[str, tuple[int, ...]]:
     for k in range(layers - 1):
         shapes |= _edge_shapes(f"gnn.messages.{k}", hidden, hidden + 2, hidden) | _mlp_shapes(f"gnn.updates.{k}", 2 * hidden, hidden)
     return shapes | {"head.weight": (4, hidden), "head.bias": (4,)}
+
+
+def load_policy(path: "str | os.PathLike[str]") -> "PolicyFile | DesignerFile":
+    """An exported policy file of either kind, by the format its metadata names: the online GNN
+    (:class:`PolicyFile`, ``envopt-policy-1``) or the offline designer
+    (:class:`~envopt.designer.DesignerFile`, ``envopt-designer-1``)."""
+    from .designer import FORMAT as DESIGNER
+    from .designer import DesignerFile
+
+    arrays, meta = read_npz(path, f"{FORMAT} or {DESIGNER}")
+    kinds: dict[str, Any] = {FORMAT: PolicyFile, DESIGNER: DesignerFile}
+    kind = kinds.get(str(meta.get("format")))
+    if kind is None:
+        raise ValueError(f"{path}: format {meta.get('format')!r}, expected {FORMAT!r} or {DESIGNER!r}")
+    return kind(arrays, meta, os.fspath(path))
 
 
 class _Linear:
@@ -159,39 +176,12 @@ class PolicyFile:
     @classmethod
     def load(cls, path: "str | os.PathLike[str]") -> Self:
         """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
-        try:
-            with np.load(path, allow_pickle=False) as npz:
-                arrays = {k: npz[k] for k in npz.files}
-        except FileNotFoundError:
-            raise FileNotFoundError(f"no policy file at {path}") from None
-        except Exception as e:  # not a zip, a pickled array, a torn file
-            raise ValueError(f"{path} is not a readable policy file ({FORMAT} .npz): {type(e).__name__}: {e}") from None
-        if META not in arrays:
-            raise ValueError(f"{path} has no {META} entry: not a {FORMAT} file")
-        try:
-            meta = json.loads(arrays.pop(META).tobytes().decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path}: {META} is not UTF-8 JSON: {e}") from None
-        if not is_json_object(meta):
-            raise ValueError(f"{path}: {META} is not a JSON object")
-        bad = sorted(k for k, a in arrays.items() if a.dtype != np.float32)
-        if bad:
-            raise ValueError(f"{path}: weights must be float32, these are not: {bad}")
+        arrays, meta = read_npz(path, FORMAT)
         return cls(arrays, meta, os.fspath(path))
 
     def save(self, path: "str | os.PathLike[str]") -> None:
         """Writes the ``.npz`` at ``path`` (exactly that name) through a temporary file and a rename."""
-        path = os.fspath(path)
-        tmp = os.path.join(os.path.dirname(os.path.abspath(path)), f".{os.path.basename(path)}.{os.getpid()}.tmp")
-        meta = np.frombuffer(json.dumps(self.meta).encode("utf-8"), dtype=np.uint8)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **self.weights, **{META: meta})  # pyright: ignore[reportArgumentType] -- no key is savez's allow_pickle: weight names and __meta__
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        write_npz(path, self.weights, self.meta)
 
     @classmethod
     def from_checkpoint(cls, path: "str | os.PathLike[str]") -> Self:

@@ -1,4 +1,5 @@
-//! `envopt compare`: every controller on every scenario, as one SPL / PCTSpeed table.
+//! `envopt compare`: every controller on every scenario, as one SPL / PCTSpeed table
+//! (`heuristic_corridor` offline only: online it is `heuristic`).
 
 use std::io::Write;
 
@@ -33,6 +34,9 @@ pub fn run(args: CompareArgs, out: &mut dyn Write) -> Result<(), CliError> {
     }
     for kind in [ScenarioKind::OfflineGrid, ScenarioKind::OnlineContinuous] {
         for controller in ControllerKind::ALL {
+            if kind == ScenarioKind::OnlineContinuous && controller == ControllerKind::HeuristicCorridor {
+                continue; // online it acts exactly as `heuristic`
+            }
             let all = run_many(kind, controller, &config, args.seed, args.episodes, None, |_, _, _| Ok(()))?;
             let summary = summary_json(kind, controller, &all);
             let line = if args.json { summary.to_string() } else { table_row(&summary) };

@@ -26,7 +26,7 @@ pub struct SimulateArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 1)]
     pub episodes: u32,
-    /// none, random, heuristic, heuristic_paper or constructive.
+    /// none, random, heuristic, heuristic_paper, heuristic_corridor or constructive.
     #[arg(long, default_value = "none")]
     pub controller: ControllerKind,
     /// Print one JSON object per episode, then one summary object.

@@ -65,6 +65,11 @@ pub fn cells_on_paths(s: &OfflineGrid) -> Vec<Cell> {
 }
 
 impl HeuristicController {
+    /// The controller's seeded stream (reset with the episode).
+    pub(crate) fn rng(&mut self) -> &mut ChaCha8Rng {
+        &mut self.rng
+    }
+
     fn act_offline(&mut self, s: &OfflineGrid) -> Action {
         let Some(j) = s.current_obstacle() else { return Action::Move(GridMove::Stay) };
         let on_path = cells_on_paths(s);

@@ -11,15 +11,17 @@ pub enum ControllerKind {
     Random,
     Heuristic,
     HeuristicPaper,
+    HeuristicCorridor,
     Constructive,
 }
 
 impl ControllerKind {
-    pub const ALL: [ControllerKind; 5] = [
+    pub const ALL: [ControllerKind; 6] = [
         ControllerKind::None,
         ControllerKind::Random,
         ControllerKind::Heuristic,
         ControllerKind::HeuristicPaper,
+        ControllerKind::HeuristicCorridor,
         ControllerKind::Constructive,
     ];
 
@@ -29,6 +31,7 @@ impl ControllerKind {
             ControllerKind::Random => "random",
             ControllerKind::Heuristic => "heuristic",
             ControllerKind::HeuristicPaper => "heuristic_paper",
+            ControllerKind::HeuristicCorridor => "heuristic_corridor",
             ControllerKind::Constructive => "constructive",
         }
     }
@@ -40,7 +43,7 @@ impl std::str::FromStr for ControllerKind {
         Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
             SimError::config(
                 "controller",
-                format!("unknown controller {s:?} (expected none, random, heuristic, heuristic_paper or constructive)"),
+                format!("unknown controller {s:?} (expected none, random, heuristic, heuristic_paper, heuristic_corridor or constructive)"),
             )
         })
     }

@@ -3,6 +3,9 @@
 //! - [`random`]: uniformly random actions.
 //! - [`heuristic`]: the paper's shortest-path baseline (§V-A "Baseline"), moving off the paths;
 //!   `heuristic_paper` is its literal reading, moving away in a random direction.
+//! - [`heuristic_corridor`] (ours): offline, moves obstacles off the agents' straight corridors
+//!   (what the designer's corridor plane shows) with the designer's move budget; online the
+//!   same as `heuristic`.
 //! - [`constructive`]: the construction in the proof of Theorem 1 (clear a corridor per agent,
 //!   keeping the obstacle area).
 //! - [`kind`]: which controller, by name; [`controller`]: the [`Controller`] trait they all
@@ -14,6 +17,7 @@
 pub mod constructive;
 pub mod controller;
 pub mod heuristic;
+pub mod heuristic_corridor;
 pub mod kind;
 pub mod none;
 pub mod random;
@@ -29,6 +33,7 @@ impl ControllerKind {
             ControllerKind::Random => Box::new(random::RandomController::default()),
             ControllerKind::Heuristic => Box::new(heuristic::HeuristicController::default()),
             ControllerKind::HeuristicPaper => Box::new(heuristic::PaperHeuristicController::default()),
+            ControllerKind::HeuristicCorridor => Box::new(heuristic_corridor::CorridorHeuristicController::default()),
             ControllerKind::Constructive => Box::new(constructive::ConstructiveController::default()),
         }
     }

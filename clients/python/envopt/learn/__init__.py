@@ -1,9 +1,9 @@
 """Learning: the torch models, PPO training, evaluation and the experiments built on them.
 
 **Needs the ``torch`` extra** (torch, tensordict, torchrl, matplotlib, tqdm):
-``pip install "envopt-zenoh[torch]"``. Importing this package imports nothing. ``models``,
-``train`` and ``evaluate`` import torch when they are imported; ``config``, ``checkpoint``,
-``export`` and ``energy`` where they use it; ``report`` and ``seeds`` read results only, but
+``pip install "envopt-zenoh[torch]"``. Importing this package imports nothing. ``models`` and
+``train`` import torch when they are imported; ``config``, ``checkpoint``, ``evaluate``,
+``export`` and ``energy`` where they use it (``evaluate`` of policy files, ``--policy``, not at all); ``report`` and ``seeds`` read results only, but
 belong to the experiments.
 
 - ``models``: the GNN actor and critic (online) and the CNN designer (offline), plain torch.

@@ -72,6 +72,32 @@ def actor_export(path: "str | os.PathLike[str]") -> tuple[dict[str, NDArray[np.f
         "scales": {"radius": scales.radius, "speed": scales.speed, "center": list(scales.center), "extent": scales.extent},
         "world_spec": state["world_spec"],
         "frames": int(state.get("frames", 0)),
+        "config": config.as_dict(),
     }
     weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
+    return weights, meta
+
+
+def designer_export(path: "str | os.PathLike[str]") -> tuple[dict[str, NDArray[np.float32]], JSONObject]:
+    """The offline designer of the checkpoint at ``path``: its policy-side weights (the
+    convolutions and the move logits; not the value head) and the designer file's metadata after
+    ``format`` (:class:`envopt.designer.DesignerFile`). ValueError for an online checkpoint."""
+    state = load_checkpoint(path)
+    config = C.TrainConfig.saved(state["config"], os.fspath(path))
+    if config.scenario != "offline":
+        raise ValueError(f"{path} is a checkpoint of the {config.scenario} scenario (the GNN): it exports as a policy file, not a designer")
+    designer, _ = build_networks(config, state["world_spec"])
+    designer.load_state_dict(state["policy"])
+    grid: JSONObject = state["world_spec"].get("grid") or {}
+    meta = {
+        "scenario": "offline",
+        "planes": int(grid.get("planes", 4)),
+        "size": int(round((int(state["world_spec"]["observation"]["width"]) // int(grid.get("planes", 4))) ** 0.5)),
+        "features": int(designer.convs[0].out_channels),
+        "layers": len(designer.convs) // 2,
+        "config": config.as_dict(),
+        "world_spec": state["world_spec"],
+        "frames": int(state.get("frames", 0)),
+    }
+    weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in designer.state_dict().items() if not k.startswith("value_head.")}
     return weights, meta

@@ -10,7 +10,7 @@ location) through the batched env, computed by its exported numpy form
 1e-6): with K = 1 each obstacle's action from its own row, as its worker computes it, so that a
 lockstep rollout of the exported file (``envopt.rollout``) reproduces every evaluation episode
 bit for bit; the baselines are the daemon's own controllers (``none``,
-``random``, ``heuristic``, ``heuristic_paper``, ``constructive``) run by ``envopt simulate``. Prints a table of mean ±
+``random``, ``heuristic``, ``heuristic_paper``, ``heuristic_corridor`` offline, ``constructive``) run by ``envopt simulate``. Prints a table of mean ±
 std of SPL and PCTSpeed with success rate, collisions and obstacle travel; writes
 ``results.json``, ``results.md`` and the figures (PNG):
 
@@ -32,7 +32,6 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 warnings.filterwarnings("ignore", message=".*PettingZoo.*")
 
@@ -46,9 +45,20 @@ from . import config as C  # noqa: E402
 if TYPE_CHECKING:
     from types import ModuleType
 
+    from ..designer import DesignerFile
     from ..torchrl._batch import WorldBatch
 
-CONTROLLERS = ["none", "random", "heuristic", "heuristic_paper", "constructive"]
+CONTROLLERS = ["none", "random", "heuristic", "heuristic_paper", "heuristic_corridor", "constructive"]
+# Online ``heuristic_corridor`` acts exactly as ``heuristic`` (the daemon's controllers/heuristic_corridor.rs):
+# left out of online tables unless asked for by name.
+OFFLINE_ONLY = ("heuristic_corridor",)
+
+
+def default_controllers(scenario: str) -> list[str]:
+    """The baselines a table of ``scenario`` shows by default."""
+    return [c for c in CONTROLLERS if scenario == "offline" or c not in OFFLINE_ONLY]
+
+
 SCENARIO = {"online": "online_continuous", "offline": "offline_grid"}
 
 # One step's agent positions [n, 2] and obstacles [m, 6].
@@ -134,6 +144,8 @@ class LearnedPolicy:
         and the states of the first world per step when ``record_state``."""
         if self.config.scenario == "offline":
             return self._rollout_offline(obstacles, seeds, endpoint), []
+        import torch
+
         from ..torchrl import EnvOptEnv
 
         env = EnvOptEnv(num_worlds=len(seeds), obstacles=obstacles, endpoint=endpoint, config=self.config.rewards_toml())
@@ -157,6 +169,8 @@ class LearnedPolicy:
 
     def _rollout_offline(self, obstacles: int, seeds: Sequence[int], endpoint: str) -> list[Episode]:
         """The designer moves the obstacle whose turn it is by its most likely move."""
+        import torch
+
         from ..torchrl import OfflineEnvOptEnv
 
         env = OfflineEnvOptEnv(
@@ -179,9 +193,43 @@ def finished_episodes(env: "WorldBatch") -> list[Episode]:
     return [_episode(s) for _, s in sorted(env.finished, key=lambda ks: ks[0])]
 
 
-def _policy(p: "str | os.PathLike[str] | LearnedPolicy | None") -> "LearnedPolicy | None":
-    """A :class:`LearnedPolicy`, from itself or from a checkpoint path (None stays None)."""
-    return p if p is None or isinstance(p, LearnedPolicy) else LearnedPolicy(p)
+class FilePolicy:
+    """An exported policy file (:func:`envopt.policy.load_policy`: the online GNN or the offline
+    designer) in the role of a :class:`LearnedPolicy`, without torch: online its episodes are
+    the centralized reference's (``envopt.decentralized.launcher.centralized``, the workers'
+    arithmetic), offline :func:`envopt.designer.design_rollout`'s."""
+
+    def __init__(self, path: "str | os.PathLike[str]") -> None:
+        from ..policy import load_policy
+
+        self.path = path
+        self.file: PolicyFile | DesignerFile = load_policy(path)
+        meta = self.file.meta
+        saved = meta.get("config")
+        if isinstance(saved, dict):
+            self.config = C.TrainConfig.saved(saved, path)
+        else:  # files exported before the settings were written into them: online, the action repeat only
+            self.config = C.TrainConfig(scenario="online").update({"action_repeat": int(meta.get("action_repeat", 1))}, path)
+        self.frames = int(meta.get("frames", 0))
+
+    def rollout(self, obstacles: int, seeds: Sequence[int], endpoint: str, record_state: bool = False) -> tuple[list[Episode], list[AgentsAndObstacles]]:
+        """One episode per seed, in seed order (``record_state`` is not offered: no states)."""
+        if isinstance(self.file, PolicyFile):
+            from ..decentralized.launcher import centralized
+
+            rows = centralized(self.file, obstacles, seeds, endpoint, config=self.config.rewards_toml())
+            return [{k: r[k] for k in (*KEYS, "seed")} for r in rows], []
+        from ..designer import design_rollout
+
+        return design_rollout(self.file, obstacles, seeds, endpoint, self.config.offline_toml() + self.config.rewards_toml()), []
+
+
+def _policy(p: "str | os.PathLike[str] | LearnedPolicy | FilePolicy | None") -> "LearnedPolicy | FilePolicy | None":
+    """A :class:`LearnedPolicy` or :class:`FilePolicy`, from itself, a checkpoint path or a
+    policy file's path (``.npz``; None stays None)."""
+    if p is None or isinstance(p, (LearnedPolicy, FilePolicy)):
+        return p
+    return FilePolicy(p) if os.fspath(p).endswith(".npz") else LearnedPolicy(p)
 
 
 def _state(env: "WorldBatch", k: int) -> AgentsAndObstacles:
@@ -191,17 +239,20 @@ def _state(env: "WorldBatch", k: int) -> AgentsAndObstacles:
 
 
 def evaluate(
-    checkpoint: "str | os.PathLike[str] | LearnedPolicy | None",
+    checkpoint: "str | os.PathLike[str] | LearnedPolicy | FilePolicy | None",
     counts: Sequence[int],
     trials: int,
     seed: int,
     endpoint: str,
-    controllers: Sequence[str] = CONTROLLERS,
-    energy_checkpoint: "str | os.PathLike[str] | LearnedPolicy | None" = None,
+    controllers: Sequence[str] | None = None,
+    energy_checkpoint: "str | os.PathLike[str] | LearnedPolicy | FilePolicy | None" = None,
     scenario: str = "online",
 ) -> tuple[Results, dict[int, dict[str, list[Episode]]]]:
     """{obstacles: {method: summary}} and the per-episode rows. ``checkpoint`` and
-    ``energy_checkpoint``: paths or loaded :class:`LearnedPolicy` objects, or None."""
+    ``energy_checkpoint``: paths or loaded :class:`LearnedPolicy` objects, or None; ``controllers``:
+    by default :func:`default_controllers` of ``scenario``."""
+    if controllers is None:
+        controllers = default_controllers(scenario)
     learned, energy = _policy(checkpoint), _policy(energy_checkpoint)
     results: Results = {}
     episodes: dict[int, dict[str, list[Episode]]] = {}
@@ -339,6 +390,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.evaluate", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--checkpoint", help="trained policy (from python -m envopt.train); baselines only without it")
     p.add_argument("--energy-checkpoint", help="energy-saving policy to compare with (Fig. 4b)")
+    p.add_argument("--policy", help="an exported policy file (python -m envopt.export; policies/), evaluated without torch, instead of --checkpoint")
+    p.add_argument("--energy-policy", help="an exported energy-saving policy file, instead of --energy-checkpoint")
     p.add_argument("--energy-at", type=int, default=14, help="obstacle count of the energy comparison (default: 14, as the paper)")
     p.add_argument("--scenario", choices=["online", "offline"], default=None, help="default: the checkpoint's")
     p.add_argument("--obstacles", default="10-18", help="counts to test: N, N-M or N,M,... (default: 10-18)")
@@ -350,7 +403,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="the trial range: validation (seeds 1000000 on, where settings are chosen; the default) or test (seeds 7000000 on, to report on only)",
     )
     p.add_argument("--seed", type=int, default=None, help="seed of trial 0 instead of the split's first")
-    p.add_argument("--controllers", default=",".join(CONTROLLERS), help="baselines (default: all five)")
+    p.add_argument(
+        "--controllers",
+        default=None,
+        help=f"baselines, comma-separated, of {','.join(CONTROLLERS)} (default: all; online without {','.join(OFFLINE_ONLY)}, which acts as heuristic there)",
+    )
     p.add_argument("--out", default="eval", help="folder for results and figures (default: eval)")
     p.add_argument("--no-figures", action="store_true")
     connection.add_arguments(p, namespace=False, spawn_daemon=True)
@@ -361,23 +418,32 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError(f"--trials must be positive, got {a.trials}")
         if a.seed is None:
             a.seed = trials.first_seed(a.split)
-        controllers = [c for c in a.controllers.split(",") if c]
-        bad = [c for c in controllers if c not in CONTROLLERS]
+        controllers = None if a.controllers is None else [c for c in a.controllers.split(",") if c]
+        bad = [c for c in controllers or [] if c not in CONTROLLERS]
         if bad:
             raise ValueError(f"--controllers: unknown {bad} (known: {CONTROLLERS})")
-        learned, energy = _policy(a.checkpoint), _policy(a.energy_checkpoint)
+        for file, ckpt in (("--policy", "--checkpoint"), ("--energy-policy", "--energy-checkpoint")):
+            if getattr(a, file[2:].replace("-", "_")) and getattr(a, ckpt[2:].replace("-", "_")):
+                raise ValueError(f"{file} and {ckpt} both given: one policy each")
+        learned = FilePolicy(a.policy) if a.policy else _policy(a.checkpoint)
+        energy = FilePolicy(a.energy_policy) if a.energy_policy else _policy(a.energy_checkpoint)
         loaded = {p.path: p.config.scenario for p in (learned, energy) if p is not None}
         if len(set(loaded.values())) > 1:
-            raise ValueError(f"--checkpoint and --energy-checkpoint hold policies of different scenarios: {loaded}")
+            raise ValueError(f"the policy and the energy-saving policy are of different scenarios: {loaded}")
         scenario = a.scenario or next(iter(loaded.values()), "online")
         for path, theirs in loaded.items():
             if theirs != scenario:
                 raise ValueError(f"{path} holds a {theirs} policy, not {scenario}")
+        if controllers is None:
+            controllers = default_controllers(scenario)
     except (ValueError, FileNotFoundError) as e:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2
-    cpu.pin_torch()
-    torch.set_num_threads(2)
+    if not all(isinstance(x, FilePolicy) for x in (learned, energy) if x is not None):
+        import torch
+
+        cpu.pin_torch()
+        torch.set_num_threads(2)
     conn = connection.connect(a, "envopt.evaluate")
     if conn is None:
         return 2
@@ -395,6 +461,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 {
                     "checkpoint": a.checkpoint,
                     "energy_checkpoint": a.energy_checkpoint,
+                    "policy": a.policy,
+                    "energy_policy": a.energy_policy,
                     "seed": a.seed,
                     "trials": a.trials,
                     "split": trials.split_of(a.seed, a.trials),
@@ -410,9 +478,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             fh.write(md + "\n")
         if not a.no_figures:
             traj = None
-            if learned is not None and scenario == "online":
+            if isinstance(learned, LearnedPolicy) and scenario == "online":
                 traj = trajectory_pair(learned, counts[0], a.seed, endpoint)
-            for path in figures(results, a.out, scenario, traj, a.energy_at if a.energy_checkpoint else None):
+            for path in figures(results, a.out, scenario, traj, a.energy_at if energy is not None else None):
                 print(f"wrote {path}")
     finally:
         conn.close()

@@ -1,10 +1,12 @@
-"""Exports the online policy of a training checkpoint as a torch-free ``.npz`` (``envopt.policy``).
+"""Exports the policy of a training checkpoint as a torch-free ``.npz``.
 
     python -m envopt.export runs/online/checkpoint.pt policy.npz
 
-Needs torch to read the checkpoint; the file it writes needs numpy alone
-(``envopt.policy.PolicyFile.load``). Exit status 2 when the checkpoint is missing, unreadable or
-offline (the CNN designer does not export), or the output cannot be written.
+An online checkpoint gives the GNN actor (``envopt-policy-1``, :class:`envopt.policy.PolicyFile`),
+an offline one the CNN designer (``envopt-designer-1``, :class:`envopt.designer.DesignerFile`);
+:func:`envopt.policy.load_policy` reads either. Needs torch to read the checkpoint; the file it
+writes needs numpy alone. Exit status 2 when the checkpoint is missing or unreadable, or the
+output cannot be written.
 """
 
 import argparse
@@ -12,16 +14,26 @@ import os
 import sys
 from collections.abc import Sequence
 
+from ..designer import DesignerFile
 from ..policy import PolicyFile
+
+
+def export(path: "str | os.PathLike[str]") -> PolicyFile | DesignerFile:
+    """The policy file of a checkpoint: the GNN actor of an online one, the designer of an offline one."""
+    from . import config as C
+    from .checkpoint import load_checkpoint
+
+    scenario = C.TrainConfig.saved(load_checkpoint(path)["config"], os.fspath(path)).scenario
+    return DesignerFile.from_checkpoint(path) if scenario == "offline" else PolicyFile.from_checkpoint(path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m envopt.export", description=(__doc__ or "").split("\n\n")[0])
-    p.add_argument("checkpoint", help="checkpoint.pt written by python -m envopt.train (online scenario)")
+    p.add_argument("checkpoint", help="checkpoint.pt written by python -m envopt.train (either scenario)")
     p.add_argument("out", help="the .npz to write (replaced if it exists)")
     a = p.parse_args(argv)
     try:
-        policy = PolicyFile.from_checkpoint(a.checkpoint)
+        policy = export(a.checkpoint)
     except KeyError as e:
         print(f"envopt.export: {a.checkpoint} lacks {e} (not a complete online checkpoint)", file=sys.stderr)
         return 2
@@ -39,7 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:
         print(f"envopt.export: cannot write {a.out}: {e.strerror or e}", file=sys.stderr)
         return 2
-    print(f"wrote {a.out}: K={policy.layers}, action_repeat={policy.action_repeat}, {os.path.getsize(a.out)} bytes")
+    what = f"K={policy.layers}, action_repeat={policy.action_repeat}" if isinstance(policy, PolicyFile) else f"designer, {policy.planes} planes"
+    print(f"wrote {a.out}: {what}, {os.path.getsize(a.out)} bytes")
     return 0
 
 

@@ -72,7 +72,7 @@ def simulation_speed(binary: "str | os.PathLike[str] | None" = None, episodes: i
     return seconds / max(steps, 1)
 
 
-BASELINES = ("none", "random", "heuristic", "heuristic_paper", "constructive")
+BASELINES = ("none", "random", "heuristic", "heuristic_paper", "heuristic_corridor", "constructive")
 
 
 def verdict(results: dict[Any, Any], counts: Iterable[int]) -> list[str]:

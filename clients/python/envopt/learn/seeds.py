@@ -130,23 +130,29 @@ def markdown(agg: dict, runs: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def verdict(agg: dict, against: str = "heuristic") -> list[str]:
-    """One line per count: is the learned policy at least as good as ``against`` on SPL and
-    PCTSpeed, by the mean over the seeds, and in how many seeds the interval lies above 0."""
+# The baselines the targets name: online heuristic and heuristic_paper, offline heuristic_corridor.
+VERDICT_AGAINST = ("heuristic", "heuristic_paper", "heuristic_corridor")
+
+
+def verdict(agg: dict, against: Sequence[str] = VERDICT_AGAINST) -> list[str]:
+    """One line per count and baseline of ``against`` in the table: is the learned policy at
+    least as good on SPL and PCTSpeed, by the mean over the seeds, and in how many seeds the
+    interval lies above 0 and below 0."""
     out = []
     for m, a in agg.items():
-        p = a["paired"].get(against)
-        if p is None:
-            continue
-        parts = []
-        for key, label in (("spl", "SPL"), ("pct_speed", "PCTSpeed")):
-            above = sum(d["low"] > 0 for d in p[key]["per_seed"])
-            below = sum(d["high"] < 0 for d in p[key]["per_seed"])
-            sign = "≥" if p[key]["mean"] >= 0 else "<"
-            parts.append(
-                f"{label} {sign} {against} by the seeds' mean ({p[key]['mean']:+.3f}); interval above 0 in {above}, below 0 in {below} of {len(p[key]['per_seed'])} seeds"
-            )
-        out.append(f"- {m} obstacles: " + "; ".join(parts) + ".")
+        for name in against:
+            p = a["paired"].get(name)
+            if p is None:
+                continue
+            parts = []
+            for key, label in (("spl", "SPL"), ("pct_speed", "PCTSpeed")):
+                above = sum(d["low"] > 0 for d in p[key]["per_seed"])
+                below = sum(d["high"] < 0 for d in p[key]["per_seed"])
+                sign = "≥" if p[key]["mean"] >= 0 else "<"
+                parts.append(
+                    f"{label} {sign} {name} by the seeds' mean ({p[key]['mean']:+.3f}); interval above 0 in {above}, below 0 in {below} of {len(p[key]['per_seed'])} seeds"
+                )
+            out.append(f"- {m} obstacles: " + "; ".join(parts) + ".")
     return out
 
 
