@@ -13,6 +13,7 @@ Training draws its episodes' seeds from ``[0, 2**62)`` by its own generator, so 
 episode meets one of 10 000 trials of either range with a chance of about 1e-14 per episode.
 """
 
+import argparse
 from collections.abc import Mapping
 from types import MappingProxyType
 
@@ -44,3 +45,20 @@ def describe(seed: int, trials: int) -> str:
     split = split_of(seed, trials)
     label = f"{split} trials" if split != "custom" else "trials outside both splits"
     return f"{label}, seeds {seed}..{seed + trials - 1}"
+
+
+def add_arguments(parser: "argparse.ArgumentParser | argparse._ArgumentGroup", seed_flag: str = "--seed", what: str = "trial 0") -> None:
+    """``--split`` (validation by default) and ``seed_flag``, the seed of ``what`` instead of the
+    split's first; :func:`resolve` turns the two into the first seed."""
+    parser.add_argument(
+        "--split",
+        choices=list(SPLITS),
+        default="validation",
+        help=f"the trial range: validation (seeds {VALIDATION} on, where settings are chosen; the default) or test (seeds {TEST} on, to report on only)",
+    )
+    parser.add_argument(seed_flag, type=int, default=None, help=f"seed of {what} instead of the split's first")
+
+
+def resolve(split: str, seed: "int | None") -> int:
+    """The first trial's seed: ``seed`` when given, else ``split``'s first (:func:`first_seed`)."""
+    return first_seed(split) if seed is None else int(seed)

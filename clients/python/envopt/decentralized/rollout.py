@@ -79,10 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
     p.add_argument("--deadline-ms", type=int, default=None, help="lockstep: wait this long for the last action (default: the daemon's, 500)")
     p.add_argument("--period-ms", type=int, default=None, help="realtime: step period (default: the daemon's, 50)")
-    p.add_argument(
-        "--split", choices=list(trials.SPLITS), default="validation", help="the trial range, as envopt.evaluate's (default validation: seeds 1000000 on)"
-    )
-    p.add_argument("--seed", type=int, default=None, help="seed of episode 0 instead of the split's first")
+    trials.add_arguments(p, what="episode 0")
     p.add_argument("--out", default=None, help="folder for results.json and results.md")
     connection.add_arguments(p, spawn_daemon=True)
     p.add_argument("--centralized", action="store_true", help="run the policy in this process (the reference), not in workers")
@@ -121,8 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     g.add_argument("--base-period-ms", type=int, default=50, help="the realtime period of the drop and delay runs (default 50)")
     g.add_argument("--fault-seed", type=int, default=0, help="seed of the dropped actions")
     a = p.parse_args(argv)
-    if a.seed is None:
-        a.seed = trials.first_seed(a.split)
+    a.seed = trials.resolve(a.split, a.seed)
     if a.episodes < 1 or a.obstacles < 1 or a.obstacles_per_worker < 1:
         print("envopt.rollout: --episodes, --obstacles and --obstacles-per-worker must be positive", file=sys.stderr)
         return 2

@@ -155,8 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="training seed (the same for every weight)")
     p.add_argument("--obstacles", default="14", help="counts to evaluate: N, N-M or N,M,... (default: 14, the paper's Fig. 4b)")
     p.add_argument("--trials", type=int, default=20)
-    p.add_argument("--split", choices=list(trials.SPLITS), default="validation", help="the trial range (as envopt.evaluate's; default validation)")
-    p.add_argument("--eval-seed", type=int, default=None, help="seed of trial 0 instead of the split's first")
+    trials.add_arguments(p, "--eval-seed")
     p.add_argument("--config", help="TOML file of base training settings (as envopt.train's)")
     p.add_argument("--train-only", action="store_true", help="train the weights, evaluate nothing")
     p.add_argument("--out", default="runs/energy_sweep")
@@ -173,8 +172,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise ValueError("--frames and --trials must be positive")
         base = C.read_file(a.config) if a.config else {}
         settings(weights[0], a.frames, a.seed, a.out, base)  # refuses bad settings before any training
-        if a.eval_seed is None:
-            a.eval_seed = trials.first_seed(a.split)
+        a.eval_seed = trials.resolve(a.split, a.eval_seed)
     except (ValueError, OSError) as e:
         print(f"envopt.energy: {e}", file=sys.stderr)
         return 2

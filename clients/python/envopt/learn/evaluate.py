@@ -396,13 +396,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--scenario", choices=["online", "offline"], default=None, help="default: the checkpoint's")
     p.add_argument("--obstacles", default="10-18", help="counts to test: N, N-M or N,M,... (default: 10-18)")
     p.add_argument("--trials", type=int, default=20, help="trials per count (default: 20)")
-    p.add_argument(
-        "--split",
-        choices=list(trials.SPLITS),
-        default="validation",
-        help="the trial range: validation (seeds 1000000 on, where settings are chosen; the default) or test (seeds 7000000 on, to report on only)",
-    )
-    p.add_argument("--seed", type=int, default=None, help="seed of trial 0 instead of the split's first")
+    trials.add_arguments(p)
     p.add_argument(
         "--controllers",
         default=None,
@@ -416,8 +410,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         counts = parse_counts(a.obstacles)
         if a.trials < 1:
             raise ValueError(f"--trials must be positive, got {a.trials}")
-        if a.seed is None:
-            a.seed = trials.first_seed(a.split)
+        a.seed = trials.resolve(a.split, a.seed)
         controllers = None if a.controllers is None else [c for c in a.controllers.split(",") if c]
         bad = [c for c in controllers or [] if c not in CONTROLLERS]
         if bad:
