@@ -40,3 +40,23 @@ def test_the_evaluation_command_runs_the_split_it_is_given(daemon, client, tmp_p
     with pytest.raises(SystemExit):
         E.main([*argv, "--split", "train"])
     assert "invalid choice: 'train'" in capsys.readouterr().err
+
+
+def test_the_offline_guidance_is_the_evaluations_choice(daemon, client, tmp_path, capsys):
+    """``--guidance`` sets how the agents navigate offline, for the baselines (and a policy) alike;
+    online it is refused by name. Straight guidance deadlocks the unmodified grid where A* does not."""
+    from envopt.learn import evaluate as E
+
+    argv = ["--scenario", "offline", "--obstacles", "16", "--trials", "12", "--controllers", "none,heuristic_corridor", "--no-figures"]
+    argv += ["--endpoint", daemon.endpoint]
+    success = {}
+    for guidance in ("astar", "straight"):
+        out = tmp_path / guidance
+        assert E.main([*argv, "--guidance", guidance, "--out", str(out)]) == 0
+        results = json.loads((out / "results.json").read_text())
+        assert results["guidance"] == guidance
+        success[guidance] = {c: results["results"]["16"][c]["success_rate"]["mean"] for c in ("none", "heuristic_corridor")}
+    assert success["straight"]["none"] < success["astar"]["none"], success
+    assert success["straight"]["heuristic_corridor"] > success["straight"]["none"], success
+    assert E.main(["--scenario", "online", "--guidance", "astar", "--obstacles", "10", "--trials", "1", "--endpoint", daemon.endpoint]) == 2
+    assert "--guidance is an offline setting" in capsys.readouterr().err

@@ -247,6 +247,7 @@ def evaluate(
     controllers: Sequence[str] | None = None,
     energy_checkpoint: "str | os.PathLike[str] | LearnedPolicy | FilePolicy | None" = None,
     scenario: str = "online",
+    guidance: str | None = None,
 ) -> tuple[Results, dict[int, dict[str, list[Episode]]]]:
     """{obstacles: {method: summary}} and the per-episode rows. ``checkpoint`` and
     ``energy_checkpoint``: paths or loaded :class:`LearnedPolicy` objects, or None; ``controllers``:
@@ -257,9 +258,14 @@ def evaluate(
     results: Results = {}
     episodes: dict[int, dict[str, list[Episode]]] = {}
     seeds = [seed + t for t in range(trials)]
-    # Offline, the baselines navigate with the policy's rounds and guidance.
+    # Offline, the baselines navigate with the policy's rounds and guidance (``guidance``: the
+    # baselines' without a policy; main sets a policy's own from --guidance).
     either = learned or energy
-    scenario_toml = "[offline]\n" + either.config.offline_toml() if scenario == "offline" and either else ""
+    scenario_toml = ""
+    if scenario == "offline" and either:
+        scenario_toml = "[offline]\n" + either.config.offline_toml()
+    elif scenario == "offline" and guidance:
+        scenario_toml = f'[offline]\nguidance = "{guidance}"\n'
     for m in counts:
         results[m], episodes[m] = {}, {}
         for c in controllers:
@@ -398,6 +404,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=20, help="trials per count (default: 20)")
     trials.add_arguments(p)
     p.add_argument(
+        "--guidance",
+        choices=["astar", "straight"],
+        default=None,
+        help="offline: how the agents navigate the designed layout, for the policy and the baselines alike (default: the policy's own, else the scenario's, astar)",
+    )
+    p.add_argument(
         "--controllers",
         default=None,
         help=f"baselines, comma-separated, of {','.join(CONTROLLERS)} (default: all; online without {','.join(OFFLINE_ONLY)}, which acts as heuristic there)",
@@ -429,6 +441,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError(f"{path} holds a {theirs} policy, not {scenario}")
         if controllers is None:
             controllers = default_controllers(scenario)
+        if a.guidance is not None:
+            if scenario != "offline":
+                raise ValueError("--guidance is an offline setting (how the agents navigate the designed grid)")
+            for pol in (learned, energy):
+                if pol is not None:
+                    pol.config.guidance = a.guidance
     except (ValueError, FileNotFoundError) as e:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2
@@ -441,8 +459,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if conn is None:
         return 2
     endpoint = conn.endpoint
+    either = learned or energy
+    guidance = None if scenario != "offline" else either.config.guidance if either else a.guidance or "astar"
     try:
-        results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario)
+        results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario, a.guidance)
         os.makedirs(a.out, exist_ok=True)
         md = table(results)
         diffs = paired_results(episodes)
@@ -459,6 +479,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "seed": a.seed,
                     "trials": a.trials,
                     "split": trials.split_of(a.seed, a.trials),
+                    "guidance": guidance,
                     "cpu": cpu.status(),
                     "results": results,
                     "paired": diffs,
