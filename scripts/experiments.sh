@@ -7,15 +7,15 @@
 #     aggregated over the seeds (docs/results_online.md, each seed's table in
 #     docs/results_online/; the 400 000-frame ones in docs/results_online_400k.md);
 #   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
-#   - the offline CNN designer with straight guidance for seeds 0, 1 and 2 with the offline
-#     defaults: each trained to 160 000 frames and evaluated at 10, 14 and 18 obstacles, then
-#     resumed to 400 000 (18 minutes each two at a time; not timed alone) and evaluated on 10..18, 50 trials per
-#     count, aggregated over the seeds (docs/results_offline.md and docs/results_offline_160k.md,
-#     each seed's table in docs/results_offline/ and docs/results_offline_160k/).
+#   - the offline CNN designer and the paper-faithful designer with straight guidance for seeds
+#     0, 1 and 2, 400 000 frames each, evaluated on the test trials on 10..18, 50 per count,
+#     against every offline baseline (heuristic_corridor among them), the designer also under A*
+#     (docs/results_offline.md, docs/results_offline_astar.md, docs/results_offline_paper.md).
 #   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
-# checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 3 hours at
-# budget 1 on 2 cores: 3 × 21 min online, 5 × 3 min energy sweep, 3 × ≤ 18 min offline, the evaluations.
+# checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 6 hours at
+# budget 1 on 2 cores with the pinned CPU kernels: 3 × ~30 min online, 5 × ~5 min energy sweep,
+# 6 offline trainings (three at a time took 80 minutes each; not timed alone), the evaluations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -28,7 +28,6 @@ TRIALS=${EXP_TRIALS:-50}
 DEMO_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
 ONLINE_FRAMES=$("$PY" -c "import sys; print(int(1200000 * float(sys.argv[1])))" "$BUDGET")
 ENERGY_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
-OFFLINE_SHORT=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
 OFFLINE_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
 ENDPOINT=$("$PY" -c "from envopt.daemon import free_endpoint; print(free_endpoint())")
 
@@ -75,28 +74,38 @@ mkdir -p docs/energy
 cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
 [ -f "$OUT/energy/energy.png" ] && cp "$OUT/energy/energy.png" docs/energy/
 
-# Offline: the defaults of envopt.learn.config.OFFLINE_DEFAULTS (the corridor plane, the shaping
-# reward, γ = 0.01; docs/learning_levers.md, "Offline"). Straight guidance: the setting in which
-# the unmodified layout deadlocks (README, "Scenarios").
+# Offline (issue 25 items 1 and 4): the designer with the defaults of
+# envopt.learn.config.OFFLINE_DEFAULTS (the corridor plane, the shaping reward, gamma 0.01;
+# docs/learning_levers.md, "Offline") and the paper-faithful designer (--no-corridor-plane
+# --shaping 0: the paper's observation and reward, every other setting the same), seeds 0..2,
+# 400 000 frames each (70-80 minutes each on this machine with the pinned kernels, three at a
+# time; not timed alone), trained under straight guidance (in which the unmodified layout
+# deadlocks; README, "Scenarios"). Each is evaluated on the test trials against every offline
+# baseline, heuristic_corridor among them, under straight guidance and (the designer) under A*.
 EVALS_OFF=()
-EVALS_OFF_SHORT=()
+EVALS_OFF_ASTAR=()
+EVALS_OFF_PAPER=()
 for s in $SEEDS; do
-    train "$OUT/offline_s$s" "$OFFLINE_SHORT" --scenario offline --obstacles 10 --guidance straight --seed "$s"
-    if [ ! -f "$OUT/offline_s${s}_160k/checkpoint.pt" ]; then
-        mkdir -p "$OUT/offline_s${s}_160k"
-        cp "$OUT/offline_s$s/checkpoint.pt" "$OUT/offline_s$s/metrics.csv" "$OUT/offline_s${s}_160k/"
-    fi
-    "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s${s}_160k/checkpoint.pt" --obstacles 10,14,18 --trials "$TRIALS" \
-        --out "$OUT/eval_offline_s${s}_160k" --endpoint "$ENDPOINT" --no-figures
-    EVALS_OFF_SHORT+=("$OUT/eval_offline_s${s}_160k")
-    train "$OUT/offline_s$s" "$OFFLINE_FRAMES"
-    "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
-        --out "$OUT/eval_offline_s$s" --endpoint "$ENDPOINT"
-    EVALS_OFF+=("$OUT/eval_offline_s$s")
+    train "$OUT/offline_s$s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight --seed "$s"
+    train "$OUT/offline_paper_s$s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight --seed "$s" \
+        --no-corridor-plane --shaping 0
+    for g in straight astar; do
+        "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
+            --guidance "$g" --out "$OUT/eval_offline_s${s}_$g" --endpoint "$ENDPOINT" --no-figures
+    done
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_paper_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
+        --guidance straight --out "$OUT/eval_offline_paper_s$s" --endpoint "$ENDPOINT" --no-figures
+    EVALS_OFF+=("$OUT/eval_offline_s${s}_straight")
+    EVALS_OFF_ASTAR+=("$OUT/eval_offline_s${s}_astar")
+    EVALS_OFF_PAPER+=("$OUT/eval_offline_paper_s$s")
 done
 "$PY" -m envopt.seeds "${EVALS_OFF[@]}" --out docs/results_offline.md --copy-to docs/results_offline \
-    --title "Offline results over training seeds ($OFFLINE_FRAMES frames each)" --command "make experiments EXP_BUDGET=$BUDGET"
-"$PY" -m envopt.seeds "${EVALS_OFF_SHORT[@]}" --out docs/results_offline_160k.md --copy-to docs/results_offline_160k \
-    --title "Offline results over training seeds ($OFFLINE_SHORT frames each)" --command "make experiments EXP_BUDGET=$BUDGET"
-cp "$OUT/eval_offline_s0/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
+    --title "Offline results over training seeds ($OFFLINE_FRAMES frames each; straight guidance; test trials)" --command "make experiments EXP_BUDGET=$BUDGET"
+"$PY" -m envopt.seeds "${EVALS_OFF_ASTAR[@]}" --out docs/results_offline_astar.md --copy-to docs/results_offline_astar \
+    --title "Offline results over training seeds ($OFFLINE_FRAMES frames each, trained under straight guidance, evaluated under A*; test trials)" --command "make experiments EXP_BUDGET=$BUDGET"
+"$PY" -m envopt.seeds "${EVALS_OFF_PAPER[@]}" --out docs/results_offline_paper.md --copy-to docs/results_offline_paper \
+    --title "The paper-faithful offline designer over training seeds ($OFFLINE_FRAMES frames each; straight guidance; test trials)" --command "make experiments EXP_BUDGET=$BUDGET"
+"$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s0/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
+    --guidance straight --out "$OUT/eval_offline_s0_figures" --endpoint "$ENDPOINT"
+cp "$OUT/eval_offline_s0_figures/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
 echo "== results: docs/results_online.md, docs/energy/energy.md, docs/results_offline.md"
