@@ -6,7 +6,9 @@
 #     budget) and evaluated on 10..18 with 50 trials per count against every baseline, then
 #     aggregated over the seeds (docs/results_online.md, each seed's table in
 #     docs/results_online/; the 400 000-frame ones in docs/results_online_400k.md);
-#   - the energy-saving sweep of the speed-penalty weight at 14 obstacles (docs/energy/);
+#   - the energy-saving sweep of the speed-penalty weight (0, 0.03, 0.1, 0.3, 1) for seeds 0, 1
+#     and 2, evaluated on the test trials at 10, 14 and 18 (docs/energy/: the trade-off of travel
+#     against SPL and PCTSpeed over the seeds);
 #   - the offline CNN designer and the paper-faithful designer with straight guidance for seeds
 #     0, 1 and 2, 400 000 frames each, evaluated on the test trials on 10..18, 50 per count,
 #     against every offline baseline (heuristic_corridor among them), the designer also under A*
@@ -14,7 +16,7 @@
 #   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
 # checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 6 hours at
-# budget 1 on 2 cores with the pinned CPU kernels: 3 × ~30 min online, 5 × ~5 min energy sweep,
+# budget 1 on 2 cores with the pinned CPU kernels: 3 × ~30 min online, 15 × ~5 min energy sweep,
 # 6 offline trainings (three at a time took 80 minutes each; not timed alone), the evaluations.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -68,8 +70,8 @@ done
     --title "Online results over training seeds ($DEMO_FRAMES frames each, the demo's budget)" --command "make experiments EXP_BUDGET=$BUDGET"
 
 # Energy saving (paper Fig. 4b): SPL against travel as the speed penalty's weight grows.
-"$PY" -m envopt.energy --weights 0,0.03,0.1,0.3,1 --frames "$ENERGY_FRAMES" --obstacles 10,14,18 --trials 20 \
-    --out "$OUT/energy" --endpoint "$ENDPOINT"
+"$PY" -m envopt.energy --weights 0,0.03,0.1,0.3,1 --seeds "${SEEDS// /,}" --frames "$ENERGY_FRAMES" --obstacles 10,14,18 \
+    --trials "$TRIALS" --split test --out "$OUT/energy" --endpoint "$ENDPOINT"
 mkdir -p docs/energy
 cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
 [ -f "$OUT/energy/energy.png" ] && cp "$OUT/energy/energy.png" docs/energy/
