@@ -69,6 +69,53 @@ def test_training_smoke_checkpoint_and_resume(daemon, tmp_path):
     assert load_checkpoint(path)["frames"] == 64
 
 
+def test_worlds_of_several_obstacle_counts_train_in_one_batch(daemon, tmp_path):
+    """``obstacle_mix``: one env per count, the worlds split among them, each batch from all of
+    them and one update over all (minibatches from each count in proportion, in turn); the run
+    is deterministic and its checkpoint resumes every count's episode seeds."""
+    cfg = small(tmp_path, worlds=3, obstacle_mix="4,6")
+    assert cfg.world_split() == [(4, 2), (6, 1)] and small(tmp_path).world_split() == [(10, 2)]
+    weights = []
+    for run in ("a", "b"):
+        cfg.out = str(tmp_path / run)
+        trainer = Trainer(cfg, daemon.endpoint)
+        try:
+            rows = trainer.train(progress=False)
+            adam_steps = {int(s["step"].item()) for s in trainer.optim.state_dict()["state"].values()}
+            weights.append({k: v.clone() for k, v in trainer.policy.state_dict().items()})
+            assert [b.world_spec["obstacles"] for b in trainer.base_envs] == [4, 6]
+            assert [len(b.worlds) for b in trainer.base_envs] == [2, 1]
+            assert all(b.timing["world_steps"] > 0 for b in trainer.base_envs)
+        finally:
+            trainer.close()
+        # 2 iterations of 3 worlds × 8 steps; each epoch 16 samples of count 4 in minibatches of
+        # 8 · 16 // 24 = 5 (3 of them) and 8 of count 6 in minibatches of 2 (4): 7 steps, 2 epochs.
+        assert [r["frames"] for r in rows] == [24, 48]
+        assert adam_steps == {2 * 2 * 7}
+        state = load_checkpoint(os.path.join(cfg.out, "checkpoint.pt"))
+        assert state["config"]["obstacle_mix"] == "4,6" and len(state["episode_seeds_mix"]) == 1
+    for k in weights[0]:
+        assert torch.equal(weights[0][k], weights[1][k]), k
+    # Resumed, each count's env draws its episodes from the checkpoint's seed stream (a fresh
+    # trainer's second env from its own).
+    config = C.TrainConfig().update(state["config"], "checkpoint")
+    trainers = [Trainer(config, daemon.endpoint, state=state), Trainer(config, daemon.endpoint, state=state), Trainer(config, daemon.endpoint)]
+    try:
+        a, b, fresh = (tr.base_envs[1]._seeds.bit_generator.state for tr in trainers)
+        assert a == b != fresh
+    finally:
+        for tr in trainers:
+            tr.close()
+    single = {k: v for k, v in state.items() if k != "episode_seeds_mix"}
+    with pytest.raises(ValueError, match="holds 1 obstacle counts' episode seeds, the settings 2"):
+        Trainer(C.TrainConfig().update(state["config"], "checkpoint"), daemon.endpoint, state=single)
+    for mix, message in (("4,x", "comma-separated obstacle counts"), ("4,4", "distinct positive"), ("1,2,3,4", "4 counts for 3 worlds")):
+        with pytest.raises(ValueError, match=message):
+            small(tmp_path, worlds=3, obstacle_mix=mix)
+    with pytest.raises(ValueError, match="obstacle_mix is an online setting"):
+        small(tmp_path, "offline", obstacle_mix="4,6")
+
+
 def test_resume_from_the_command_line(daemon, tmp_path):
     out = tmp_path / "cli"
     args = [

@@ -27,6 +27,12 @@ class TrainConfig:
     # what to train
     scenario: str = field(default="online", metadata={"help": "online (GNN) or offline (CNN)", "choices": ["online", "offline"]})
     obstacles: int = field(default=10, metadata={"help": "obstacles per world (the paper trains on 10)"})
+    obstacle_mix: str = field(
+        default="",
+        metadata={
+            "help": "online, ours: the obstacle counts of the worlds of one batch, comma-separated (e.g. 10,14,18: the worlds split among them as evenly as they go, one PPO update over all); empty: every world has --obstacles"
+        },
+    )
     energy_saving: bool = field(default=False, metadata={"help": "add the speed penalty to the local reward (paper Fig. 4b)"})
     beta: float = field(default=0.5, metadata={"help": "weight of the local reward (paper Eq. 3)"})
     speed_penalty: float = field(
@@ -113,11 +119,35 @@ class TrainConfig:
         for name in ("speed_penalty", "time_penalty", "shaping"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must not be negative, got {getattr(self, name)!r}")
+        self.counts()  # a malformed obstacle_mix is refused here
         if not 0.0 <= self.beta <= 1.0:
             raise ValueError(f"beta must lie in [0, 1], got {self.beta}")
         if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.lmbda <= 1.0):
             raise ValueError(f"gamma must lie in (0, 1] and lmbda in [0, 1], got {self.gamma}, {self.lmbda}")
         return self
+
+    def counts(self) -> list[int]:
+        """The obstacle counts of the worlds of a batch: ``obstacle_mix``'s, else ``[obstacles]``."""
+        if not self.obstacle_mix.strip():
+            return [self.obstacles]
+        try:
+            counts = [int(x) for x in self.obstacle_mix.split(",") if x.strip()]
+        except ValueError:
+            raise ValueError(f"obstacle_mix must be comma-separated obstacle counts, got {self.obstacle_mix!r}") from None
+        if not counts or min(counts) < 1 or len(set(counts)) != len(counts):
+            raise ValueError(f"obstacle_mix must list distinct positive counts, got {self.obstacle_mix!r}")
+        if self.scenario != "online":
+            raise ValueError("obstacle_mix is an online setting (the offline designer trains on one count)")
+        if len(counts) > self.worlds:
+            raise ValueError(f"obstacle_mix lists {len(counts)} counts for {self.worlds} worlds: at least one world each")
+        return counts
+
+    def world_split(self) -> list[tuple[int, int]]:
+        """(obstacles, worlds) per count of :meth:`counts`: ``worlds`` split as evenly as it goes,
+        the first counts taking one more."""
+        counts = self.counts()
+        share, extra = divmod(self.worlds, len(counts))
+        return [(m, share + (k < extra)) for k, m in enumerate(counts)]
 
     def update(self, values: Mapping[str, Any], origin: "str | os.PathLike[str]") -> Self:
         names = {f.name: f for f in dataclasses.fields(self)}

@@ -55,6 +55,8 @@ if TYPE_CHECKING:
 Row = dict[str, float]
 
 GROUP = "obstacles"
+# obstacle_mix: the env of the k-th count draws its episode seeds from seed + k × this.
+MIX_SEED_STRIDE = 1_000_003
 # ``reward``: the mean reward the learner saw per decision (after ``reward_scale``, summed over the
 # ``action_repeat`` steps of a decision); spl, pct_speed, success_rate, obstacle_travel: means over
 # the episodes that ended in the iteration (stochastic policy). Each episode counts once, when it
@@ -90,33 +92,33 @@ class Trainer:
         cpu.pin_torch()
         torch.set_num_threads(config.threads)
         torch.manual_seed(config.seed)
-        if config.scenario == "online":
-            from ..torchrl import EnvOptEnv
-
-            self.base_env = EnvOptEnv(
-                num_worlds=config.worlds, obstacles=config.obstacles, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml()
-            )
-        else:
-            from ..torchrl import OfflineEnvOptEnv
-
-            self.base_env = OfflineEnvOptEnv(
-                num_worlds=config.worlds,
-                obstacles=config.obstacles,
-                endpoint=endpoint,
-                spawn_daemon=spawn_daemon,
-                config=config.rewards_toml(),
-                offline=config.offline_toml(),
-            )
-        self.env = self.base_env
+        # One batched env per obstacle count (obstacle_mix): the same policy collects from all,
+        # and one update learns from all (``update``). The first is the env of a single count.
+        self.base_envs: list[Any] = []
         try:
-            transforms: list[Transform] = []
-            if config.action_repeat > 1:
-                transforms.append(FrameSkipTransform(config.action_repeat))
-            if config.reward_scale != 1.0:
-                transforms.append(RewardScaling(0.0, config.reward_scale, in_keys=[self.base_env.reward_key]))
-            if transforms:
-                self.env = TransformedEnv(self.base_env, Compose(transforms))
-            self.env.set_seed(config.seed)
+            if config.scenario == "online":
+                from ..torchrl import EnvOptEnv
+
+                for m, worlds in config.world_split():
+                    self.base_envs.append(EnvOptEnv(num_worlds=worlds, obstacles=m, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml()))
+            else:
+                from ..torchrl import OfflineEnvOptEnv
+
+                self.base_envs.append(
+                    OfflineEnvOptEnv(
+                        num_worlds=config.worlds,
+                        obstacles=config.obstacles,
+                        endpoint=endpoint,
+                        spawn_daemon=spawn_daemon,
+                        config=config.rewards_toml(),
+                        offline=config.offline_toml(),
+                    )
+                )
+            self.base_env = self.base_envs[0]
+            self.envs = [self._transformed(b) for b in self.base_envs]
+            for k, env in enumerate(self.envs):
+                env.set_seed(config.seed + MIX_SEED_STRIDE * k)
+            self.env = self.envs[0]
             self.policy, self.critic = build_networks(config, self.base_env.world_spec)
             self.actor = make_actor(config, self.base_env.world_spec, self.policy)
             self.value = make_value(config, self.critic)
@@ -125,10 +127,24 @@ class Trainer:
             self.iteration, self.frames, self.seconds, self.sim_steps = 0, 0, 0.0, 0
             if state is not None:
                 self.load_state(state)
-            self.collector = Collector(self.env, self.actor, frames_per_batch=config.worlds * config.steps_per_batch, total_frames=-1)
+            self.collectors = [
+                Collector(env, self.actor, frames_per_batch=len(b.worlds) * config.steps_per_batch, total_frames=-1)
+                for env, b in zip(self.envs, self.base_envs, strict=True)
+            ]
+            self.collector = self.collectors[0]
         except BaseException:
-            self.base_env.close()
+            for b in self.base_envs:
+                b.close()
             raise
+
+    def _transformed(self, base: Any) -> Any:  # noqa: ANN401 (an EnvOptEnv or OfflineEnvOptEnv, and the TransformedEnv over it)
+        config = self.config
+        transforms: list[Transform] = []
+        if config.action_repeat > 1:
+            transforms.append(FrameSkipTransform(config.action_repeat))
+        if config.reward_scale != 1.0:
+            transforms.append(RewardScaling(0.0, config.reward_scale, in_keys=[base.reward_key]))
+        return TransformedEnv(base, Compose(transforms)) if transforms else base
 
     # -- checkpoints --------------------------------------------------------------------------
 
@@ -146,6 +162,8 @@ class Trainer:
             "seconds": self.seconds,
             "torch_rng": torch.get_rng_state(),
             "episode_seeds": self.base_env._seeds.bit_generator.state,
+            # obstacle_mix: the other counts' envs' seed streams, in the order of TrainConfig.counts
+            "episode_seeds_mix": [b._seeds.bit_generator.state for b in self.base_envs[1:]],
             "cpu": cpu.status(),
         }
 
@@ -158,6 +176,11 @@ class Trainer:
         self.sim_steps = state.get("sim_steps", self.frames * self.config.action_repeat)
         torch.set_rng_state(state["torch_rng"])
         self.base_env._seeds.bit_generator.state = state["episode_seeds"]
+        mix = state.get("episode_seeds_mix", [])
+        if len(mix) != len(self.base_envs) - 1:
+            raise ValueError(f"the checkpoint holds {len(mix) + 1} obstacle counts' episode seeds, the settings {len(self.base_envs)}")
+        for b, seeds in zip(self.base_envs[1:], mix, strict=True):
+            b._seeds.bit_generator.state = seeds
 
     def save(self, path: str) -> None:
         save_atomic(self.state(), path)
@@ -184,22 +207,24 @@ class Trainer:
             w = csv.DictWriter(fh, fieldnames=METRICS)
             if new_csv:
                 w.writeheader()
-            it = iter(self.collector)
+            its = [iter(c) for c in self.collectors]
             while self.frames < frames and (deadline is None or time.monotonic() < deadline):
-                timing = dict(getattr(self.base_env, "timing", {}))
+                timing = self._timing()
                 t0 = time.perf_counter()
-                data = next(it)
+                datas = [next(it) for it in its]
                 t1 = time.perf_counter()
-                losses = self.update(data)
+                losses = self.update(datas)
                 t2 = time.perf_counter()
-                self.collector.update_policy_weights_()
+                for c in self.collectors:
+                    c.update_policy_weights_()
                 self.iteration += 1
-                self.frames += data.numel()
+                numel = sum(d.numel() for d in datas)
+                self.frames += numel
                 # Simulated world-steps: fewer than frames × action_repeat when an episode ends
                 # inside a held decision.
-                self.sim_steps += getattr(self.base_env, "timing", {}).get("world_steps", 0) - timing.get("world_steps", 0)
+                self.sim_steps += self._timing().get("world_steps", 0) - timing.get("world_steps", 0)
                 self.seconds += t2 - t0
-                row = self.row(data, losses, t1 - t0, t2 - t1, timing)
+                row = self.row(datas, losses, t1 - t0, t2 - t1, timing)
                 rows.append(row)
                 w.writerow(row)
                 fh.flush()
@@ -208,7 +233,7 @@ class Trainer:
                         if k not in ("iteration", "frames") and v == v:
                             writer.add_scalar(k, v, self.frames)
                 if bar is not None:
-                    bar.update(data.numel())
+                    bar.update(numel)
                     bar.set_postfix(fps=f"{row['fps']:.0f}", reward=f"{row['reward']:.3f}", spl=f"{row['spl']:.3f}")
                 if log is not None:
                     log(row)
@@ -221,54 +246,79 @@ class Trainer:
             writer.close()
         return rows
 
-    def update(self, data: "TensorDictBase") -> dict[str, float]:
+    def _timing(self) -> dict[str, float]:
+        """The envs' timing counters, summed over the obstacle counts."""
+        out: dict[str, float] = {}
+        for b in self.base_envs:
+            for k, v in getattr(b, "timing", {}).items():
+                out[k] = out.get(k, 0) + v
+        return out
+
+    def update(self, datas: "Sequence[TensorDictBase] | TensorDictBase") -> dict[str, float]:
+        """PPO epochs over one batch from each obstacle count's env (a single TensorDict: one
+        count). Each count's advantages are its own; every epoch draws its minibatches from each
+        count's samples in proportion to their number and takes them in turn."""
         cfg = self.config
-        if cfg.scenario == "online":
-            shape = data.get(("next", GROUP, "reward")).shape
-            for key in ("done", "terminated"):
-                data.set(("next", GROUP, key), data.get(("next", key)).unsqueeze(-1).expand(shape))
-        with torch.no_grad():
-            self.loss.value_estimator(data, params=self.loss.critic_network_params, target_params=self.loss.target_critic_network_params)
-        # Only what the loss reads from a minibatch: indexing then copies 5 entries, not 16.
+        if not isinstance(datas, Sequence):
+            datas = [datas]
         keys = self.loss.tensor_keys
         needed = dict.fromkeys([*self.actor.in_keys, *self.value.in_keys, keys.action, keys.sample_log_prob, keys.advantage, keys.value_target])
-        flat = data.select(*needed).reshape(-1)  # pyright: ignore[reportArgumentType] -- torchrl types tensor_keys' fields loosely (list or None too); these are keys
-        size = min(cfg.minibatch, flat.numel())
+        flats = []
+        for data in datas:
+            if cfg.scenario == "online":
+                shape = data.get(("next", GROUP, "reward")).shape
+                for key in ("done", "terminated"):
+                    data.set(("next", GROUP, key), data.get(("next", key)).unsqueeze(-1).expand(shape))
+            with torch.no_grad():
+                self.loss.value_estimator(data, params=self.loss.critic_network_params, target_params=self.loss.target_critic_network_params)
+            # Only what the loss reads from a minibatch: indexing then copies 5 entries, not 16.
+            flats.append(data.select(*needed).reshape(-1))  # pyright: ignore[reportArgumentType] -- torchrl types tensor_keys' fields loosely (list or None too); these are keys
+        total_n = sum(f.numel() for f in flats)
+        sizes = [min(cfg.minibatch * f.numel() // total_n, f.numel()) or 1 for f in flats] if len(flats) > 1 else [min(cfg.minibatch, flats[0].numel())]
         sums = {"loss_objective": 0.0, "loss_critic": 0.0, "loss_entropy": 0.0}
         n = 0
         for _ in range(cfg.epochs):
-            order = torch.randperm(flat.numel())
-            for start in range(0, flat.numel() - size + 1, size):
-                mb = flat[order[start : start + size]]
-                lv = self.loss(mb)
-                total = sum(v for k, v in lv.items() if k.startswith("loss_"))
-                self.optim.zero_grad()
-                total.backward()  # pyright: ignore[reportAttributeAccessIssue] -- a sum of loss tensors, not the int 0 sum() starts from
-                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
-                self.optim.step()
-                for k in sums:
-                    if k in lv.keys():
-                        sums[k] += float(lv[k].detach())
-                n += 1
+            batches = []
+            for flat, size in zip(flats, sizes, strict=True):
+                order = torch.randperm(flat.numel())
+                batches.append([flat[order[start : start + size]] for start in range(0, flat.numel() - size + 1, size)])
+            for step in range(max(len(b) for b in batches)):
+                for b in batches:
+                    if step >= len(b):
+                        continue
+                    lv = self.loss(b[step])
+                    total = sum(v for k, v in lv.items() if k.startswith("loss_"))
+                    self.optim.zero_grad()
+                    total.backward()  # pyright: ignore[reportAttributeAccessIssue] -- a sum of loss tensors, not the int 0 sum() starts from
+                    torch.nn.utils.clip_grad_norm_(self.loss.parameters(), cfg.max_grad_norm)
+                    self.optim.step()
+                    for k in sums:
+                        if k in lv.keys():
+                            sums[k] += float(lv[k].detach())
+                    n += 1
         return {k: v / max(n, 1) for k, v in sums.items()}
 
-    def row(self, data: "TensorDictBase", losses: dict[str, float], collect_s: float, train_s: float, timing_before: dict[str, float]) -> Row:
+    def row(self, datas: "Sequence[TensorDictBase]", losses: dict[str, float], collect_s: float, train_s: float, timing_before: dict[str, float]) -> Row:
         reward_key = ("next", GROUP, "reward") if self.config.scenario == "online" else ("next", "reward")
-        episodes = [s for _, s in self.base_env.finished]
-        self.base_env.finished.clear()
+        episodes = [s for b in self.base_envs for _, s in b.finished]
+        for b in self.base_envs:
+            b.finished.clear()
+        rewards = [d.get(reward_key) for d in datas]
+        reward = float(rewards[0].mean()) if len(rewards) == 1 else float(sum(r.sum() for r in rewards) / sum(r.numel() for r in rewards))
+        numel = sum(d.numel() for d in datas)
 
         def mean(key: str) -> float:
             return float(np.mean([e[key] for e in episodes])) if episodes else float("nan")
 
-        timing = getattr(self.base_env, "timing", {})
+        timing = self._timing()
         spent = {k: timing[k] - timing_before.get(k, 0.0) for k in timing}
         return {
             "iteration": self.iteration,
             "frames": self.frames,
             "sim_steps": self.sim_steps,
             "seconds": round(self.seconds, 3),
-            "fps": data.numel() / max(collect_s + train_s, 1e-9),
-            "reward": float(data.get(reward_key).mean()),
+            "fps": numel / max(collect_s + train_s, 1e-9),
+            "reward": reward,
             "episodes": len(episodes),
             "spl": mean("spl"),
             "pct_speed": mean("pct_speed"),
@@ -282,11 +332,13 @@ class Trainer:
         }
 
     def close(self) -> None:
-        try:
-            self.collector.shutdown()
-        except Exception:
-            pass
-        self.base_env.close()
+        for c in self.collectors:
+            try:
+                c.shutdown()
+            except Exception:
+                pass
+        for b in self.base_envs:
+            b.close()
 
 
 class _First(torch.nn.Module):
