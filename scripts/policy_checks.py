@@ -31,6 +31,8 @@ def evaluate(policy: pathlib.Path, endpoint: str, env: "dict[str, str] | None" =
             sys.executable, "-m", "envopt.evaluate", "--policy", str(policy), "--obstacles", str(OBSTACLES), "--trials", str(TRIALS),
             "--split", "test", "--controllers", "none", "--no-figures", "--out", out, "--endpoint", endpoint,
         ]  # fmt: skip
+        if env is None:  # this checkout's package, whatever the venv's editable install points at
+            env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT / "clients" / "python"), os.environ.get("PYTHONPATH", "")]))
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
         if done.returncode != 0:
             raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip()[-2000:]}")

@@ -42,7 +42,7 @@ def weight_shapes(planes: int, size: int, features: int = 25, layers: int = 4) -
 
 def _conv2x2(x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
     """A 2×2 convolution, stride 1, no padding: x [N, C, H, W] → [N, F, H−1, W−1]."""
-    # The four taps as one matrix product: patches [N, H−1, W−1, C, 2, 2] · w [F, C, 2, 2].
+    # The four taps as one product: patches [N, C, H−1, W−1, 2, 2] (the last two: dy, dx) · w [F, C, 2, 2].
     patches = np.stack([np.stack([x[:, :, dy : dy + x.shape[2] - 1, dx : dx + x.shape[3] - 1] for dx in (0, 1)], -1) for dy in (0, 1)], -2)
     out = np.einsum("ncyxij,fcij->nfyx", patches, w, optimize=True)
     return out + b[None, :, None, None]
@@ -112,7 +112,9 @@ class DesignerFile:
         x = np.asarray(observations, dtype=np.float64)
         lead = x.shape[:-3] if x.shape[-3:] == (self.planes, self.size, self.size) else x.shape[:-1]
         if x.shape[len(lead) :] not in ((self.width,), (self.planes, self.size, self.size)):
-            raise ValueError(f"observations of shape {x.shape}: the designer needs [..., {self.width}] or [..., {self.planes}, {self.size}, {self.size}]")
+            raise ValueError(
+                f"{self.source}: observations of shape {x.shape}; the designer needs [..., {self.width}] or [..., {self.planes}, {self.size}, {self.size}]"
+            )
         h = x.reshape(-1, self.planes, self.size, self.size)
         for k in range(self.layers):
             h = np.maximum(_conv2x2(h, self._w[f"convs.{2 * k}.weight"], self._w[f"convs.{2 * k}.bias"]), 0.0)
@@ -134,8 +136,10 @@ def design_rollout(designer: DesignerFile, obstacles: int, seeds: Sequence[int],
     client = Client(endpoint, namespace)
     world = f"de-{os.urandom(5).hex()}"
     rows: list[Episode] = []
+    created = False
     try:
         spec = client.create(world, "offline_grid", f"[offline]\nobstacles = {int(obstacles)}\n{config}")
+        created = True
         width = int(spec["observation"]["width"])
         if width != designer.width:
             raise ValueError(f"{designer.source}: the world's grid observation has {width} values, the designer takes {designer.width}")
@@ -152,7 +156,10 @@ def design_rollout(designer: DesignerFile, obstacles: int, seeds: Sequence[int],
                         raise RuntimeError(f"world {world}: the episode of seed {seed} ended without its summary")
                     rows.append(episode_row(summary))
                     break
-        client.close_world(world)
     finally:
-        client.close()
+        try:
+            if created:
+                client.close_world(world)
+        finally:
+            client.close()
     return rows

@@ -54,6 +54,10 @@ def test_over_seeds_the_means_decide_and_the_best_trade_off_is_named():
     assert a["best_within_tolerance"] == 0.1
     md = energy.table({14: a})
     assert "not within 0.02 on both" in md and "Best trade-off within 0.02 on both metrics: w = 0.1, 0.55 of the travel" in md
+    # A second weight within 0.02 that saves less travel (w = 0.03: 9 m, free): the best is still
+    # the one that saves the most.
+    seed0[0.03], seed1[0.03] = [row(1, 0.9, 9.0), row(2, 0.9, 9.0)], [row(1, 0.8, 9.0), row(2, 0.8, 9.0)]
+    assert energy.analyse({14: {0: seed0, 1: seed1}})[14]["best_within_tolerance"] == 0.1
 
 
 def test_the_sweep_trains_each_weight_once_and_evaluates_them_on_the_same_trials(daemon, tmp_path):

@@ -86,6 +86,8 @@ def test_worlds_of_several_obstacle_counts_train_in_one_batch(daemon, tmp_path):
             assert [b.world_spec["obstacles"] for b in trainer.base_envs] == [4, 6]
             assert [len(b.worlds) for b in trainer.base_envs] == [2, 1]
             assert all(b.timing["world_steps"] > 0 for b in trainer.base_envs)
+            streams = [b._seeds.integers(2**62) for b in trainer.base_envs]
+            assert streams[0] != streams[1], "the counts' envs draw the same episode seeds"
         finally:
             trainer.close()
         # 2 iterations of 3 worlds × 8 steps; each epoch 16 samples of count 4 in minibatches of
@@ -106,6 +108,9 @@ def test_worlds_of_several_obstacle_counts_train_in_one_batch(daemon, tmp_path):
     finally:
         for tr in trainers:
             tr.close()
+    other = C.TrainConfig().update({**state["config"], "obstacle_mix": "6,8"}, "test")
+    with pytest.raises(ValueError, match=r"trained on obstacle counts \[4, 6\], the settings ask for \[6, 8\]"):
+        Trainer(other, daemon.endpoint, state=state)
     single = {k: v for k, v in state.items() if k != "episode_seeds_mix"}
     with pytest.raises(ValueError, match="holds 1 obstacle counts' episode seeds, the settings 2"):
         Trainer(C.TrainConfig().update(state["config"], "checkpoint"), daemon.endpoint, state=single)

@@ -294,7 +294,7 @@ def test_export_refuses_bad_input_with_status_2(tmp_path, capsys):
     offline_spec = {"observation": {"width": 4 * 8 * 8}}
     write_checkpoint(tmp_path / "offline.pt", offline_spec, 1, scenario="offline")
     with pytest.raises(ValueError, match=rf"{re.escape(str(tmp_path / 'offline.pt'))} is a checkpoint of the offline scenario .*only online"):
-        P.PolicyFile.from_checkpoint(tmp_path / "offline.pt")  # an offline one exports as a designer (test_designer.py)
+        P.PolicyFile.from_checkpoint(tmp_path / "offline.pt")  # an offline one exports as a designer (test_shipped_policies.py)
     (tmp_path / "junk.pt").write_bytes(b"junk")
     assert export.main([str(tmp_path / "junk.pt"), str(tmp_path / "p.npz")]) == 2
     assert "not a readable envopt checkpoint" in capsys.readouterr().err

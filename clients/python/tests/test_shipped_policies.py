@@ -112,3 +112,30 @@ def test_a_designer_file_is_refused_where_an_online_policy_is_needed(tmp_path, d
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=dict(os.environ, ENVOPT_BIN=str(BINARY)))
     assert done.returncode == 2, done.stderr
     assert re.search(r"envopt-designer-1.*expected 'envopt-policy-1'", done.stderr), done.stderr
+
+
+def test_a_designer_file_is_evaluated_under_the_guidance_asked_for(daemon, client, tmp_path, capsys):
+    """``--guidance`` reaches a policy file's episodes, not only the baselines': a designer that
+    never moves (all logits equal: "stay") fares as ``none`` does under each guidance. A file
+    whose settings name the other scenario is refused."""
+    from envopt.designer import FORMAT, DesignerFile, weight_shapes
+    from envopt.learn import config as C
+    from envopt.learn import evaluate as E
+
+    weights = {k: np.zeros(s, np.float32) for k, s in weight_shapes(13, 8).items()}
+    config = C.defaults("offline").update({"guidance": "straight"}, "test").as_dict()
+    DesignerFile(weights, {"format": FORMAT, "planes": 13, "size": 8, "config": config}).save(tmp_path / "stay.npz")
+    argv = ["--policy", str(tmp_path / "stay.npz"), "--obstacles", "16", "--trials", "8", "--controllers", "none", "--no-figures"]
+    argv += ["--endpoint", daemon.endpoint]
+    for guidance in ("astar", "straight"):
+        out = tmp_path / guidance
+        assert E.main([*argv, "--guidance", guidance, "--out", str(out)]) == 0
+        results = json.loads((out / "results.json").read_text())
+        assert results["guidance"] == guidance
+        assert results["episodes"]["16"]["learned"] == results["episodes"]["16"]["none"], guidance
+    straight, astar = (json.loads((tmp_path / g / "results.json").read_text())["episodes"]["16"]["learned"] for g in ("straight", "astar"))
+    assert straight != astar, "the designer's episodes do not depend on the guidance"
+    config["scenario"] = "online"
+    DesignerFile(weights, {"format": FORMAT, "planes": 13, "size": 8, "config": config}).save(tmp_path / "odd.npz")
+    assert E.main(["--policy", str(tmp_path / "odd.npz"), "--endpoint", daemon.endpoint]) == 2
+    assert "a designer file whose settings say scenario 'online'" in capsys.readouterr().err

@@ -30,7 +30,7 @@ class TrainConfig:
     obstacle_mix: str = field(
         default="",
         metadata={
-            "help": "online, ours: the obstacle counts of the worlds of one batch, comma-separated (e.g. 10,14,18: the worlds split among them as evenly as they go, one PPO update over all); empty: every world has --obstacles"
+            "help": "online, ours: the obstacle counts of the worlds of one batch, comma-separated (e.g. 10,14,18: the worlds split among them as evenly as they go, one PPO update over all; --obstacles is then not used); empty: every world has --obstacles"
         },
     )
     energy_saving: bool = field(default=False, metadata={"help": "add the speed penalty to the local reward (paper Fig. 4b)"})

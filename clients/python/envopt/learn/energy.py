@@ -33,8 +33,11 @@ from . import config as C  # noqa: E402
 
 
 def folder(out: str, weight: float, seed: int = 0) -> str:
-    """The run folder of ``weight`` trained with ``seed``."""
-    return os.path.join(out, "runs", f"s{int(seed)}", f"w{weight:g}")
+    """The run folder of ``weight`` trained with ``seed``: ``runs/s<seed>/w<weight>``; for seed 0
+    a sweep's folder from before the seeds (``runs/w<weight>``) when that is the one there."""
+    path = os.path.join(out, "runs", f"s{int(seed)}", f"w{weight:g}")
+    old = os.path.join(out, "runs", f"w{weight:g}")
+    return old if int(seed) == 0 and not os.path.exists(path) and os.path.exists(os.path.join(old, "checkpoint.pt")) else path
 
 
 def settings(weight: float, frames: int, seed: int, out: str, base: dict | None = None) -> C.TrainConfig:

@@ -206,10 +206,13 @@ class FilePolicy:
         self.file: PolicyFile | DesignerFile = load_policy(path)
         meta = self.file.meta
         saved = meta.get("config")
+        kind = "online" if isinstance(self.file, PolicyFile) else "offline"
         if isinstance(saved, dict):
             self.config = C.TrainConfig.saved(saved, path)
         else:  # files exported before the settings were written into them: online, the action repeat only
             self.config = C.TrainConfig(scenario="online").update({"action_repeat": int(meta.get("action_repeat", 1))}, path)
+        if self.config.scenario != kind:
+            raise ValueError(f"{path}: a {'GNN policy' if kind == 'online' else 'designer'} file whose settings say scenario {self.config.scenario!r}")
         self.frames = int(meta.get("frames", 0))
 
     def rollout(self, obstacles: int, seeds: Sequence[int], endpoint: str, record_state: bool = False) -> tuple[list[Episode], list[AgentsAndObstacles]]:
@@ -255,6 +258,10 @@ def evaluate(
     if controllers is None:
         controllers = default_controllers(scenario)
     learned, energy = _policy(checkpoint), _policy(energy_checkpoint)
+    if scenario == "offline" and guidance:
+        for pol in (learned, energy):
+            if pol is not None:
+                pol.config.guidance = guidance
     results: Results = {}
     episodes: dict[int, dict[str, list[Episode]]] = {}
     seeds = [seed + t for t in range(trials)]
@@ -441,12 +448,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError(f"{path} holds a {theirs} policy, not {scenario}")
         if controllers is None:
             controllers = default_controllers(scenario)
-        if a.guidance is not None:
-            if scenario != "offline":
-                raise ValueError("--guidance is an offline setting (how the agents navigate the designed grid)")
-            for pol in (learned, energy):
-                if pol is not None:
-                    pol.config.guidance = a.guidance
+        if a.guidance is not None and scenario != "offline":
+            raise ValueError("--guidance is an offline setting (how the agents navigate the designed grid)")
     except (ValueError, FileNotFoundError) as e:
         print(f"envopt.evaluate: {e}", file=sys.stderr)
         return 2
@@ -460,9 +463,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     endpoint = conn.endpoint
     either = learned or energy
-    guidance = None if scenario != "offline" else either.config.guidance if either else a.guidance or "astar"
+    guidance = None if scenario != "offline" else a.guidance or (either.config.guidance if either else "astar")
     try:
-        results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario, a.guidance)
+        try:
+            results, episodes = evaluate(learned, counts, a.trials, a.seed, endpoint, controllers, energy, scenario, a.guidance)
+        except ValueError as e:  # a policy that does not fit the worlds (a designer's grid width)
+            print(f"envopt.evaluate: {e}", file=sys.stderr)
+            return 2
         os.makedirs(a.out, exist_ok=True)
         md = table(results)
         diffs = paired_results(episodes)

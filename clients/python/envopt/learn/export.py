@@ -35,7 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         policy = export(a.checkpoint)
     except KeyError as e:
-        print(f"envopt.export: {a.checkpoint} lacks {e} (not a complete online checkpoint)", file=sys.stderr)
+        print(f"envopt.export: {a.checkpoint} lacks {e} (not a complete checkpoint)", file=sys.stderr)
         return 2
     except RuntimeError as e:  # load_state_dict: weights that do not fit the checkpoint's own settings
         print(f"envopt.export: {a.checkpoint}: the weights do not fit its settings: {e}", file=sys.stderr)

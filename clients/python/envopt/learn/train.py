@@ -40,6 +40,7 @@ from torchrl.objectives import ClipPPOLoss, ValueEstimators  # noqa: E402
 
 from .. import connection, cpu  # noqa: E402
 from ..client import DEFAULT_ENDPOINT  # noqa: E402
+from ..daemon import SpawnedDaemon  # noqa: E402
 from ..errors import EnvOptError  # noqa: E402
 from . import config as C  # noqa: E402
 from .checkpoint import build_networks, load_checkpoint  # noqa: E402, F401 (both also re-exported for callers of envopt.train)
@@ -95,10 +96,14 @@ class Trainer:
         # One batched env per obstacle count (obstacle_mix): the same policy collects from all,
         # and one update learns from all (``update``). The first is the env of a single count.
         self.base_envs: list[Any] = []
+        self._daemon: SpawnedDaemon | None = None
         try:
             if config.scenario == "online":
                 from ..torchrl import EnvOptEnv
 
+                if spawn_daemon and len(config.counts()) > 1:  # one private daemon for every count's env
+                    self._daemon = SpawnedDaemon()
+                    endpoint, spawn_daemon = self._daemon.endpoint, False
                 for m, worlds in config.world_split():
                     self.base_envs.append(EnvOptEnv(num_worlds=worlds, obstacles=m, endpoint=endpoint, spawn_daemon=spawn_daemon, config=config.rewards_toml()))
             else:
@@ -135,6 +140,8 @@ class Trainer:
         except BaseException:
             for b in self.base_envs:
                 b.close()
+            if self._daemon is not None:
+                self._daemon.stop()
             raise
 
     def _transformed(self, base: Any) -> Any:  # noqa: ANN401 (an EnvOptEnv or OfflineEnvOptEnv, and the TransformedEnv over it)
@@ -176,6 +183,9 @@ class Trainer:
         self.sim_steps = state.get("sim_steps", self.frames * self.config.action_repeat)
         torch.set_rng_state(state["torch_rng"])
         self.base_env._seeds.bit_generator.state = state["episode_seeds"]
+        saved = C.TrainConfig.saved(state.get("config", {}), "the checkpoint").counts()
+        if saved != self.config.counts():
+            raise ValueError(f"the checkpoint was trained on obstacle counts {saved}, the settings ask for {self.config.counts()}")
         mix = state.get("episode_seeds_mix", [])
         if len(mix) != len(self.base_envs) - 1:
             raise ValueError(f"the checkpoint holds {len(mix) + 1} obstacle counts' episode seeds, the settings {len(self.base_envs)}")
@@ -339,6 +349,8 @@ class Trainer:
                 pass
         for b in self.base_envs:
             b.close()
+        if self._daemon is not None:
+            self._daemon.stop()
 
 
 class _First(torch.nn.Module):
