@@ -82,8 +82,8 @@ nav:
       - Results: results.md
       - Online, 400 000 frames: results_online_400k.md
       - Online, 1 200 000 frames: results_online.md
-      - Offline, 160 000 frames: results_offline_160k.md
-      - Offline, 400 000 frames: results_offline.md
+      - Offline, straight guidance: results_offline.md
+      - Offline, evaluated under A*: results_offline_astar.md
       - Energy saving: energy/energy.md
       - BenchMARL MAPPO: benchmarl/README.md
       - At scale, 100 and 1 000 obstacles: results/scale/scale.md
@@ -94,12 +94,12 @@ nav:
           - Online 1 200 000, seed 0: results_online/seed0.md
           - Online 1 200 000, seed 1: results_online/seed1.md
           - Online 1 200 000, seed 2: results_online/seed2.md
-          - Offline 160 000, seed 0: results_offline_160k/seed0.md
-          - Offline 160 000, seed 1: results_offline_160k/seed1.md
-          - Offline 160 000, seed 2: results_offline_160k/seed2.md
-          - Offline 400 000, seed 0: results_offline/seed0.md
-          - Offline 400 000, seed 1: results_offline/seed1.md
-          - Offline 400 000, seed 2: results_offline/seed2.md
+          - Offline, straight, seed 0: results_offline/seed0.md
+          - Offline, straight, seed 1: results_offline/seed1.md
+          - Offline, straight, seed 2: results_offline/seed2.md
+          - Offline, A*, seed 0: results_offline_astar/seed0.md
+          - Offline, A*, seed 1: results_offline_astar/seed1.md
+          - Offline, A*, seed 2: results_offline_astar/seed2.md
   - Benchmarks: benchmarks.md
   - Testing: testing.md
   - Project:
