@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .client import Client
-from .npz import read_npz, write_npz
+from .npz import PolicyNpz, check_format, fit_weights
 from .results import Episode, episode_row
 
 FORMAT = "envopt-designer-1"
@@ -48,13 +48,15 @@ def _conv2x2(x: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out + b[None, :, None, None]
 
 
-class DesignerFile:
-    """The offline CNN designer's policy in numpy (see the module)."""
+class DesignerFile(PolicyNpz):
+    """The offline CNN designer's policy in numpy (see the module); :meth:`load` and :meth:`save`
+    as every policy file kind (:class:`envopt.npz.PolicyNpz`)."""
+
+    FORMAT = FORMAT
 
     def __init__(self, weights: Mapping[str, ArrayLike], meta: Mapping[str, Any], source: str = "<memory>") -> None:
         self.meta, self.source = dict(meta), str(source)
-        if self.meta.get("format") != FORMAT:
-            raise ValueError(f"{source}: format {self.meta.get('format')!r}, expected {FORMAT!r}")
+        check_format(self.meta, FORMAT, source)
         try:
             self.planes, self.size = int(self.meta["planes"]), int(self.meta["size"])
             self.features, self.layers = int(self.meta.get("features", 25)), int(self.meta.get("layers", 4))
@@ -66,27 +68,8 @@ class DesignerFile:
         if min(self.planes, self.size, self.features, self.layers) < 1:
             raise ValueError(f"{source}: planes, size, features and layers must be positive")
         shapes = weight_shapes(self.planes, self.size, self.features, self.layers)
-        arrays = {k: np.asarray(v) for k, v in weights.items()}
-        missing, extra = sorted(set(shapes) - set(arrays)), sorted(set(arrays) - set(shapes))
-        if missing or extra:
-            raise ValueError(
-                f"{source}: weights do not fit a designer of {self.planes} planes on {self.size}×{self.size}: missing {missing}, unexpected {extra}"
-            )
-        wrong = {k: (tuple(arrays[k].shape), s) for k, s in shapes.items() if tuple(arrays[k].shape) != s}
-        if wrong:
-            raise ValueError(f"{source}: wrong weight shapes (got, expected): {wrong}")
-        self.weights = {k: arrays[k].astype(np.float32) for k in shapes}
+        self.weights = fit_weights(weights, shapes, f"a designer of {self.planes} planes on {self.size}×{self.size}", source)
         self._w = {k: v.astype(np.float64) for k, v in self.weights.items()}
-
-    @classmethod
-    def load(cls, path: "str | os.PathLike[str]") -> Self:
-        """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
-        arrays, meta = read_npz(path, FORMAT)
-        return cls(arrays, meta, os.fspath(path))
-
-    def save(self, path: "str | os.PathLike[str]") -> None:
-        """Writes the ``.npz`` at ``path`` through a temporary file and a rename."""
-        write_npz(path, self.weights, self.meta)
 
     @classmethod
     def from_checkpoint(cls, path: "str | os.PathLike[str]") -> Self:

@@ -5,9 +5,10 @@ and written the same way for the online GNN (:mod:`envopt.policy`) and the offli
 import json
 import os
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar, Self
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .protocol import is_json_object
 
@@ -52,3 +53,45 @@ def write_npz(path: "str | os.PathLike[str]", weights: Mapping[str, np.ndarray],
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def check_format(meta: Mapping[str, Any], expected: str, source: str) -> None:
+    """ValueError naming ``source`` unless the metadata's format is ``expected``."""
+    if meta.get("format") != expected:
+        raise ValueError(f"{source}: format {meta.get('format')!r}, expected {expected!r}")
+
+
+def fit_weights(weights: Mapping[str, ArrayLike], shapes: Mapping[str, tuple[int, ...]], what: str, source: str) -> dict[str, np.ndarray]:
+    """The weights as float32 arrays, exactly the names of ``shapes`` in their shapes; ValueError
+    naming ``source`` and the missing, unexpected or misshapen ones (``what``: the network they
+    should fit, for the error)."""
+    arrays = {k: np.asarray(v) for k, v in weights.items()}
+    missing, extra = sorted(set(shapes) - set(arrays)), sorted(set(arrays) - set(shapes))
+    if missing or extra:
+        raise ValueError(f"{source}: weights do not fit {what}: missing {missing}, unexpected {extra}")
+    wrong = {k: (tuple(arrays[k].shape), s) for k, s in shapes.items() if tuple(arrays[k].shape) != s}
+    if wrong:
+        raise ValueError(f"{source}: wrong weight shapes (got, expected): {wrong}")
+    return {k: arrays[k].astype(np.float32) for k in shapes}
+
+
+class PolicyNpz:
+    """What the policy file kinds share: :meth:`load` and :meth:`save` of their ``weights`` and
+    ``meta``. A kind sets ``FORMAT`` and builds itself from ``(weights, meta, source)``."""
+
+    FORMAT: ClassVar[str]
+    weights: dict[str, np.ndarray]
+    meta: dict[str, Any]
+
+    def __init__(self, weights: Mapping[str, ArrayLike], meta: Mapping[str, Any], source: str = "<memory>") -> None:
+        raise NotImplementedError  # every kind has its own
+
+    @classmethod
+    def load(cls, path: "str | os.PathLike[str]") -> Self:
+        """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
+        arrays, meta = read_npz(path, cls.FORMAT)
+        return cls(arrays, meta, os.fspath(path))
+
+    def save(self, path: "str | os.PathLike[str]") -> None:
+        """Writes the ``.npz`` at ``path`` (exactly that name) through a temporary file and a rename."""
+        write_npz(path, self.weights, self.meta)

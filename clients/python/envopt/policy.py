@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike
 
 from .layout import AGENT, NEIGHBOUR, OBSTACLE, OWN, split_rows, within_graph
 from .npz import META as META  # part of this module's interface
-from .npz import read_npz, write_npz
+from .npz import PolicyNpz, check_format, fit_weights, read_npz
 
 if TYPE_CHECKING:
     from .designer import DesignerFile
@@ -129,15 +129,16 @@ class _Edge:
         return self.out((z * mask[..., None]).sum(-2)) + mask.sum(-1, keepdims=True) * self.out_bias
 
 
-class PolicyFile:
+class PolicyFile(PolicyNpz):
     """The deterministic online GNN actor in numpy (see the module): ``weights`` named and shaped
     as the actor's ``state_dict`` (:func:`weight_shapes`), ``meta`` as in the file. Computes in
     float64; observations may be float32 (as the daemon sends them)."""
 
+    FORMAT = FORMAT
+
     def __init__(self, weights: Mapping[str, ArrayLike], meta: Mapping[str, Any], source: str = "<memory>") -> None:
         self.meta, self.source = dict(meta), str(source)
-        if self.meta.get("format") != FORMAT:
-            raise ValueError(f"{source}: format {self.meta.get('format')!r}, expected {FORMAT!r}")
+        check_format(self.meta, FORMAT, source)
         try:
             hidden, layers = int(self.meta["hidden"]), int(self.meta["layers"])
             layout, scales = self.meta["layout"], self.meta["scales"]
@@ -156,32 +157,14 @@ class PolicyFile:
             raise ValueError(
                 f"{source}: observation width {layout['width']} does not match {self.max_agents} agents and {self.max_obstacles} obstacles ({want})"
             )
-        shapes = weight_shapes(hidden, layers)
-        arrays = {k: np.asarray(v) for k, v in weights.items()}
-        missing, extra = sorted(set(shapes) - set(arrays)), sorted(set(arrays) - set(shapes))
-        if missing or extra:
-            raise ValueError(f"{source}: weights do not fit a {layers}-layer GNN of width {hidden}: missing {missing}, unexpected {extra}")
-        wrong = {k: (tuple(arrays[k].shape), s) for k, s in shapes.items() if tuple(arrays[k].shape) != s}
-        if wrong:
-            raise ValueError(f"{source}: wrong weight shapes (got, expected): {wrong}")
-        self.weights = {k: arrays[k].astype(np.float32) for k in shapes}
+        self.weights = fit_weights(weights, weight_shapes(hidden, layers), f"a {layers}-layer GNN of width {hidden}", source)
         self.meta["layout"] = {"max_agents": self.max_agents, "max_obstacles": self.max_obstacles, "width": want}
         self.embed, self.message, self.update = _MLP(self.weights, "gnn.embed"), _Edge(self.weights, "gnn.message"), _MLP(self.weights, "gnn.update")
         self.messages = [_Edge(self.weights, f"gnn.messages.{k}") for k in range(layers - 1)]
         self.updates = [_MLP(self.weights, f"gnn.updates.{k}") for k in range(layers - 1)]
         self.head_linear = _Linear(self.weights, "head")
 
-    # -- files ----------------------------------------------------------------------------------
-
-    @classmethod
-    def load(cls, path: "str | os.PathLike[str]") -> Self:
-        """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
-        arrays, meta = read_npz(path, FORMAT)
-        return cls(arrays, meta, os.fspath(path))
-
-    def save(self, path: "str | os.PathLike[str]") -> None:
-        """Writes the ``.npz`` at ``path`` (exactly that name) through a temporary file and a rename."""
-        write_npz(path, self.weights, self.meta)
+    # -- files (load and save: envopt.npz.PolicyNpz) -------------------------------------------
 
     @classmethod
     def from_checkpoint(cls, path: "str | os.PathLike[str]") -> Self:
