@@ -1,5 +1,6 @@
 """Training checkpoints (``envopt-checkpoint-1``): reading one, the networks of its settings, and
-its online actor as the weights and metadata of a policy file (:class:`envopt.policy.PolicyFile`).
+its policy as the weights and metadata of a policy file (the online actor:
+:class:`envopt.policy.PolicyFile`; the offline designer: :class:`envopt.designer.DesignerFile`).
 
 Needs torch to run, not to import: torch and :mod:`envopt.learn.models` are imported where they
 are used, so that :mod:`envopt.policy` can hand these names on without importing torch.
@@ -50,17 +51,22 @@ def build_networks(config: C.TrainConfig, spec: JSONObject) -> tuple[Any, Any]:
     return CNNDesigner(planes, size), CNNDesigner(planes, size)
 
 
-def actor_export(path: "str | os.PathLike[str]") -> tuple[dict[str, NDArray[np.float32]], JSONObject]:
-    """The online actor of the checkpoint at ``path``: its weights (float32 arrays named as in its
-    ``state_dict``) and the policy file's metadata after ``format`` (which
-    :meth:`~envopt.policy.PolicyFile.from_checkpoint` puts first). ValueError for an offline (CNN)
-    checkpoint."""
-    state = load_checkpoint(path)
+Weights = dict[str, "NDArray[np.float32]"]
+
+
+def _trained(state: JSONObject, path: "str | os.PathLike[str]") -> tuple[C.TrainConfig, Any]:
+    """The settings of a loaded checkpoint and its policy network with the trained weights."""
     config = C.TrainConfig.saved(state["config"], os.fspath(path))
-    if config.scenario != "online":
-        raise ValueError(f"{path} is a checkpoint of the {config.scenario} scenario (the CNN designer): only online (GNN) policies export")
-    actor, _ = build_networks(config, state["world_spec"])
-    actor.load_state_dict(state["policy"])  # the checkpoint must fit its own settings
+    policy, _ = build_networks(config, state["world_spec"])
+    policy.load_state_dict(state["policy"])  # the checkpoint must fit its own settings
+    return config, policy
+
+
+def _float32(module: Any, skip: str = "") -> Weights:  # noqa: ANN401 (a torch module; torch is not imported here)
+    return {k: v.detach().cpu().numpy().astype(np.float32) for k, v in module.state_dict().items() if not (skip and k.startswith(skip))}
+
+
+def _actor_file(state: JSONObject, config: C.TrainConfig, actor: Any) -> tuple[Weights, JSONObject]:  # noqa: ANN401
     layout, scales = actor.gnn.layout, actor.gnn.scales
     meta = {
         "scenario": config.scenario,
@@ -74,20 +80,10 @@ def actor_export(path: "str | os.PathLike[str]") -> tuple[dict[str, NDArray[np.f
         "frames": int(state.get("frames", 0)),
         "config": config.as_dict(),
     }
-    weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in actor.state_dict().items()}
-    return weights, meta
+    return _float32(actor), meta
 
 
-def designer_export(path: "str | os.PathLike[str]") -> tuple[dict[str, NDArray[np.float32]], JSONObject]:
-    """The offline designer of the checkpoint at ``path``: its policy-side weights (the
-    convolutions and the move logits; not the value head) and the designer file's metadata after
-    ``format`` (:class:`envopt.designer.DesignerFile`). ValueError for an online checkpoint."""
-    state = load_checkpoint(path)
-    config = C.TrainConfig.saved(state["config"], os.fspath(path))
-    if config.scenario != "offline":
-        raise ValueError(f"{path} is a checkpoint of the {config.scenario} scenario (the GNN): it exports as a policy file, not a designer")
-    designer, _ = build_networks(config, state["world_spec"])
-    designer.load_state_dict(state["policy"])
+def _designer_file(state: JSONObject, config: C.TrainConfig, designer: Any) -> tuple[Weights, JSONObject]:  # noqa: ANN401
     grid: JSONObject = state["world_spec"].get("grid") or {}
     meta = {
         "scenario": "offline",
@@ -99,5 +95,31 @@ def designer_export(path: "str | os.PathLike[str]") -> tuple[dict[str, NDArray[n
         "world_spec": state["world_spec"],
         "frames": int(state.get("frames", 0)),
     }
-    weights = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in designer.state_dict().items() if not k.startswith("value_head.")}
+    return _float32(designer, skip="value_head."), meta  # the policy side only
+
+
+def policy_export(path: "str | os.PathLike[str]") -> tuple[str, Weights, JSONObject]:
+    """The scenario of the checkpoint at ``path`` and its policy as a policy file's weights and
+    metadata after ``format``: the GNN actor of an online one (:class:`envopt.policy.PolicyFile`),
+    the designer of an offline one, its convolutions and move logits without the value head
+    (:class:`envopt.designer.DesignerFile`). Reads the checkpoint once."""
+    state = load_checkpoint(path)
+    config, policy = _trained(state, path)
+    weights, meta = (_actor_file if config.scenario == "online" else _designer_file)(state, config, policy)
+    return config.scenario, weights, meta
+
+
+def actor_export(path: "str | os.PathLike[str]") -> tuple[Weights, JSONObject]:
+    """:func:`policy_export` of an online checkpoint; ValueError for an offline (CNN) one."""
+    scenario, weights, meta = policy_export(path)
+    if scenario != "online":
+        raise ValueError(f"{path} is a checkpoint of the {scenario} scenario (the CNN designer): only online (GNN) policies export")
+    return weights, meta
+
+
+def designer_export(path: "str | os.PathLike[str]") -> tuple[Weights, JSONObject]:
+    """:func:`policy_export` of an offline checkpoint; ValueError for an online one."""
+    scenario, weights, meta = policy_export(path)
+    if scenario != "offline":
+        raise ValueError(f"{path} is a checkpoint of the {scenario} scenario (the GNN): it exports as a policy file, not a designer")
     return weights, meta

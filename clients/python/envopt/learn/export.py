@@ -20,11 +20,11 @@ from ..policy import PolicyFile
 
 def export(path: "str | os.PathLike[str]") -> PolicyFile | DesignerFile:
     """The policy file of a checkpoint: the GNN actor of an online one, the designer of an offline one."""
-    from . import config as C
-    from .checkpoint import load_checkpoint
+    from .checkpoint import policy_export
 
-    scenario = C.TrainConfig.saved(load_checkpoint(path)["config"], os.fspath(path)).scenario
-    return DesignerFile.from_checkpoint(path) if scenario == "offline" else PolicyFile.from_checkpoint(path)
+    scenario, weights, meta = policy_export(path)
+    kind = DesignerFile if scenario == "offline" else PolicyFile
+    return kind(weights, {"format": kind.FORMAT, **meta}, os.fspath(path))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
