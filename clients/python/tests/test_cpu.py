@@ -50,18 +50,18 @@ def test_a_bad_mode_is_refused_with_the_variable_named():
     assert r.returncode == 2 and "python -m envopt.train: ENVOPT_CPU='fast'" in r.stderr, r.stderr
 
 
+def _clean_environ():
+    """This process's environment without any CPU pinning of its own or of an older scheme."""
+    return {k: v for k, v in os.environ.items() if k not in cpu.PINNED and k not in OLD_CPU and k != cpu.MODE}
+
+
 def test_a_command_starts_again_pinned_and_records_its_kernels():
     code = "import sys, json; from envopt import cpu; cpu.reexec_pinned('t'); import numpy, torch; print(json.dumps(cpu.status()))"
-    env = {k: v for k, v in os.environ.items() if k not in cpu.PINNED and k != cpu.MODE}
-    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], env=_clean_environ(), capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     status = json.loads(r.stdout)
     assert status["mode"] == "pinned" and status["torch_capability"] == "DEFAULT", status
     assert not any(f in status["numpy_dispatch"] for f in ("X86_V3", "X86_V4")), status
-
-
-def _clean_environ():
-    return {k: v for k, v in os.environ.items() if k not in cpu.PINNED and k not in OLD_CPU and k != cpu.MODE}
 
 
 def _run(argv, env):
@@ -151,7 +151,7 @@ def test_two_emulated_cpus_give_the_same_float64_forward_of_an_exported_policy_w
 
 def test_the_cpu_command_runs_a_command_pinned_or_as_it_is():
     def run(*argv, **env):
-        environ = {**{k: v for k, v in os.environ.items() if k not in cpu.PINNED and k != cpu.MODE}, **env}
+        environ = {**_clean_environ(), **env}
         return subprocess.run([sys.executable, "-m", "envopt.cpu", *argv], env=environ, capture_output=True, text=True, timeout=60)
 
     r = run("sh", "-c", "echo $ATEN_CPU_CAPABILITY $ENVOPT_CPU")
