@@ -1,5 +1,12 @@
 //! Seeded random placement of bodies without overlap (rejection sampling with a bounded number
 //! of attempts, so an impossible request fails with an error instead of looping).
+//!
+//! Bodies placed one after another can jam: the first ones leave no room for the last although
+//! the region holds them all (18 obstacles in the online region did so about once in a few
+//! thousand seeds, and a training run stopped at its reset). A call that jams starts its own
+//! bodies again, drawing on from the same generator, up to [`RESTARTS`] times, so a seed that
+//! placed everything at the first pass keeps its layout bit for bit, and a jammed seed gets a
+//! layout of its own, the same every time.
 
 use std::collections::HashMap;
 
@@ -8,8 +15,11 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::sim::{Rect, SimError, Vec2};
 
-/// Attempts per body before giving up.
+/// Attempts per body before the pass counts as jammed.
 const ATTEMPTS_PER_BODY: usize = 2_000;
+
+/// Passes of one call after the first before giving up (each draws on from the generator).
+pub const RESTARTS: usize = 20;
 
 /// A uniform point in `region`.
 pub fn uniform_in(rng: &mut ChaCha8Rng, region: &Rect) -> Vec2 {
@@ -83,11 +93,30 @@ impl PlacedDiscs {
             return Err(SimError::config(field, format!("region is too small for agents of radius {radius}")));
         }
         let inner = Rect::new(region.center, inner_half);
+        let before = self.centres.len();
+        for _ in 0..=RESTARTS {
+            if self.pass(rng, &inner, count) {
+                return Ok(());
+            }
+            self.truncate(before);
+        }
+        Err(SimError::config(
+            field,
+            format!(
+                "could not place {count} agents {} m apart in the region ({} passes jammed)",
+                self.spacing,
+                RESTARTS + 1
+            ),
+        ))
+    }
+
+    /// One pass: `count` discs in turn, each with up to [`ATTEMPTS_PER_BODY`] draws; false if one found no room.
+    fn pass(&mut self, rng: &mut ChaCha8Rng, inner: &Rect, count: usize) -> bool {
         let spacing = self.spacing;
         for _ in 0..count {
             let mut placed = false;
             for _ in 0..ATTEMPTS_PER_BODY {
-                let p = uniform_in(rng, &inner);
+                let p = uniform_in(rng, inner);
                 let centres = &self.centres;
                 if !self.index.any_near(p, |k| (p - centres[k]).norm() < spacing) {
                     self.index.insert(p, self.centres.len());
@@ -97,13 +126,19 @@ impl PlacedDiscs {
                 }
             }
             if !placed {
-                return Err(SimError::config(
-                    field,
-                    format!("could not place {count} agents {spacing} m apart in the region"),
-                ));
+                return false;
             }
         }
-        Ok(())
+        true
+    }
+
+    /// Keeps the first `len` discs (a jammed pass's are dropped).
+    fn truncate(&mut self, len: usize) {
+        self.centres.truncate(len);
+        self.index = CellIndex::new(self.spacing);
+        for (k, &p) in self.centres.iter().enumerate() {
+            self.index.insert(p, k);
+        }
     }
 }
 
@@ -117,9 +152,9 @@ pub struct PlacedRects {
 
 impl PlacedRects {
     pub fn new(half_extents: Vec2, gap: f64) -> Self {
-        // Two rectangles closer than `gap` have centres within 2·half + gap on each axis.
-        let reach = 2.0 * half_extents.x.max(half_extents.y) + gap;
-        Self { rects: Vec::new(), half_extents, gap, index: CellIndex::new(reach) }
+        let mut placed = Self { rects: Vec::new(), half_extents, gap, index: CellIndex::new(0.0) };
+        placed.index = CellIndex::new(placed.reach());
+        placed
     }
 
     /// Adds `count` rectangles inside `region`, at least `gap` from every rectangle placed
@@ -138,11 +173,34 @@ impl PlacedRects {
             return Err(SimError::config(field, "obstacles are larger than their region"));
         }
         let inner = Rect::new(region.center, inner_half);
-        let gap = self.gap;
+        let before = self.rects.len();
+        let mut most = 0;
+        for _ in 0..=RESTARTS {
+            let placed = self.pass(rng, &inner, count, avoid);
+            if placed == count {
+                return Ok(());
+            }
+            most = most.max(placed);
+            self.truncate(before);
+        }
+        Err(SimError::config(
+            field,
+            format!(
+                "could not place obstacle {} of {count} without overlap: too many for the region ({} passes jammed)",
+                most + 1,
+                RESTARTS + 1
+            ),
+        ))
+    }
+
+    /// One pass: `count` rectangles in turn, each with up to [`ATTEMPTS_PER_BODY`] draws; how
+    /// many it placed before one found no room (`count`: all).
+    fn pass(&mut self, rng: &mut ChaCha8Rng, inner: &Rect, count: usize, avoid: &[Rect]) -> usize {
+        let (half_extents, gap) = (self.half_extents, self.gap);
         for k in 0..count {
             let mut placed = false;
             for _ in 0..ATTEMPTS_PER_BODY {
-                let r = Rect::new(uniform_in(rng, &inner), half_extents);
+                let r = Rect::new(uniform_in(rng, inner), half_extents);
                 let rects = &self.rects;
                 if !avoid.iter().any(|q| r.aabb_near(q, gap))
                     && !self.index.any_near(r.center, |i| r.aabb_near(&rects[i], gap))
@@ -154,13 +212,24 @@ impl PlacedRects {
                 }
             }
             if !placed {
-                return Err(SimError::config(
-                    field,
-                    format!("could not place obstacle {} of {count} without overlap: too many for the region", k + 1),
-                ));
+                return k;
             }
         }
-        Ok(())
+        count
+    }
+
+    /// Keeps the first `len` rectangles (a jammed pass's are dropped).
+    fn truncate(&mut self, len: usize) {
+        self.rects.truncate(len);
+        self.index = CellIndex::new(self.reach());
+        for (k, r) in self.rects.iter().enumerate() {
+            self.index.insert(r.center, k);
+        }
+    }
+
+    /// Two rectangles closer than `gap` have centres within this on each axis.
+    fn reach(&self) -> f64 {
+        2.0 * self.half_extents.x.max(self.half_extents.y) + self.gap
     }
 }
 
@@ -238,5 +307,50 @@ impl Region {
                 ),
             ))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+
+    use super::*;
+
+    /// Two unit squares in a 2.5 × 1 strip: the second fits unless the first lands in the middle
+    /// third of its range, so one pass jams for about a third of the seeds.
+    fn two_in_a_strip(seed: u64) -> Result<Vec<Rect>, SimError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let region = Rect::from_corners(Vec2::new(0.0, 0.0), Vec2::new(2.5, 1.0));
+        rects_in_region(&mut rng, &region, 2, Vec2::new(0.5, 0.5), 0.0, &[], "test")
+    }
+
+    #[test]
+    fn a_jammed_pass_starts_again_and_every_seed_places_its_bodies() {
+        let mut jammed_at_first = 0;
+        for seed in 0..300 {
+            let rects = two_in_a_strip(seed).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+            assert_eq!(rects.len(), 2);
+            assert!(!rects[0].aabb_near(&rects[1], 0.0), "seed {seed}: {rects:?} overlap");
+            // One pass alone, as the placement before restarts did.
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let inner = Rect::new(Vec2::new(1.25, 0.5), Vec2::new(0.75, 0.0));
+            jammed_at_first +=
+                usize::from(PlacedRects::new(Vec2::new(0.5, 0.5), 0.0).pass(&mut rng, &inner, 2, &[]) < 2);
+        }
+        assert!((60..=140).contains(&jammed_at_first), "{jammed_at_first} of 300 first passes jammed");
+        assert_eq!(two_in_a_strip(7).unwrap(), two_in_a_strip(7).unwrap(), "the same seed, the same layout");
+    }
+
+    #[test]
+    fn an_impossible_request_still_fails_with_the_passes_named() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let region = Rect::from_corners(Vec2::new(0.0, 0.0), Vec2::new(2.5, 1.0));
+        let e = rects_in_region(&mut rng, &region, 3, Vec2::new(0.5, 0.5), 0.0, &[], "test").unwrap_err();
+        assert!(
+            e.to_string().contains("could not place obstacle 3 of 3") && e.to_string().contains("passes jammed"),
+            "{e}"
+        );
+        let e = discs_in_region(&mut rng, &region, 50, 0.1, 0.0, 1.0, "test").unwrap_err();
+        assert!(e.to_string().contains("could not place 50 agents"), "{e}");
     }
 }
