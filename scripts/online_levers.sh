@@ -24,11 +24,12 @@ sleep 0.5
 # name, then the flags on top of the defaults (make demo's settings)
 LEVERS=(
     "base|--obstacles 10"
+    "sp03|--obstacles 10 --energy-saving --speed-penalty 0.03"
     "mix|--obstacle-mix 10,14,18"
     "mix_sp03|--obstacle-mix 10,14,18 --energy-saving --speed-penalty 0.03"
     "mix_k2|--obstacle-mix 10,14,18 --layers 2"
     "mix_hold3|--obstacle-mix 10,14,18 --action-repeat 3"
-    "mix_hold10|--obstacle-mix 10,14,18 --action-repeat 10"
+    "mix_hold10|--obstacle-mix 10,14,18 --action-repeat 10"  # not run yet (24 December: stopped for time)
 )
 
 lever() {  # name flags

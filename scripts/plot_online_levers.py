@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt
 HERE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "docs", "online_levers")
 RUNS = [
     ("base", "defaults: 10 obstacles"),
+    ("sp03", "speed penalty 0.03"),
     ("mix", "10, 14 and 18 in one batch"),
     ("mix_sp03", "mix + speed penalty 0.03"),
     ("mix_k2", "mix + K = 2"),
