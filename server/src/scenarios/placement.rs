@@ -2,8 +2,8 @@
 //! of attempts, so an impossible request fails with an error instead of looping).
 //!
 //! Bodies placed one after another can jam: the first ones leave no room for the last although
-//! the region holds them all (18 obstacles in the online region did so about once in a few
-//! thousand seeds, and a training run stopped at its reset). A call that jams starts its own
+//! the region holds them all (18 obstacles in the online region did so for one episode seed of
+//! a training run, which stopped at that reset, 24 December 2026). A call that jams starts its own
 //! bodies again, drawing on from the same generator, up to [`RESTARTS`] times, so a seed that
 //! placed everything at the first pass keeps its layout bit for bit, and a jammed seed gets a
 //! layout of its own, the same every time.
