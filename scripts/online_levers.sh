@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The online levers (docs/learning_levers.md, "Online levers, on the validation trials"): each
+# The online levers (docs/learning_levers.md, "Online levers against both heuristics"): each
 # lever trained on seed 0 for 400 000 frames, two runs at a time with one torch thread each, each
 # evaluated on the 50 validation trials (seeds 1000000..1000049) at 10, 14 and 18 obstacles
 # against every online baseline; nothing here touches the test trials. The runs' metrics.csv go
