@@ -56,11 +56,11 @@ for s in $SEEDS; do
         mkdir -p "$OUT/online_s${s}_400k"
         cp "$OUT/online_s$s/checkpoint.pt" "$OUT/online_s$s/metrics.csv" "$OUT/online_s${s}_400k/"
     fi
-    "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s${s}_400k/checkpoint.pt" --obstacles 10,14,18 --trials "$TRIALS" \
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s${s}_400k/checkpoint.pt" --obstacles 10,14,18 --trials "$TRIALS" --split test \
         --out "$OUT/eval_online_s${s}_400k" --endpoint "$ENDPOINT" --no-figures
     EVALS_DEMO+=("$OUT/eval_online_s${s}_400k")
     train "$OUT/online_s$s" "$ONLINE_FRAMES"
-    "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" \
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
         --out "$OUT/eval_online_s$s" --endpoint "$ENDPOINT" --no-figures
     EVALS+=("$OUT/eval_online_s$s")
 done
