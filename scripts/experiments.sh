@@ -13,7 +13,8 @@
 #     0, 1 and 2, 400 000 frames each, evaluated on the test trials on 10..18, 50 per count,
 #     against every offline baseline (heuristic_corridor among them), the designer also under A*
 #     (docs/results_offline.md, docs/results_offline_astar.md, docs/results_offline_paper.md).
-#   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
+#   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50] [EXP_PARTS="online energy offline"]
+# EXP_PARTS picks the parts to run (each writes its own docs files).
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
 # checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 6 hours at
 # budget 1 on 2 cores with the pinned CPU kernels: 3 × ~30 min online, 15 × ~5 min energy sweep,
@@ -27,6 +28,8 @@ BUDGET=${EXP_BUDGET:-1}
 OUT=${EXP_OUT:-runs}
 SEEDS=${EXP_SEEDS:-0 1 2}
 TRIALS=${EXP_TRIALS:-50}
+PARTS=" ${EXP_PARTS:-online energy offline} "
+part() { [[ $PARTS == *" $1 "* ]]; }
 DEMO_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
 ONLINE_FRAMES=$("$PY" -c "import sys; print(int(1200000 * float(sys.argv[1])))" "$BUDGET")
 ENERGY_FRAMES=$("$PY" -c "import sys; print(int(160000 * float(sys.argv[1])))" "$BUDGET")
@@ -48,6 +51,7 @@ train() {  # folder frames flags...
     fi
 }
 
+if part online; then
 EVALS=()
 EVALS_DEMO=()
 for s in $SEEDS; do
@@ -68,14 +72,18 @@ done
     --title "Online results over training seeds ($ONLINE_FRAMES frames each)" --command "make experiments EXP_BUDGET=$BUDGET"
 "$PY" -m envopt.seeds "${EVALS_DEMO[@]}" --out docs/results_online_400k.md --copy-to docs/results_online_400k \
     --title "Online results over training seeds ($DEMO_FRAMES frames each, the demo's budget)" --command "make experiments EXP_BUDGET=$BUDGET"
+fi
 
+if part energy; then
 # Energy saving (paper Fig. 4b): SPL against travel as the speed penalty's weight grows.
 "$PY" -m envopt.energy --weights 0,0.03,0.1,0.3,1 --seeds "${SEEDS// /,}" --frames "$ENERGY_FRAMES" --obstacles 10,14,18 \
     --trials "$TRIALS" --split test --out "$OUT/energy" --endpoint "$ENDPOINT"
 mkdir -p docs/energy
 cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
 [ -f "$OUT/energy/energy.png" ] && cp "$OUT/energy/energy.png" docs/energy/
+fi
 
+if part offline; then
 # Offline (issue 25 items 1 and 4): the designer with the defaults of
 # envopt.learn.config.OFFLINE_DEFAULTS (the corridor plane, the shaping reward, gamma 0.01;
 # docs/learning_levers.md, "Offline") and the paper-faithful designer (--no-corridor-plane
@@ -110,4 +118,5 @@ done
 "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s0/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
     --guidance straight --out "$OUT/eval_offline_s0_figures" --endpoint "$ENDPOINT"
 cp "$OUT/eval_offline_s0_figures/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
+fi
 echo "== results: docs/results_online.md, docs/energy/energy.md, docs/results_offline.md"
