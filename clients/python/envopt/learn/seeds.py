@@ -10,6 +10,8 @@ episodes in each, and the learned policy differs by training seed only. Written:
   obstacle moves and obstacle travel;
 - per count and baseline, the paired differences learned − baseline on the same trials, for each
   seed (mean and 95 % t interval) and their mean ± std across the seeds;
+- per count, issue 25's target (:func:`target`): online, above ``heuristic_paper`` and not
+  below ``heuristic``; offline, at least ``heuristic_corridor``; met or not;
 - with ``--copy-to``, each seed's own table (its ``results.md``) beside it.
 """
 
@@ -127,6 +129,9 @@ def markdown(agg: dict, runs: list[dict]) -> str:
             success = " ".join(f"{s[0]:.2f}" for s in p["success"]) + f" / {p['success'][0][1]:.2f}"
             lines.append(f"| {m} | {name} | " + " | ".join(cells) + f" | {success} |")
     lines += ["", *verdict(agg)]
+    goal = target(agg)
+    if goal:
+        lines += ["", *goal]
     return "\n".join(lines)
 
 
@@ -154,6 +159,58 @@ def verdict(agg: dict, against: Sequence[str] = VERDICT_AGAINST) -> list[str]:
                 )
             out.append(f"- {m} obstacles: " + "; ".join(parts) + ".")
     return out
+
+
+# Issue 25's targets. Online: above heuristic_paper on SPL and PCTSpeed (the seeds' mean Δ > 0 and
+# no seed's 95 % interval below 0) and not below heuristic (the seeds' mean Δ >= -SLACK on each).
+# Offline: at least heuristic_corridor by the seeds' mean on both.
+SLACK = 0.005
+METRICS = (("spl", "SPL"), ("pct_speed", "PCTSpeed"))
+
+
+def _above(p: dict) -> bool:
+    return p["mean"] > 0 and not any(d["high"] < 0 for d in p["per_seed"])
+
+
+def target(agg: dict) -> list[str]:
+    """The target's table, one row per count, and which counts meet it; empty when the
+    evaluations hold neither pair of baselines the targets name."""
+    counts = list(agg.items())
+    if not counts:
+        return []
+    names = set(counts[0][1]["paired"])
+    if "heuristic_corridor" in names:
+        rule = "at least `heuristic_corridor` on SPL and on PCTSpeed by the seeds' mean"
+        columns = [("heuristic_corridor", key, label, lambda p: p["mean"] >= 0) for key, label in METRICS]
+    elif {"heuristic", "heuristic_paper"} <= names:
+        rule = (
+            "above `heuristic_paper` on SPL and on PCTSpeed (the seeds' mean Δ > 0 and no seed's interval below 0) "
+            f"and not below `heuristic` (the seeds' mean Δ ≥ −{SLACK} on each)"
+        )
+        columns = [("heuristic_paper", key, label, _above) for key, label in METRICS]
+        columns += [("heuristic", key, label, lambda p: p["mean"] >= -SLACK) for key, label in METRICS]
+    else:
+        return []
+    lines = [
+        f"Target (issue 25): learned {rule}.",
+        "",
+        "| obstacles | " + " | ".join(f"Δ {label} vs {name}" for name, _, label, _ in columns) + " | met |",
+        "|---|" + "---|" * (len(columns) + 1),
+    ]
+    met = []
+    for m, a in counts:
+        cells, ok = [], True
+        for name, key, _, rule_holds in columns:
+            p = a["paired"][name][key]
+            holds = rule_holds(p)
+            ok = ok and holds
+            below = sum(d["high"] < 0 for d in p["per_seed"])
+            cells.append(f"{p['mean']:+.3f} ({below} of {len(p['per_seed'])} below 0)" + ("" if holds else " ✗"))
+        met.append((m, ok))
+        lines.append(f"| {m} | " + " | ".join(cells) + f" | {'yes' if ok else 'no'} |")
+    missed = [str(m) for m, ok in met if not ok]
+    lines += ["", f"Met at {len(met) - len(missed)} of {len(met)} counts" + (f"; not met at {', '.join(missed)}." if missed else ".")]
+    return lines
 
 
 def _fmt(key: str, value: float) -> str:
