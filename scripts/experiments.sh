@@ -58,7 +58,7 @@ for s in $SEEDS; do
     train "$OUT/online_s$s" "$DEMO_FRAMES" --scenario online --obstacles 10 --seed "$s"
     if [ ! -f "$OUT/online_s${s}_400k/checkpoint.pt" ]; then
         mkdir -p "$OUT/online_s${s}_400k"
-        cp "$OUT/online_s$s/checkpoint.pt" "$OUT/online_s$s/metrics.csv" "$OUT/online_s${s}_400k/"
+        cp "$OUT/online_s$s/checkpoint.pt" "$OUT/online_s$s/metrics.csv" "$OUT/online_s$s/config.json" "$OUT/online_s${s}_400k/"
     fi
     "$PY" -m envopt.evaluate --checkpoint "$OUT/online_s${s}_400k/checkpoint.pt" --obstacles 10,14,18 --trials "$TRIALS" --split test \
         --out "$OUT/eval_online_s${s}_400k" --endpoint "$ENDPOINT" --no-figures
