@@ -58,14 +58,22 @@ def load(folders: Sequence[str]) -> list[dict[str, Any]]:
 
 
 def training_seed(run: dict) -> str:
-    """The training seed of the evaluated checkpoint (from the run folder's config.json), or the
-    folder's name when it cannot be read."""
+    """The training seed of the evaluated checkpoint (from the run folder's config.json) or policy
+    file (from its metadata), or the folder's name when neither can be read."""
     ckpt = run.get("checkpoint") or ""
     try:
         with open(os.path.join(os.path.dirname(ckpt), "config.json")) as fh:
             return str(json.load(fh)["seed"])
     except (OSError, KeyError, ValueError):
-        return os.path.basename(os.path.normpath(run["folder"]))
+        pass
+    if run.get("policy"):
+        from ..policy import load_policy
+
+        try:
+            return str(load_policy(run["policy"]).meta["config"]["seed"])
+        except (OSError, KeyError, TypeError, ValueError):
+            pass
+    return os.path.basename(os.path.normpath(run["folder"]))
 
 
 def _means(rows: Sequence[dict[str, float]]) -> dict[str, float]:
