@@ -77,7 +77,7 @@ class DesignerFile(PolicyNpz):
         from .learn.checkpoint import designer_export
 
         weights, meta = designer_export(path)
-        return cls(weights, {"format": FORMAT, **meta}, os.fspath(path))
+        return cls.exported(weights, meta, path)
 
     @property
     def config(self) -> dict[str, Any]:

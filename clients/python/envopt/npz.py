@@ -87,6 +87,12 @@ class PolicyNpz:
         raise NotImplementedError  # every kind has its own
 
     @classmethod
+    def exported(cls, weights: Mapping[str, ArrayLike], meta: Mapping[str, Any], source: "str | os.PathLike[str]") -> Self:
+        """A file of this kind from exported ``weights`` and ``meta`` (a checkpoint's, which does
+        not name the format): the kind's ``FORMAT`` goes first in the metadata."""
+        return cls(weights, {"format": cls.FORMAT, **meta}, os.fspath(source))
+
+    @classmethod
     def load(cls, path: "str | os.PathLike[str]") -> Self:
         """Reads a ``.npz`` written by :meth:`save`; ValueError naming ``path`` if it is not one."""
         arrays, meta = read_npz(path, cls.FORMAT)

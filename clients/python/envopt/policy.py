@@ -173,7 +173,7 @@ class PolicyFile(PolicyNpz):
         from .learn.checkpoint import actor_export
 
         weights, meta = actor_export(path)
-        return cls(weights, {"format": FORMAT, **meta}, os.fspath(path))
+        return cls.exported(weights, meta, path)
 
     # -- properties -----------------------------------------------------------------------------
 

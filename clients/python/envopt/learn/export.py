@@ -24,7 +24,7 @@ def export(path: "str | os.PathLike[str]") -> PolicyFile | DesignerFile:
 
     scenario, weights, meta = policy_export(path)
     kind = DesignerFile if scenario == "offline" else PolicyFile
-    return kind(weights, {"format": kind.FORMAT, **meta}, os.fspath(path))
+    return kind.exported(weights, meta, path)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
