@@ -45,18 +45,28 @@ lever() {  # name flags
     echo "== $name: $OUT/eval_$name"
 }
 
-PIDS=()
+# Two at a time: a new lever starts as soon as either running one ends (wait -n), so no core
+# idles behind a longer run started earlier.
+RUNNING=0
+FAILED=0
 for entry in "${LEVERS[@]}"; do
     name=${entry%%|*}
     flags=${entry#*|}
     if [ -n "$ONLY" ] && [[ " $ONLY " != *" $name "* ]]; then
         continue
     fi
-    lever "$name" "$flags" &
-    PIDS+=($!)
-    if [ ${#PIDS[@]} -ge 2 ]; then
-        wait "${PIDS[0]}"
-        PIDS=("${PIDS[@]:1}")
+    if [ "$RUNNING" -ge 2 ]; then
+        wait -n || FAILED=1
+        RUNNING=$((RUNNING - 1))
     fi
+    lever "$name" "$flags" &
+    RUNNING=$((RUNNING + 1))
 done
-for p in "${PIDS[@]}"; do wait "$p"; done
+while [ "$RUNNING" -gt 0 ]; do
+    wait -n || FAILED=1
+    RUNNING=$((RUNNING - 1))
+done
+if [ "$FAILED" != 0 ]; then
+    echo "online_levers: a lever failed; its log is $OUT/<name>.log" >&2
+    exit 1
+fi
