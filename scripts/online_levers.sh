@@ -3,7 +3,7 @@
 # lever trained on seed 0 for 400 000 frames, two runs at a time with one torch thread each, each
 # evaluated on the 50 validation trials (seeds 1000000..1000049) at 10, 14 and 18 obstacles
 # against every online baseline; nothing here touches the test trials. The runs' metrics.csv go
-# to docs/online_levers/ (the curves: scripts/plot_online_levers.py).
+# to docs/online_levers/ (the curves: scripts/plot_levers.py online).
 #   scripts/online_levers.sh [LEVERS_OUT=runs/levers] [LEVERS_ONLY="mix mix_k2"]
 set -euo pipefail
 cd "$(dirname "$0")/.."
