@@ -85,6 +85,7 @@ nav:
       - Offline, straight guidance: results_offline.md
       - Offline, evaluated under A*: results_offline_astar.md
       - Energy saving: energy/energy.md
+      - Energy saving, validation trials: energy/validation/energy.md
       - BenchMARL MAPPO: benchmarl/README.md
       - At scale, 100 and 1 000 obstacles: results/scale/scale.md
       - At scale, three seeds, test trials: results/scale_test/scale_seeds.md

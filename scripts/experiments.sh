@@ -7,7 +7,8 @@
 #     aggregated over the seeds (docs/results_online.md, each seed's table in
 #     docs/results_online/; the 400 000-frame ones in docs/results_online_400k.md);
 #   - the energy-saving sweep of the speed-penalty weight (0, 0.03, 0.1, 0.3, 1) for seeds 0, 1
-#     and 2, evaluated on the test trials at 10, 14 and 18 (docs/energy/: the trade-off of travel
+#     and 2, evaluated on the validation trials (docs/energy/validation/: the weight is chosen
+#     there) and on the test trials at 10, 14 and 18 (docs/energy/: the trade-off of travel
 #     against SPL and PCTSpeed over the seeds);
 #   - the offline CNN designer and the paper-faithful designer with straight guidance for seeds
 #     0, 1 and 2, 400 000 frames each, evaluated on the test trials on 10..18, 50 per count,
@@ -75,12 +76,20 @@ done
 fi
 
 if part energy; then
-# Energy saving (paper Fig. 4b): SPL against travel as the speed penalty's weight grows.
-"$PY" -m envopt.energy --weights 0,0.03,0.1,0.3,1 --seeds "${SEEDS// /,}" --frames "$ENERGY_FRAMES" --obstacles 10,14,18 \
-    --trials "$TRIALS" --split test --out "$OUT/energy" --endpoint "$ENDPOINT"
-mkdir -p docs/energy
+# Energy saving (paper Fig. 4b): SPL against travel as the speed penalty's weight grows. Trained
+# once; evaluated on the validation trials (where the shipped weight is chosen: at 14 obstacles
+# the best trade-off within 0.02 on both metrics, else the smallest weight that halves the
+# travel; docs/energy/validation/) and on the test trials (reported; docs/energy/).
+ENERGY_ARGS=(--weights 0,0.03,0.1,0.3,1 --seeds "${SEEDS// /,}" --frames "$ENERGY_FRAMES" --obstacles 10,14,18 --trials "$TRIALS" --endpoint "$ENDPOINT")
+"$PY" -m envopt.energy "${ENERGY_ARGS[@]}" --train-only --out "$OUT/energy"
+mkdir -p "$OUT/energy_val" docs/energy/validation
+[ -e "$OUT/energy_val/runs" ] || ln -s ../energy/runs "$OUT/energy_val/runs"
+"$PY" -m envopt.energy "${ENERGY_ARGS[@]}" --split validation --out "$OUT/energy_val"
+"$PY" -m envopt.energy "${ENERGY_ARGS[@]}" --split test --out "$OUT/energy"
 cp "$OUT/energy/energy.md" "$OUT/energy/energy.json" docs/energy/
+cp "$OUT/energy_val/energy.md" docs/energy/validation/
 [ -f "$OUT/energy/energy.png" ] && cp "$OUT/energy/energy.png" docs/energy/
+[ -f "$OUT/energy_val/energy.png" ] && cp "$OUT/energy_val/energy.png" docs/energy/validation/
 fi
 
 if part offline; then

@@ -6,9 +6,9 @@ if __name__ == "__main__":  # the pinned kernels first: numpy, MKL and the loade
 
     reexec_pinned("python -m envopt.energy")
 
-from .learn.energy import TOLERANCE, analyse, analyse_seed, evaluate, figure, folder, main, settings, table, train, trained  # noqa: E402
+from .learn.energy import TOLERANCE, about, analyse, analyse_seed, evaluate, figure, folder, main, settings, table, train, trained  # noqa: E402
 
-__all__ = ["TOLERANCE", "analyse", "analyse_seed", "evaluate", "figure", "folder", "main", "settings", "table", "train", "trained"]
+__all__ = ["TOLERANCE", "about", "analyse", "analyse_seed", "evaluate", "figure", "folder", "main", "settings", "table", "train", "trained"]
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -93,7 +93,9 @@ def test_the_sweep_trains_each_weight_once_and_evaluates_them_on_the_same_trials
     assert [e["seed"] for e in eps["0"]] == [e["seed"] for e in eps["0.5"]] == [1_000_000, 1_000_001]
     assert [e["seed"] for e in data["episodes"]["10"]["1"]["0.5"]] == [1_000_000, 1_000_001]
     assert data["seeds"] == [0, 1] and data["analysis"]["10"]["seeds"] == [0, 1]
-    assert "| 10 | 0.5 |" in open(out / "energy.md").read() and (out / "energy.png").exists()
+    md = open(out / "energy.md").read()
+    assert "| 10 | 0.5 |" in md and (out / "energy.png").exists()
+    assert md.startswith("Energy sweep: training seed(s) 0, 1, 16 frames per weight; 2 trials per count, validation trials, seeds 1000000..1000001")
     # Run again: nothing is trained again.
     assert energy.main(argv) == 0
     assert os.path.getmtime(out / "runs" / "s0" / "w0.5" / "checkpoint.pt") == stamp

@@ -154,8 +154,18 @@ def _by_seed(d: dict) -> str:
     return " / ".join(interval(x) for x in d["per_seed"]) + f" (mean {d['mean']:+.3f})"
 
 
-def table(analysis: dict) -> str:
+def about(seeds: Sequence[int], frames: int, trials_per_count: int, eval_seed: int) -> str:
+    """The line above the table: the training seeds and frames, and which trials (split and seeds)."""
+    return (
+        f"Energy sweep: training seed(s) {', '.join(map(str, seeds))}, {frames} frames per weight; "
+        f"{trials_per_count} trials per count, {trials.describe(eval_seed, trials_per_count)}, every weight on the same trials.\n"
+    )
+
+
+def table(analysis: dict, header: str = "") -> str:
+    """The sweep's markdown table and verdicts, under ``header`` (:func:`about`'s line)."""
     lines = [
+        *([header] if header else []),
         "| obstacles | weight | obstacle travel (m) | of w = ref | SPL | PCTSpeed | success | Δ SPL vs w = ref, per seed [95 % CI] | Δ PCTSpeed vs w = ref, per seed [95 % CI] |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -276,7 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         conn.close()
     analysis = analyse(rows)
     os.makedirs(a.out, exist_ok=True)
-    md = table(analysis)
+    md = table(analysis, about(seeds, a.frames, a.trials, a.eval_seed))
     print(md)
     meta = {
         "weights": weights,
