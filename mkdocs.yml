@@ -89,10 +89,14 @@ nav:
       - BenchMARL MAPPO: benchmarl/README.md
       - At scale, 100 and 1 000 obstacles: results/scale/scale.md
       - At scale, three seeds, test trials: results/scale_test/scale_seeds.md
+      - At scale, 1 000 obstacles, three seeds, test trials: results/scale_test_1000/scale_seeds.md
       - Each seed:
           - At scale, seed 0: results/scale_test/seed0/scale.md
           - At scale, seed 1: results/scale_test/seed1/scale.md
           - At scale, seed 2: results/scale_test/seed2/scale.md
+          - At scale, 1 000, seed 0: results/scale_test_1000/seed0/scale.md
+          - At scale, 1 000, seed 1: results/scale_test_1000/seed1/scale.md
+          - At scale, 1 000, seed 2: results/scale_test_1000/seed2/scale.md
           - Online 400 000, seed 0: results_online_400k/seed0.md
           - Online 400 000, seed 1: results_online_400k/seed1.md
           - Online 400 000, seed 2: results_online_400k/seed2.md

@@ -98,7 +98,7 @@ def write(out: str, path: str, policy: PolicyFile, episodes: dict, seconds: dict
     without_tile = {m: {k: v for k, v in ms.items() if k != "learned_tile"} for m, ms in episodes.items()}
     paired = {"learned": paired_results(without_tile, "learned"), "learned_tile": paired_results(episodes, "learned_tile")}
     paired = {ref: pr for ref, pr in paired.items() if pr}
-    command = "  ".join(["python"] + [shlex.quote(x) for x in sys.argv])
+    command = " ".join(["python"] + [shlex.quote(x) for x in sys.argv])
     md = "\n\n".join(
         [
             f"Command: `{command}`",
@@ -198,7 +198,7 @@ def main() -> int:
         write(folder, path, pol, eps, secs, first, a.hosts, a.tile_width)
     runs = over_seeds.load(folders)
     body = over_seeds.markdown(over_seeds.aggregate(runs), runs)
-    command = "  ".join(["python"] + [shlex.quote(x) for x in sys.argv])
+    command = " ".join(["python"] + [shlex.quote(x) for x in sys.argv])
     frame = "learned_tile" if "tile" in frames else "learned"
     head = [
         "# At scale, over training seeds",
