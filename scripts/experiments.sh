@@ -14,8 +14,11 @@
 #     0, 1 and 2, 400 000 frames each, evaluated on the test trials on 10..18, 50 per count,
 #     against every offline baseline (heuristic_corridor among them), the designer also under A*
 #     (docs/results_offline.md, docs/results_offline_astar.md, docs/results_offline_paper.md).
-#   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50] [EXP_PARTS="online energy offline"]
-# EXP_PARTS picks the parts to run (each writes its own docs files).
+#   make experiments [EXP_BUDGET=1] [EXP_OUT=runs] [EXP_SEEDS="0 1 2"] [EXP_TRIALS=50]
+#                    [EXP_PARTS="online energy offline offline_paper"] [EXP_PARALLEL=0]
+# EXP_PARTS picks the parts to run (each writes its own docs files). EXP_PARALLEL=1 trains the
+# seeds of an offline part at once, one process each (the offline trainings use one thread), and
+# evaluates them after; the default trains them one after the other.
 # A run folder that already holds a checkpoint is resumed up to the budget (so the demo's
 # checkpoint is seed 0's 400 000 frames: cp -r demo/out/online runs/online_s0). About 6 hours at
 # budget 1 on 2 cores with the pinned CPU kernels: 3 × ~30 min online, 15 × ~5 min energy sweep,
@@ -29,7 +32,8 @@ BUDGET=${EXP_BUDGET:-1}
 OUT=${EXP_OUT:-runs}
 SEEDS=${EXP_SEEDS:-0 1 2}
 TRIALS=${EXP_TRIALS:-50}
-PARTS=" ${EXP_PARTS:-online energy offline} "
+PARTS=" ${EXP_PARTS:-online energy offline offline_paper} "
+PARALLEL=${EXP_PARALLEL:-0}
 part() { [[ $PARTS == *" $1 "* ]]; }
 DEMO_FRAMES=$("$PY" -c "import sys; print(int(400000 * float(sys.argv[1])))" "$BUDGET")
 ONLINE_FRAMES=$("$PY" -c "import sys; print(int(1200000 * float(sys.argv[1])))" "$BUDGET")
@@ -50,6 +54,21 @@ train() {  # folder frames flags...
     else
         "$PY" -m envopt.train --frames "$frames" --out "$dir" --endpoint "$ENDPOINT" --no-progress "$@"
     fi
+}
+
+train_seeds() {  # folder-prefix frames flags...: train "<prefix><seed>" for every seed (--seed added), at once if EXP_PARALLEL=1
+    local prefix=$1 frames=$2 pids=() failed=0
+    shift 2
+    for s in $SEEDS; do
+        if [ "$PARALLEL" = 1 ]; then
+            train "$prefix$s" "$frames" "$@" --seed "$s" &
+            pids+=($!)
+        else
+            train "$prefix$s" "$frames" "$@" --seed "$s"
+        fi
+    done
+    for pid in "${pids[@]}"; do wait "$pid" || failed=1; done
+    [ "$failed" = 0 ] || { echo "experiments: a training of $prefix* failed" >&2; return 1; }
 }
 
 if part online; then
@@ -95,37 +114,43 @@ fi
 if part offline; then
 # Offline (issue 25 items 1 and 4): the designer with the defaults of
 # envopt.learn.config.OFFLINE_DEFAULTS (the corridor plane, the shaping reward, gamma 0.01;
-# docs/learning_levers.md, "Offline") and the paper-faithful designer (--no-corridor-plane
-# --shaping 0: the paper's observation and reward, every other setting the same), seeds 0..2,
-# 400 000 frames each (70-80 minutes each on this machine with the pinned kernels, three at a
-# time; not timed alone), trained under straight guidance (in which the unmodified layout
-# deadlocks; README, "Scenarios"). Each is evaluated on the test trials against every offline
-# baseline, heuristic_corridor among them, under straight guidance and (the designer) under A*.
+# docs/learning_levers.md, "Offline"), seeds 0..2, 400 000 frames each (70-80 minutes each on
+# this machine with the pinned kernels, three at a time; not timed alone), trained under straight
+# guidance (in which the unmodified layout deadlocks; README, "Scenarios"). Each is evaluated on
+# the test trials against every offline baseline, heuristic_corridor among them, under straight
+# guidance and under A*.
+train_seeds "$OUT/offline_s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight
 EVALS_OFF=()
 EVALS_OFF_ASTAR=()
-EVALS_OFF_PAPER=()
 for s in $SEEDS; do
-    train "$OUT/offline_s$s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight --seed "$s"
-    train "$OUT/offline_paper_s$s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight --seed "$s" \
-        --no-corridor-plane --shaping 0
     for g in straight astar; do
         "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
             --guidance "$g" --out "$OUT/eval_offline_s${s}_$g" --endpoint "$ENDPOINT" --no-figures
     done
-    "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_paper_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
-        --guidance straight --out "$OUT/eval_offline_paper_s$s" --endpoint "$ENDPOINT" --no-figures
     EVALS_OFF+=("$OUT/eval_offline_s${s}_straight")
     EVALS_OFF_ASTAR+=("$OUT/eval_offline_s${s}_astar")
-    EVALS_OFF_PAPER+=("$OUT/eval_offline_paper_s$s")
 done
 "$PY" -m envopt.seeds "${EVALS_OFF[@]}" --out docs/results_offline.md --copy-to docs/results_offline \
     --title "Offline results over training seeds ($OFFLINE_FRAMES frames each; straight guidance; test trials)" --command "make experiments EXP_BUDGET=$BUDGET"
 "$PY" -m envopt.seeds "${EVALS_OFF_ASTAR[@]}" --out docs/results_offline_astar.md --copy-to docs/results_offline_astar \
     --title "Offline results over training seeds ($OFFLINE_FRAMES frames each, trained under straight guidance, evaluated under A*; test trials)" --command "make experiments EXP_BUDGET=$BUDGET"
-"$PY" -m envopt.seeds "${EVALS_OFF_PAPER[@]}" --out docs/results_offline_paper.md --copy-to docs/results_offline_paper \
-    --title "The paper-faithful offline designer over training seeds ($OFFLINE_FRAMES frames each; straight guidance; test trials)" --command "make experiments EXP_BUDGET=$BUDGET"
 "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_s0/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
     --guidance straight --out "$OUT/eval_offline_s0_figures" --endpoint "$ENDPOINT"
 cp "$OUT/eval_offline_s0_figures/fig_metrics_offline.png" docs/figures/fig_metrics_offline.png
+fi
+
+if part offline_paper; then
+# The paper-faithful designer (--no-corridor-plane --shaping 0: the paper's observation and
+# reward, every other setting the offline part's), the same seeds and budget, evaluated the same
+# way under straight guidance (docs/results_offline_paper.md).
+train_seeds "$OUT/offline_paper_s" "$OFFLINE_FRAMES" --scenario offline --obstacles 10 --guidance straight --no-corridor-plane --shaping 0
+EVALS_OFF_PAPER=()
+for s in $SEEDS; do
+    "$PY" -m envopt.evaluate --checkpoint "$OUT/offline_paper_s$s/checkpoint.pt" --obstacles 10-18 --trials "$TRIALS" --split test \
+        --guidance straight --out "$OUT/eval_offline_paper_s$s" --endpoint "$ENDPOINT" --no-figures
+    EVALS_OFF_PAPER+=("$OUT/eval_offline_paper_s$s")
+done
+"$PY" -m envopt.seeds "${EVALS_OFF_PAPER[@]}" --out docs/results_offline_paper.md --copy-to docs/results_offline_paper \
+    --title "The paper-faithful offline designer over training seeds ($OFFLINE_FRAMES frames each; straight guidance; test trials)" --command "make experiments EXP_BUDGET=$BUDGET"
 fi
 echo "== results: docs/results_online.md, docs/energy/energy.md, docs/results_offline.md"
