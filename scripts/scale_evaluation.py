@@ -91,14 +91,13 @@ def label(policy: PolicyFile, path: str) -> str:
     return f"seed{seed}" if seed is not None else pathlib.Path(path).stem
 
 
-def write(out: str, path: str, policy: PolicyFile, episodes: dict, seconds: dict, seed: int, hosts: int, tile_width: float) -> None:
+def write(out: str, command: str, path: str, policy: PolicyFile, episodes: dict, seconds: dict, seed: int, hosts: int, tile_width: float) -> None:
     """``scale.json``, ``scale.md`` and the ``results.json`` of ``envopt.seeds`` for one policy."""
     results = {m: {name: summarize(eps) for name, eps in methods.items()} for m, methods in episodes.items()}
     # learned − each baseline; learned_tile − each baseline and − learned (what the tile frame changes).
     without_tile = {m: {k: v for k, v in ms.items() if k != "learned_tile"} for m, ms in episodes.items()}
     paired = {"learned": paired_results(without_tile, "learned"), "learned_tile": paired_results(episodes, "learned_tile")}
     paired = {ref: pr for ref, pr in paired.items() if pr}
-    command = " ".join(["python"] + [shlex.quote(x) for x in sys.argv])
     md = "\n\n".join(
         [
             f"Command: `{command}`",
@@ -190,15 +189,15 @@ def main() -> int:
     finally:
         if daemon is not None:
             daemon.stop()
+    command = " ".join(["python"] + [shlex.quote(x) for x in sys.argv])
     if len(a.policy) == 1:
-        write(a.out, a.policy[0], policies[0], episodes[0], seconds[0], first, a.hosts, a.tile_width)
+        write(a.out, command, a.policy[0], policies[0], episodes[0], seconds[0], first, a.hosts, a.tile_width)
         return 0
     folders = [os.path.join(a.out, name) for name in labels]
     for folder, path, pol, eps, secs in zip(folders, a.policy, policies, episodes, seconds, strict=True):
-        write(folder, path, pol, eps, secs, first, a.hosts, a.tile_width)
+        write(folder, command, path, pol, eps, secs, first, a.hosts, a.tile_width)
     runs = over_seeds.load(folders)
     body = over_seeds.markdown(over_seeds.aggregate(runs), runs)
-    command = " ".join(["python"] + [shlex.quote(x) for x in sys.argv])
     frame = "learned_tile" if "tile" in frames else "learned"
     head = [
         "# At scale, over training seeds",
