@@ -14,6 +14,8 @@
 //! - [`runner`]: runs episodes of a scenario under a controller, and records trajectories.
 //! - [`controllers`]: non-learned obstacle controllers, one file each (none, random, heuristic
 //!   with heuristic_paper, heuristic_corridor, constructive), with `kind.rs` and the `controller.rs` trait.
+//! - [`scenes`]: the simulator benchmarks' reference scenes (RVO2's Blocks and Circle, online
+//!   worlds of any size), shared by `cargo bench` and the RVO2 comparison.
 //! - [`scenarios`]: the paper's offline grid and online continuous scenarios behind one trait
 //!   (`scenario.rs`), with their configs, rewards, checks and the agents' corridor.
 //! - [`metrics`]: SPL, PCTSpeed, collisions, travel; [`completeness`]: Theorems 1 and 2.
@@ -30,5 +32,6 @@ pub mod metrics;
 pub mod replay;
 pub mod runner;
 pub mod scenarios;
+pub mod scenes;
 pub mod service;
 pub mod sim;

@@ -131,8 +131,14 @@ fn iso(at: Vec2) -> Isometry2<f64> {
 }
 
 /// Penetration depth of a disc into a rectangle (parry2d contact query); `None` when apart
-/// or merely touching.
+/// or merely touching. A disc whose centre is at least its radius from the rectangle cannot
+/// overlap it, and is answered without the query (most pairs a grid query yields are such;
+/// the generic query cost half of a Blocks step before this test).
+#[inline]
 pub fn disc_rect_penetration(center: Vec2, radius: f64, rect: &Rect) -> Option<f64> {
+    if rect.dist_sq_to_point(center) >= radius * radius {
+        return None;
+    }
     let ball = Ball::new(radius);
     let cuboid = Cuboid::new(rect.half_extents);
     match query::contact(&iso(center), &ball, &iso(rect.center), &cuboid, 0.0) {
@@ -151,6 +157,47 @@ pub fn rect_rect_penetration(a: &Rect, b: &Rect) -> Option<f64> {
     match query::contact(&iso(a.center), &ca, &iso(b.center), &cb, 0.0) {
         Ok(Some(c)) if c.dist < -CONTACT_TOLERANCE => Some(-c.dist),
         _ => None,
+    }
+}
+
+/// Half the width of the band around [`CONTACT_TOLERANCE`] within which the overlap tests below
+/// ask parry2d: outside it the axis-aligned closed form decides, and parry2d's answer (GJK/EPA,
+/// whose error on these shapes is rounding, far below this) would be the same.
+const DECIDE_BAND: f64 = 0.5 * CONTACT_TOLERANCE;
+
+/// Whether [`disc_rect_penetration`] is `Some`, decided in closed form unless the depth lies
+/// within [`DECIDE_BAND`] of the tolerance.
+#[inline]
+pub fn disc_rect_overlaps(center: Vec2, radius: f64, rect: &Rect) -> bool {
+    let d_sq = rect.dist_sq_to_point(center);
+    if d_sq >= radius * radius {
+        return false;
+    }
+    // Outside: depth = radius - distance; inside (distance 0): depth ≥ radius.
+    let depth = radius - d_sq.sqrt();
+    if depth > CONTACT_TOLERANCE + DECIDE_BAND {
+        true
+    } else if depth < CONTACT_TOLERANCE - DECIDE_BAND && d_sq > 0.0 {
+        false
+    } else {
+        disc_rect_penetration(center, radius, rect).is_some()
+    }
+}
+
+/// Whether [`rect_rect_penetration`] is `Some`: for axis-aligned rectangles the depth is the
+/// smaller axis overlap, decided in closed form unless within [`DECIDE_BAND`] of the tolerance
+/// (parry2d's generic query, GJK then EPA, cost half of a crowded online step before this).
+#[inline]
+pub fn rect_rect_overlaps(a: &Rect, b: &Rect) -> bool {
+    let d = (a.center - b.center).abs();
+    let s = a.half_extents + b.half_extents;
+    let depth = (s.x - d.x).min(s.y - d.y);
+    if depth > CONTACT_TOLERANCE + DECIDE_BAND {
+        true
+    } else if depth < CONTACT_TOLERANCE - DECIDE_BAND {
+        false
+    } else {
+        rect_rect_penetration(a, b).is_some()
     }
 }
 
@@ -190,6 +237,43 @@ mod tests {
         assert_eq!(disc_rect_penetration(Vec2::new(1.5, 0.0), 0.5, &r), None);
         let d = disc_rect_penetration(Vec2::new(1.4, 0.0), 0.5, &r).unwrap();
         assert!((d - 0.1).abs() < 1e-9);
+    }
+
+    /// The closed-form overlap tests answer as parry2d's queries do, also for depths right at
+    /// the tolerance (the band) and for bodies that touch exactly.
+    #[test]
+    fn closed_form_overlaps_agree_with_parry() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let (mut near, mut hits) = (0, 0);
+        for k in 0..20_000 {
+            let a = Rect::new(
+                Vec2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)),
+                Vec2::new(rng.random_range(0.05..1.0), rng.random_range(0.05..1.0)),
+            );
+            let mut b = Rect::new(
+                Vec2::new(rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0)),
+                Vec2::new(rng.random_range(0.05..1.0), rng.random_range(0.05..1.0)),
+            );
+            if k % 3 == 0 {
+                // Place b so that it overlaps a by about the tolerance along x (or touches).
+                let depth = CONTACT_TOLERANCE * rng.random_range(0.0..2.0) * f64::from(k % 2 == 0);
+                b.center.x = a.center.x + a.half_extents.x + b.half_extents.x - depth;
+                b.center.y = a.center.y + rng.random_range(-0.5..0.5) * a.half_extents.y;
+                near += 1;
+            }
+            assert_eq!(rect_rect_overlaps(&a, &b), rect_rect_penetration(&a, &b).is_some(), "{a:?} {b:?}");
+            let r = rng.random_range(0.05..1.0);
+            let mut p = Vec2::new(rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0));
+            if k % 3 == 1 {
+                let depth = CONTACT_TOLERANCE * rng.random_range(0.0..2.0);
+                p = Vec2::new(a.center.x + a.half_extents.x + r - depth, a.center.y);
+            }
+            let got = disc_rect_overlaps(p, r, &a);
+            assert_eq!(got, disc_rect_penetration(p, r, &a).is_some(), "{p:?} {r} {a:?}");
+            hits += usize::from(got);
+        }
+        assert!(near > 5000 && hits > 1000, "{near} {hits}");
     }
 
     #[test]

@@ -51,7 +51,7 @@ impl World {
         Ok(self.integrate(&obstacle_velocity, blocked))
     }
 
-    fn rebuild_grids(&mut self) {
+    pub(super) fn rebuild_grids(&mut self) {
         self.agent_grid.rebuild_points(
             self.agents.iter().map(|a| a.position),
             AGENT_CELL_PER_NEIGHBOR_DIST * self.config.orca.neighbor_dist.max(1e-3),
