@@ -116,12 +116,17 @@ examples: build
 	$(CARGO) run --release --example online_heuristic -- 14 1
 	$(CARGO) run --release --example offline_design -- 3
 	scripts/daemon-examples.sh
+	printf 'time blocks 1 20\ntime online:18:1 2 20\n' | timeout 60 target/release/examples/orca_cases | grep -c '"seconds"' | grep -qx 2
 
-# Simulation (criterion report, then JSON lines with ratios against dodgy_2d) and daemon
-# (JSON lines: step latency against a raw zenoh echo, batched worlds, decentralized); Python:
-# env-steps/s against VMAS, and a 64-world EnvOptEnv.step against its floor (z_floor).
+# Simulation (criterion report, then JSON lines with ratios against dodgy_2d, and the obstacle
+# cases in agent-steps/s and ns per agent-obstacle pair), the same scenes against RVO2 2.0.3
+# built from source (rvo2_compare.py), and daemon (JSON lines: step latency against a raw zenoh
+# echo, batched worlds, decentralized); Python: env-steps/s against VMAS, and a 64-world
+# EnvOptEnv.step against its floor (z_floor).
 bench: setup build
 	$(CARGO) bench --bench orca
+	server/benches/rvo2_build.sh
+	python3 server/benches/rvo2_compare.py
 	$(CARGO) bench --bench daemon
 	$(CARGO) bench --bench scale
 	$(VENV)/bin/pip install --quiet vmas==1.5.2

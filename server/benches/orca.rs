@@ -8,6 +8,11 @@
 //! - `scale/<bodies>`: 10 000 agents + 1 000 moving obstacles, and twice that.
 //! - `online_episode`: the paper's online scenario (4 agents, 14 obstacles) under random
 //!   obstacle actions, whole episodes.
+//! - `obstacles/<case>`: the obstacle-heavy cases of `envopt::scenes`: RVO2's Blocks (100
+//!   agents, 4 static squares, RVO2's parameters), an online world with 18 moving rectangles
+//!   (4 agents) and one with 1 000 (`[online] scale = 100`, 400 agents), the obstacles driven by
+//!   `scenes::drive`; reported as agent-steps/s and ns per agent-obstacle pair (a step's time
+//!   over agents × obstacles). The RVO2 comparison itself is `rvo2_compare.py` (`make bench`).
 //!
 //! After criterion's report, the bench prints JSON lines: medians from interleaved A/B samples
 //! (envopt, then dodgy_2d, alternately, so machine noise hits both alike) and their ratios.
@@ -20,36 +25,20 @@ use criterion::{BatchSize, BenchmarkId, Criterion, Throughput};
 use envopt::controllers::ControllerKind;
 use envopt::runner::run_episode;
 use envopt::scenarios::{AnyScenario, ScenarioConfig, ScenarioKind};
+use envopt::scenes::{self, Scene};
 use envopt::sim::orca::insert_sorted;
 use envopt::sim::spatial::UniformGrid;
 use envopt::sim::{Agent, Obstacle, OrcaParams, Rect, Vec2, World, WorldConfig};
 
 const STEPS_PER_ITER: usize = 10;
-const RVO2_CIRCLE: OrcaParams =
-    OrcaParams { neighbor_dist: 15.0, max_neighbors: 10, time_horizon: 10.0, time_horizon_obst: 10.0 };
-const DT: f64 = 0.25;
+const RVO2_CIRCLE: OrcaParams = scenes::CIRCLE_ORCA;
+const DT: f64 = scenes::RVO2_TIME_STEP;
 
-/// RVO2's Circle: N agents on a ring (spacing 5 m, radius ≥ 200 m) heading for the antipodes.
+/// RVO2's Circle (`envopt::scenes::circle`), warmed until neighbours interact.
 fn circle(n: usize, threads: usize) -> World {
-    let ring = (n as f64 * 5.0 / std::f64::consts::TAU).max(200.0);
-    let agents: Vec<Agent> = (0..n)
-        .map(|i| {
-            let a = i as f64 * std::f64::consts::TAU / n as f64;
-            let p = Vec2::new(ring * a.cos(), ring * a.sin());
-            let mut agent = Agent::new(p, -p, 1.5, 2.0, 0.1);
-            agent.pref_speed = 1.0;
-            agent
-        })
-        .collect();
-    let bounds = Rect::new(Vec2::zeros(), Vec2::new(ring + 50.0, ring + 50.0));
-    let config = WorldConfig { time_step: DT, bounds, orca: RVO2_CIRCLE, threads, walls: false };
-    let mut w = World::new(config, agents, vec![]).unwrap();
-    // Pre-step until the ring has contracted so that neighbours interact (bounded for big N).
-    let warm = ((ring - 60.0).max(0.0) / (1.0 * DT)).min(400.0) as usize;
-    for _ in 0..warm {
-        w.step(&[]).unwrap();
-    }
-    w
+    let mut scene = scenes::circle(n, threads).unwrap();
+    scenes::run(&mut scene.world, 0, scene.warm_steps).unwrap();
+    scene.world
 }
 
 /// The same agents stepped by dodgy_2d with the same neighbour search.
@@ -152,6 +141,19 @@ fn scale(agents: usize, threads: usize) -> (World, Vec<Vec2>) {
     (World::new(config, list, obstacles).unwrap(), desired)
 }
 
+/// The obstacle-heavy cases: (name, scene, steps per timing).
+fn obstacle_cases() -> Vec<(&'static str, Scene, usize)> {
+    let mut out = vec![
+        ("blocks", scenes::blocks(1).unwrap(), 100),
+        ("online_18", scenes::online(18, 1, 1, 0).unwrap(), 500),
+        ("online_1000", scenes::online(10, 100, 1, 0).unwrap(), 20),
+    ];
+    for (_, scene, _) in &mut out {
+        scenes::run(&mut scene.world, 0, scene.warm_steps).unwrap();
+    }
+    out
+}
+
 fn online_config() -> ScenarioConfig {
     let mut c = ScenarioConfig::default();
     c.online.obstacles = 14;
@@ -199,6 +201,20 @@ fn criterion_benches(c: &mut Criterion) {
         g.throughput(Throughput::Elements((agents + agents / 10) as u64));
         g.bench_with_input(BenchmarkId::new("step", agents + agents / 10), &(w, desired), |b, (w, d)| {
             b.iter_batched(|| w.clone(), |mut w| drop(w.step(d).unwrap()), BatchSize::LargeInput)
+        });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("obstacles");
+    g.sample_size(10);
+    for (name, scene, steps) in obstacle_cases() {
+        g.throughput(Throughput::Elements((scene.world.agents.len() * steps) as u64));
+        g.bench_with_input(BenchmarkId::new("envopt", name), &scene, |b, scene| {
+            b.iter_batched(
+                || scene.world.clone(),
+                |mut w| scenes::run(&mut w, scene.warm_steps, steps).unwrap(),
+                BatchSize::LargeInput,
+            )
         });
     }
     g.finish();
@@ -281,6 +297,17 @@ fn json_summary() {
         );
     }
     println!("{{\"bench\":\"scale_doubling\",\"time_ratio_2x_bodies\":{:.3}}}", per_step[1] / per_step[0]);
+    for (name, scene, steps) in obstacle_cases() {
+        let run = |w: &mut World| scenes::run(w, scene.warm_steps, steps).unwrap();
+        let samples: Vec<f64> = (0..15).map(|_| time_once(&scene.world, &run) / steps as f64).collect();
+        let t = median(samples);
+        let (agents, obstacles) = (scene.world.agents.len(), scene.world.obstacles.len());
+        println!(
+            "{{\"bench\":\"obstacles\",\"case\":\"{name}\",\"agents\":{agents},\"obstacles\":{obstacles},\"seconds_per_step\":{t:.9},\"agent_steps_per_s\":{:.0},\"ns_per_agent_obstacle_pair\":{:.2}}}",
+            agents as f64 / t,
+            t * 1e9 / (agents * obstacles) as f64
+        );
+    }
     let config = online_config();
     let mut s = AnyScenario::new(ScenarioKind::OnlineContinuous, &config).unwrap();
     let mut ctrl = ControllerKind::Random.build();

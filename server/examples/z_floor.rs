@@ -5,7 +5,8 @@
 //!
 //! On start it times N online worlds (default config, centralized) stepped through
 //! `WorldEntry::parse_actions` + `apply`, as the daemon steps them (observations and state hash
-//! included, resets of finished worlds not), and prints one JSON line once it serves:
+//! included, resets of finished worlds not; in parallel on rayon's pool above the daemon's
+//! `PARALLEL_WORK`, as its batched step), and prints one JSON line once it serves:
 //! `{"sim_us_p50": …, "worlds": N, "key": …, "sim_key": …}`. Then, until SIGINT, SIGTERM or
 //! stdin closes:
 //! - `envopt/floor/ctl`: replies at once with as many bytes as the query's first 8 bytes ask
@@ -20,6 +21,7 @@ use std::time::{Duration, Instant};
 
 use clap::Parser;
 use envopt::scenarios::{ScenarioConfig, ScenarioKind};
+use envopt::service::registry::batch_step::PARALLEL_WORK;
 use envopt::service::world_entry::{RequestError, WorldEntry};
 use envopt_protocol::Mode;
 use rand::{Rng, SeedableRng};
@@ -90,9 +92,23 @@ impl Sim {
             }
             let t = Instant::now();
             let per_world = self.actions.len() / self.worlds.len();
-            for (w, values) in self.worlds.iter_mut().zip(self.actions.chunks_exact(per_world)) {
-                let action = w.parse_actions(values).map_err(request_error)?;
-                std::hint::black_box(w.apply(&action).map_err(request_error)?);
+            // As the daemon's batched step does: in parallel on rayon's pool once the batch's
+            // work reaches PARALLEL_WORK (a floor on one thread, while the daemon uses two,
+            // would flatter the ratio).
+            let work: u64 = self.worlds.iter().map(WorldEntry::work_of_next_step).sum();
+            let step = |(w, values): (&mut WorldEntry, &[f32])| -> Result<(), RequestError> {
+                let action = w.parse_actions(values)?;
+                std::hint::black_box(w.apply(&action)?);
+                Ok(())
+            };
+            let parallel = self.worlds.len() > 1 && work >= PARALLEL_WORK;
+            let pairs = self.worlds.iter_mut().zip(self.actions.chunks_exact(per_world));
+            if parallel {
+                use rayon::prelude::*;
+                let pairs: Vec<_> = pairs.collect();
+                pairs.into_par_iter().map(step).collect::<Result<Vec<()>, _>>().map_err(request_error)?;
+            } else {
+                pairs.map(step).collect::<Result<Vec<()>, _>>().map_err(request_error)?;
             }
             times.push(t.elapsed().as_secs_f64() * 1e6);
         }

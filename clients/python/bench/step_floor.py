@@ -5,7 +5,9 @@ The floor is what no implementation of this step can avoid:
     queryable (``z_floor``) that answers at once with a prepared payload, through the same client
     config and the same query style as ``envopt.client.Client`` (callback handler + Event);
 (b) the simulator's own time for the 64 world-steps (``WorldEntry::parse_actions`` + ``apply``
-    in ``z_floor``, observations and state hashes included, random actions as here);
+    in ``z_floor``, observations and state hashes included, random actions as here), stepped at
+    the daemon's parallelism: on rayon's pool over both cores, by the daemon's own rule
+    (``PARALLEL_WORK``), as its batched step runs them;
 (c) ``numpy.frombuffer`` of the reply into the observation shape.
 
 The sizes come from the live env (its request encoded as the env encodes it, its reply's length),

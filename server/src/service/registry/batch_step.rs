@@ -17,8 +17,9 @@ use crate::service::world_entry::{LastStep, WorldEntry};
 /// than it saves for small batches: on 2 cores, 64 worlds of 0.3 ms of stepping took p50
 /// 0.32–0.41 ms sequentially and 0.45–0.50 ms in parallel. With 64 worlds of 4 agents and 10
 /// obstacles (896 body-steps, ~1.4 ms) a learner's step took p50 3.55 ms sequentially and
-/// 2.37–2.96 ms in parallel (`clients/python/bench/step_floor.py`, December 2026).
-const PARALLEL_WORK: u64 = 400;
+/// 2.37–2.96 ms in parallel (`clients/python/bench/step_floor.py`, December 2026). The floor of
+/// that bench (`examples/z_floor.rs`) steps its worlds by the same rule, on the same pool.
+pub const PARALLEL_WORK: u64 = 400;
 
 impl Registry {
     /// Validates every world and action first, then steps them all (in parallel for large
