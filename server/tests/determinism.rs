@@ -50,7 +50,7 @@ fn different_seeds_differ() {
     assert_ne!(a, b);
 }
 
-/// A crowd big enough for the planner to use two threads (at least 2 × 2048 agents).
+/// A crowd big enough for the planner to use two threads (at least 2 × 256 agents).
 fn crowd(threads: usize) -> World {
     let mut agents = Vec::new();
     let n = 4200;

@@ -21,7 +21,7 @@ pub struct WorldConfig {
     /// The agents' planner (default: see [`OrcaParams`]).
     pub orca: OrcaParams,
     /// Parallel chunks the planner splits the agents into (run on a pool sized to the
-    /// machine's cores, and only above 2 048 agents per chunk); results are identical for any
+    /// machine's cores, and only above 256 agents per chunk); results are identical for any
     /// value (default: 1).
     pub threads: usize,
     /// Whether the bounds act as walls in the planner (default: true).

@@ -9,9 +9,9 @@ use crate::sim::geometry::{Rect, Vec2};
 
 /// Owner id of the wall polygon's vertices.
 const WALL: usize = usize::MAX;
-/// Below this many agents per thread the planner stays on one thread: measured here, handing
-/// work to a second thread costs more than it saves for ~1 000 agents.
-const MIN_AGENTS_PER_THREAD: usize = 2048;
+/// Below this many agents per thread the planner stays on one thread: a hand-off to rayon's
+/// pool costs a few µs, a few hundred agents' planning tens of µs.
+const MIN_AGENTS_PER_THREAD: usize = 256;
 /// Agent-grid cell edge, in neighbour distances: a neighbour query covers 3×3 cells (larger
 /// cells measured no faster on the benchmarks' crowds).
 const AGENT_CELL_PER_NEIGHBOR_DIST: f64 = 1.0;
