@@ -84,6 +84,7 @@ nav:
       - Online, 1 200 000 frames: results_online.md
       - Offline, straight guidance: results_offline.md
       - Offline, evaluated under A*: results_offline_astar.md
+      - Offline, the paper-faithful designer: results_offline_paper.md
       - Energy saving: energy/energy.md
       - Energy saving, validation trials: energy/validation/energy.md
       - BenchMARL MAPPO: benchmarl/README.md
@@ -109,6 +110,9 @@ nav:
           - Offline, A*, seed 0: results_offline_astar/seed0.md
           - Offline, A*, seed 1: results_offline_astar/seed1.md
           - Offline, A*, seed 2: results_offline_astar/seed2.md
+          - Offline, paper-faithful, seed 0: results_offline_paper/seed0.md
+          - Offline, paper-faithful, seed 1: results_offline_paper/seed1.md
+          - Offline, paper-faithful, seed 2: results_offline_paper/seed2.md
   - Benchmarks: benchmarks.md
   - Testing: testing.md
   - Project:
