@@ -51,6 +51,18 @@ fn time(r: &mut Running, steps: usize) -> Result<f64, Error> {
     Ok(seconds)
 }
 
+/// A digest of the bodies' positions and velocities' bits (FNV-1a), so that two builds can be
+/// checked to step alike.
+fn digest(world: &World) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let agents = world.agents.iter().flat_map(|a| [a.position.x, a.position.y, a.velocity.x, a.velocity.y]);
+    let obstacles = world.obstacles.iter().flat_map(|o| [o.rect.center.x, o.rect.center.y]);
+    for v in agents.chain(obstacles) {
+        h = (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
 fn command(line: &str, cache: &mut HashMap<(String, usize), Running>) -> Result<String, Error> {
     let words: Vec<&str> = line.split_whitespace().collect();
     let [verb, case, threads, steps] = words[..] else {
@@ -71,9 +83,10 @@ fn command(line: &str, cache: &mut HashMap<(String, usize), Running>) -> Result<
     let seconds = time(running, steps)?;
     let world: &World = &running.scene.world;
     Ok(format!(
-        "{{\"case\":\"{case}\",\"threads\":{threads},\"steps\":{steps},\"agents\":{},\"obstacles\":{},\"seconds\":{seconds:.9}}}",
+        "{{\"case\":\"{case}\",\"threads\":{threads},\"steps\":{steps},\"agents\":{},\"obstacles\":{},\"seconds\":{seconds:.9},\"digest\":\"{:016x}\"}}",
         world.agents.len(),
-        world.obstacles.len()
+        world.obstacles.len(),
+        digest(world)
     ))
 }
 

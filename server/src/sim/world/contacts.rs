@@ -36,6 +36,11 @@ impl World {
             self.agent_grid.for_each_near(old_positions[i], a.radius + reach.max_radius + 2.0 * reach.max_move, |k| {
                 if k > i {
                     let b = &self.agents[k];
+                    // Apart by more than the radii: no overlap, without the square root.
+                    let touch = a.radius + b.radius;
+                    if (a.position - b.position).norm_squared() > touch * touch {
+                        return;
+                    }
                     if disc_disc_penetration(a.position, a.radius, b.position, b.radius).is_some() {
                         out.agent_agent += 1;
                     }
@@ -421,5 +426,33 @@ mod tests {
             }
         }
         assert!(blocked_total > 1000 && stopped_total > 100 && late > 20, "{blocked_total} {stopped_total} {late}");
+    }
+
+    #[test]
+    fn overlap_counts_are_the_brute_force_ones() {
+        let (mut pairs_total, mut hits_total) = (0, 0);
+        for seed in 0..200 {
+            let (w, _, _) = crowded(seed);
+            let positions: Vec<Vec2> = w.agents.iter().map(|a| a.position).collect();
+            let reach = Reach { max_radius: 0.2, max_move: 0.0, max_shift: 0.0 };
+            let mut got = w.count_overlaps(0..w.agents.len(), &positions, reach);
+            got.obstacle_hits.sort_unstable();
+            let mut pairs = 0;
+            let mut hits = Vec::new();
+            for (i, a) in w.agents.iter().enumerate() {
+                for b in &w.agents[i + 1..] {
+                    pairs += u32::from(disc_disc_penetration(a.position, a.radius, b.position, b.radius).is_some());
+                }
+                hits.extend(
+                    (0..w.obstacles.len()).filter(|&j| disc_rect_overlaps(a.position, a.radius, &w.obstacles[j].rect)),
+                );
+            }
+            hits.sort_unstable();
+            assert_eq!(got.agent_agent, pairs, "seed {seed}");
+            assert_eq!(got.obstacle_hits, hits, "seed {seed}");
+            pairs_total += pairs;
+            hits_total += hits.len();
+        }
+        assert!(pairs_total > 50 && hits_total > 200, "{pairs_total} {hits_total}");
     }
 }

@@ -50,11 +50,10 @@ impl PlanContext<'_> {
         s.neighbors.clear();
         if params.max_neighbors > 0 {
             let mut range_sq = params.neighbor_dist * params.neighbor_dist;
-            let agents = self.agents;
             let neighbors = &mut s.neighbors;
-            self.agent_grid.for_each_near(a.position, params.neighbor_dist, |k| {
+            self.agent_grid.for_each_point_near(a.position, params.neighbor_dist, |k, p| {
                 if k != i {
-                    let d = (agents[k].position - a.position).norm_squared();
+                    let d = (p - a.position).norm_squared();
                     insert_sorted(neighbors, d, k, params.max_neighbors, &mut range_sq);
                 }
             });
