@@ -189,14 +189,24 @@ def main() -> None:
         if len(reply) != reply_bytes:
             raise RuntimeError(f"z_floor replied {len(reply)} bytes, asked for {reply_bytes}")
 
+        timing = env.timing
+        env_parts: dict[str, list[float]] = {"request": [], "client": [], "reset": [], "torchrl": []}
+
         def env_sample(n):
             nonlocal td
             out = []
             for _ in range(n):
                 td = with_actions(td)
+                before = (timing["request_s"], timing["step_s"], timing["reset_s"])
                 t = time.perf_counter()
                 _, td = env.step_and_maybe_reset(td)
-                out.append(time.perf_counter() - t)
+                total = time.perf_counter() - t
+                out.append(total)
+                request, step, reset = (timing[k] - b for k, b in zip(("request_s", "step_s", "reset_s"), before, strict=True))
+                env_parts["request"].append(request)
+                env_parts["client"].append(step - request)
+                env_parts["reset"].append(reset)
+                env_parts["torchrl"].append(total - step - reset)
             return out
 
         def query_sample(n):
@@ -223,6 +233,9 @@ def main() -> None:
 
         env_sample(20)  # warm-up, untimed
         query_sample(20)
+        resets_before = timing["resets"]
+        for v in env_parts.values():
+            v.clear()
         env_t, query_t, frombuffer_t, sim_p50s, ratios = [], [], [], [], []
         for r in range(a.rounds):
             e, q, f, s = env_sample(a.steps), query_sample(a.steps), frombuffer_sample(a.steps), sim_sample(a.steps)
@@ -254,6 +267,14 @@ def main() -> None:
             "floor_sim_p50_us": parts["sim"] * 1e6,
             "floor_frombuffer_p50_us": parts["frombuffer"] * 1e6,
             "floor_sim_at_start_us": float(floor.info["sim_us_p50"]),
+            # Where the env's step goes (means: they add up to the env's mean step, p50s do not).
+            "env_step_mean_us": float(np.mean(env_t)) * 1e6,
+            "env_request_mean_us": float(np.mean(env_parts["request"])) * 1e6,
+            "env_request_p50_us": p50(env_parts["request"]) * 1e6,
+            "env_client_mean_us": float(np.mean(env_parts["client"])) * 1e6,
+            "env_reset_mean_us": float(np.mean(env_parts["reset"])) * 1e6,
+            "env_resets_per_step": (timing["resets"] - resets_before) / len(env_t),
+            "env_torchrl_mean_us": float(np.mean(env_parts["torchrl"])) * 1e6,
             "ratio": ratio,
             "ratio_per_round_median": p50(ratios),
             "target_ratio": TARGET,

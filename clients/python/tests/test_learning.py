@@ -353,6 +353,9 @@ def test_a_truncation_within_held_steps_stays_a_truncation(daemon):
         assert second["truncated"].all() and not second["terminated"].any()
         # 2 decisions of 5 steps each asked, 7 simulated: the trainer's sim_steps count these.
         assert env.base_env.timing["world_steps"] == 2 * 7
+        # One reset call (both worlds), timed; the steps' own time is apart from it.
+        assert env.base_env.timing["resets"] == 1 and env.base_env.timing["reset_s"] > 0
+        assert env.base_env.timing["step_s"] >= env.base_env.timing["request_s"] > 0
     finally:
         env.close()
 

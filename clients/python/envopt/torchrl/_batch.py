@@ -48,7 +48,8 @@ class WorldBatch(EnvBase):
     ``obstacle_travel``, collision counts, ``seed``, ``steps``). ``reset_worlds(seeds)`` starts
     every world's next episode from an explicit seed; otherwise each reset draws a seed from the
     generator that ``set_seed`` seeds. ``timing`` accumulates the wall time inside daemon
-    requests (simulation + transport) and inside ``_step``, and the world-steps simulated.
+    requests (simulation + transport), inside ``_step`` and inside resets (``reset_s``, over
+    ``resets`` calls), and the world-steps simulated.
     """
 
     # The subclass's observations buffer [B, …], set in its __init__.
@@ -99,7 +100,7 @@ class WorldBatch(EnvBase):
             raise
         self.world_spec = specs[0]
         self.finished: list[tuple[int, JSONObject]] = []
-        self.timing = {"request_s": 0.0, "step_s": 0.0, "world_steps": 0}
+        self.timing = {"request_s": 0.0, "step_s": 0.0, "world_steps": 0, "reset_s": 0.0, "resets": 0}
         self._episodes = np.zeros(B, np.int64)
         self._steps = np.zeros(B, np.int64)
         self._done = np.ones(B, bool)
@@ -151,6 +152,14 @@ class WorldBatch(EnvBase):
     def _reset_worlds(self, tensordict: TensorDict | None) -> torch.Tensor:
         """Resets the worlds TorchRL asks for (all, or those under ``_reset``); returns the
         observations tensor [B, …]."""
+        t0 = time.perf_counter()
+        try:
+            return self._reset_worlds_timed(tensordict)
+        finally:
+            self.timing["reset_s"] += time.perf_counter() - t0
+            self.timing["resets"] += 1
+
+    def _reset_worlds_timed(self, tensordict: TensorDict | None) -> torch.Tensor:
         B = self.batch_size[0]
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
