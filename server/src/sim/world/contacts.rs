@@ -79,6 +79,11 @@ impl World {
         blocked: &mut [bool],
         stopped: &mut [bool],
     ) {
+        if self.obstacles.is_empty() {
+            // Only obstacles stop moves (agents against obstacles, obstacles against the bounds,
+            // each other and agents): with none, nothing is flagged.
+            return;
+        }
         let g = self.contact_graph(obstacle_velocity, proposed, blocked);
         let m = self.obstacles.len();
         // Body ids: obstacles 0..m, then agents.

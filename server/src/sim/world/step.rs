@@ -4,6 +4,7 @@
 use super::contacts::{Overlaps, Reach};
 use super::plan::PlanContext;
 use super::state::{StepReport, World};
+use crate::sim::body::Agent;
 use crate::sim::error::SimError;
 use crate::sim::geometry::{Rect, Vec2};
 
@@ -20,6 +21,27 @@ impl World {
     /// Advances one step; `desired` holds one desired velocity per obstacle (clamped to the
     /// obstacle's speed limit by its actuator). Nothing changes when an action is invalid.
     pub fn step(&mut self, desired: &[Vec2]) -> Result<StepReport, SimError> {
+        // A world that splits its step over threads steps on one of rayon's workers, which then
+        // takes a share of every parallel part itself. Stepped from any other thread, that
+        // thread would sleep through the parallel parts while the pool's workers spin through
+        // the serial ones, three threads on the cores that two can use.
+        if self.parallel() && rayon::current_thread_index().is_none() {
+            return rayon::scope(|_| self.step_here(desired));
+        }
+        self.step_here(desired)
+    }
+
+    /// Whether the planner splits this world's agents over threads.
+    fn parallel(&self) -> bool {
+        self.threads() > 1
+    }
+
+    /// The planner's and the overlap count's threads for this world.
+    fn threads(&self) -> usize {
+        self.scratch.len().min(self.agents.len() / MIN_AGENTS_PER_THREAD).max(1)
+    }
+
+    fn step_here(&mut self, desired: &[Vec2]) -> Result<StepReport, SimError> {
         if desired.len() != self.obstacles.len() {
             return Err(SimError::ActionCount { expected: self.obstacles.len(), got: desired.len() });
         }
@@ -88,7 +110,7 @@ impl World {
         let n = self.agents.len();
         self.new_velocities.clear();
         self.new_velocities.resize(n, (Vec2::zeros(), true));
-        let threads = self.scratch.len().min(n / MIN_AGENTS_PER_THREAD).max(1);
+        let threads = self.threads();
         let ctx = PlanContext {
             agents: &self.agents,
             obstacles: &self.obstacles,
@@ -128,16 +150,13 @@ impl World {
         let mut report = StepReport { blocked: pre_blocked, obstacle_contacts: vec![0; m], ..Default::default() };
 
         // Proposed agent positions (kept inside the bounds as a last resort).
-        let proposed: Vec<Vec2> = self
-            .agents
-            .iter()
-            .zip(&self.new_velocities)
-            .map(|(a, &(v, _))| {
-                let p = a.position + v * dt;
-                let (lo, hi) = (bounds.min().add_scalar(a.radius), bounds.max().add_scalar(-a.radius));
-                Vec2::new(p.x.clamp(lo.x, hi.x.max(lo.x)), p.y.clamp(lo.y, hi.y.max(lo.y)))
-            })
-            .collect();
+        let threads = self.threads();
+        let velocities = &self.new_velocities;
+        let proposed: Vec<Vec2> = map_agents(&self.agents, threads, |i, a| {
+            let p = a.position + velocities[i].0 * dt;
+            let (lo, hi) = (bounds.min().add_scalar(a.radius), bounds.max().add_scalar(-a.radius));
+            Vec2::new(p.x.clamp(lo.x, hi.x.max(lo.x)), p.y.clamp(lo.y, hi.y.max(lo.y)))
+        });
         report.infeasible_plans = self.new_velocities.iter().filter(|(_, ok)| !ok).count() as u32;
 
         let mut stopped = vec![false; self.agents.len()];
@@ -160,11 +179,13 @@ impl World {
             }
         }
 
-        // Apply agent moves.
-        let old_positions: Vec<Vec2> = self.agents.iter().map(|a| a.position).collect();
+        // Apply agent moves: each agent on its own, so on the planner's threads; then the
+        // arrivals in index order.
         let step_after = self.step_index + 1;
-        for (i, a) in self.agents.iter_mut().enumerate() {
-            let (v, _) = self.new_velocities[i];
+        let velocities = &self.new_velocities;
+        let moves: Vec<(Vec2, bool)> = map_agents_mut(&mut self.agents, threads, |i, a| {
+            let old = a.position;
+            let (v, _) = velocities[i];
             if stopped[i] {
                 a.velocity = Vec2::zeros();
             } else {
@@ -175,7 +196,7 @@ impl World {
                 a.position = proposed[i];
             }
             if a.arrived() {
-                continue;
+                return (old, false);
             }
             // Advance along the guidance path.
             while a.next_waypoint < a.waypoints.len()
@@ -183,11 +204,14 @@ impl World {
             {
                 a.next_waypoint += 1;
             }
-            if (a.goal - a.position).norm() <= a.goal_tolerance {
+            let arrives = (a.goal - a.position).norm() <= a.goal_tolerance;
+            if arrives {
                 a.arrived_at = Some(step_after);
-                report.arrived.push(i);
             }
-        }
+            (old, arrives)
+        });
+        report.arrived.extend(moves.iter().enumerate().filter(|(_, m)| m.1).map(|(i, _)| i));
+        let old_positions: Vec<Vec2> = moves.iter().map(|m| m.0).collect();
         self.step_index = step_after;
 
         // Count overlaps in the new state. The grids still index the old positions; bodies
@@ -198,7 +222,6 @@ impl World {
             self.obstacles.iter().zip(&current).map(|(o, r)| (o.rect.center - r.center).norm()).fold(0.0, f64::max);
         let reach = Reach { max_radius, max_move, max_shift };
         let n = self.agents.len();
-        let threads = self.scratch.len().min(n / MIN_AGENTS_PER_THREAD).max(1);
         let counts: Vec<Overlaps> = if threads == 1 {
             vec![self.count_overlaps(0..n, &old_positions, reach)]
         } else {
@@ -222,4 +245,23 @@ impl World {
         self.counters.infeasible_plans += report.infeasible_plans as u64;
         report
     }
+}
+
+/// `f(i, agent)` for every agent, in index order, split over `threads` threads when above one.
+fn map_agents<T: Send>(agents: &[Agent], threads: usize, f: impl Fn(usize, &Agent) -> T + Sync) -> Vec<T> {
+    if threads == 1 {
+        return agents.iter().enumerate().map(|(i, a)| f(i, a)).collect();
+    }
+    use rayon::prelude::*;
+    agents.par_iter().enumerate().with_min_len(agents.len().div_ceil(threads)).map(|(i, a)| f(i, a)).collect()
+}
+
+/// [`map_agents`] for `f` that changes the agent.
+fn map_agents_mut<T: Send>(agents: &mut [Agent], threads: usize, f: impl Fn(usize, &mut Agent) -> T + Sync) -> Vec<T> {
+    if threads == 1 {
+        return agents.iter_mut().enumerate().map(|(i, a)| f(i, a)).collect();
+    }
+    use rayon::prelude::*;
+    let share = agents.len().div_ceil(threads);
+    agents.par_iter_mut().enumerate().with_min_len(share).map(|(i, a)| f(i, a)).collect()
 }
