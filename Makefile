@@ -36,7 +36,7 @@ setup: $(SETUP_STAMP)
 $(SETUP_STAMP): clients/python/pyproject.toml scripts/dev_venv.py
 	$(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
-	$(PY) scripts/dev_venv.py clients/python test,torch,sb3
+	$(PY) scripts/dev_venv.py clients/python test,torch,sb3,ray
 	touch $@
 
 # Every test, then the runnable examples (so they cannot rot).

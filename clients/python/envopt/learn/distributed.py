@@ -1,0 +1,182 @@
+"""Collection on a Ray cluster: TorchRL's ``RayCollector`` over envopt worlds.
+
+Each collector is a Ray actor (one CPU) holding one batched env of the online scenario. Its
+worlds live on a daemon it can reach: one it starts on its own node from the package's binary
+(``spawn_daemon``, the wheel's ``envopt``, or ``ENVOPT_BIN`` where it is set), or the endpoint
+given for its node. The learner keeps the networks and does the updates; the weights go out by
+TorchRL's own weight sync (``RayCollector``'s default, ``RayWeightSyncScheme``).
+
+Why ``RayCollector``: it is the distributed collector of the torchrl this package pins (0.15;
+``Collector(backend="ray")`` builds the same class), it runs any TorchRL env and policy as they
+are, and it places collectors by Ray's resources, so that a cluster of N nodes with a CPU each
+gets a collector on each.
+
+A remote env cannot hand the learner its finished episodes' summaries (``WorldBatch.finished``)
+nor say where it ran, so :class:`ClusterEnvOptEnv` puts both into the data: under
+``("collector", …)``, the node's id on every step, and the spl, pct_speed and success_rate of
+the episodes that ended on a step (NaN where none did).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import sys
+from collections import Counter
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Composite, Unbounded
+
+from ..torchrl import EnvOptEnv
+
+if TYPE_CHECKING:
+    from torchrl.collectors.distributed import RayCollector
+
+    from .config import TrainConfig
+
+# Where the collectors' extra entries live in the data, and which episode metrics they carry.
+KEY = "collector"
+EPISODE_METRICS = ("spl", "pct_speed", "success_rate")
+
+
+def node_tag(node_id: str) -> int:
+    """A Ray node id (hex) as a non-negative int64, the form the data can carry."""
+    return int.from_bytes(hashlib.blake2b(node_id.encode(), digest_size=8).digest(), "little") & (2**63 - 1)
+
+
+def _this_node() -> str:
+    import ray
+
+    return ray.get_runtime_context().get_node_id() if ray.is_initialized() else "local"
+
+
+class ClusterEnvOptEnv(EnvOptEnv):
+    """An :class:`~envopt.torchrl.EnvOptEnv` whose steps also carry ``(collector, node)`` (int64
+    [B, 1]: :func:`node_tag` of the Ray node it runs on) and, per episode metric,
+    ``(collector, metric)`` (f32 [B, 1]: the value of the episode that ended on this step, NaN
+    elsewhere). The finished episodes are taken out of ``finished`` as they are reported, so
+    that a remote env nobody drains does not grow."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:  # noqa: ANN401 (EnvOptEnv's own arguments)
+        super().__init__(*args, **kwargs)
+        B = self.batch_size[0]
+        self.node = _this_node()
+        self._tag = node_tag(self.node)
+        self._pending: dict[int, dict[str, Any]] = {}
+        specs = {"node": Unbounded(shape=torch.Size((B, 1)), dtype=torch.int64, device=self.device)}
+        specs |= {m: Unbounded(shape=torch.Size((B, 1)), dtype=torch.float32, device=self.device) for m in EPISODE_METRICS}
+        self.full_observation_spec[KEY] = Composite(specs, shape=(B,), device=self.device)
+
+    def _entries(self) -> TensorDict:
+        B = self.batch_size[0]
+        # An episode's summary stays with its world until the world is reset: a step of the
+        # other worlds (a held decision's next sub-step) must not hide it.
+        for k, summary in self.finished:
+            self._pending[k] = summary
+        self.finished.clear()
+        values = {m: torch.full((B, 1), math.nan, dtype=torch.float32) for m in EPISODE_METRICS}
+        for k, summary in self._pending.items():
+            for m in EPISODE_METRICS:
+                values[m][k, 0] = float(summary[m])
+        out = {"node": torch.full((B, 1), self._tag, dtype=torch.int64, device=self.device)}
+        out |= {m: v.to(self.device) for m, v in values.items()}
+        return TensorDict(out, batch_size=(B,), device=self.device)
+
+    def _step(self, tensordict: TensorDict) -> TensorDict:
+        out = super()._step(tensordict)
+        out.set(KEY, self._entries())
+        return out
+
+    def _reset(self, tensordict: TensorDict | None = None, **kwargs: object) -> TensorDict:
+        out = super()._reset(tensordict, **kwargs)
+        B = self.batch_size[0]
+        if tensordict is not None and "_reset" in tensordict.keys():
+            reset = torch.nonzero(tensordict.get("_reset").reshape(B, -1).any(-1)).reshape(-1).tolist()
+        else:
+            reset = range(B)
+        for k in reset:
+            self._pending.pop(int(k), None)
+        out.set(KEY, self._entries())
+        return out
+
+
+def env_factory(config: TrainConfig, obstacles: int, worlds: int, seed: int, endpoint: str | None, transform: Callable[[Any], Any]) -> Callable[[], Any]:
+    """What a collector calls on its node: the env of ``worlds`` worlds with ``obstacles``
+    obstacles, on the daemon at ``endpoint`` or (None) on one it starts there, seeded with
+    ``seed`` and wrapped by ``transform`` (the trainer's transforms)."""
+    toml = config.rewards_toml()
+
+    def make() -> Any:  # noqa: ANN401 (a TransformedEnv or the env itself)
+        kwargs: dict[str, Any] = {"num_worlds": worlds, "obstacles": obstacles, "config": toml}
+        kwargs |= {"spawn_daemon": True} if endpoint is None else {"endpoint": endpoint}
+        env = transform(ClusterEnvOptEnv(**kwargs))
+        env.set_seed(seed)
+        return env
+
+    return make
+
+
+def ray_collector(
+    config: TrainConfig,
+    actor: Any,  # noqa: ANN401 (a TensorDictModule: the trainer's actor)
+    collectors: int,
+    transform: Callable[[Any], Any] = lambda env: env,
+    endpoints: Sequence[str] | None = None,
+    seed_stride: int = 1_000_003,
+) -> RayCollector:
+    """A ``RayCollector`` of ``collectors`` collectors, each with the config's worlds (one
+    obstacle count), on a CPU of the Ray cluster this process is connected to (``ray.init``).
+    ``endpoints``: the daemon of each collector (one per collector), or None for a daemon each
+    collector starts on its node. Collector ``k``'s episodes are seeded from ``config.seed + k ×
+    seed_stride``. Sync: each batch stacks one rollout of every collector."""
+    from torchrl.collectors.distributed import RayCollector
+
+    counts = config.counts()
+    if len(counts) != 1:
+        raise ValueError(f"collection on Ray takes one obstacle count; the settings ask for {counts}")
+    if collectors < 1:
+        raise ValueError(f"collectors must be at least 1, got {collectors}")
+    if endpoints is not None and len(endpoints) != collectors:
+        raise ValueError(f"{len(endpoints)} endpoints for {collectors} collectors: give one per collector")
+    factories = [
+        env_factory(config, counts[0], config.worlds, config.seed + k * seed_stride, None if endpoints is None else endpoints[k], transform)
+        for k in range(collectors)
+    ]
+    remote: dict[str, Any] = {"num_cpus": 1, "num_gpus": 0, "memory": 0}
+    if os.environ.get("ENVOPT_BIN"):  # a checkout's daemon, not a wheel's: the collectors need its path
+        remote["runtime_env"] = {"env_vars": {"ENVOPT_BIN": os.environ["ENVOPT_BIN"]}}
+    return RayCollector(
+        factories,
+        policy=actor,
+        frames_per_batch=collectors * config.worlds * config.steps_per_batch,
+        # No end of its own (the learner stops asking): its sync loop reads -1 as "none left".
+        total_frames=sys.maxsize,
+        remote_configs=remote,
+        num_collectors=collectors,
+        sync=True,
+    )
+
+
+def frames_by_node(data: TensorDictBase) -> Counter[int]:
+    """Frames of a collected batch per node tag (``(next, collector, node)``)."""
+    tags = data.get(("next", KEY, "node")).reshape(-1).tolist()
+    return Counter(int(t) for t in tags)
+
+
+def finished_episodes(data: TensorDictBase) -> list[dict[str, float]]:
+    """The episode summaries (the metrics of :data:`EPISODE_METRICS`) that ended in a batch:
+    those of its frames that are done."""
+    values = {m: data.get(("next", KEY, m)).reshape(-1) for m in EPISODE_METRICS}
+    ended = data.get(("next", "done")).reshape(-1) & ~torch.isnan(values[EPISODE_METRICS[0]])
+    return [{m: float(values[m][i]) for m in EPISODE_METRICS} for i in torch.nonzero(ended).reshape(-1).tolist()]
+
+
+def node_names() -> dict[int, str]:
+    """The tags of the cluster's live nodes, with each node's address."""
+    import ray
+
+    return {node_tag(n["NodeID"]): n.get("NodeManagerAddress", n["NodeID"]) for n in ray.nodes() if n.get("Alive")}
