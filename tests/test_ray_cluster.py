@@ -6,16 +6,19 @@ Every wait has a deadline: the cluster's start, and each batch (an alarm raises 
 """
 
 import contextlib
+import csv
 import os
 import signal
+import subprocess
+import sys
 
 import pytest
 import ray  # the ray extra: make setup installs it
 import torch
 from envopt.learn import config as C
 from envopt.learn.checkpoint import build_networks
-from envopt.learn.distributed import finished_episodes, frames_by_node, node_names, ray_collector
-from envopt.learn.train import GROUP, make_actor
+from envopt.learn.distributed import RaySettings, finished_episodes, frames_by_node, node_names, ray_collector
+from envopt.learn.train import GROUP, Trainer, make_actor
 from envopt.torchrl import EnvOptEnv
 
 from conftest import BIN
@@ -35,6 +38,13 @@ def deadline(seconds: float, what: str):
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+
+
+def acted_with(actor, data) -> bool:
+    """Whether the batch's recorded action distributions (loc, scale) are those of ``actor``."""
+    with torch.no_grad():
+        local = actor.module[0](data.select((GROUP, "observation")).clone())
+    return all(torch.allclose(local.get((GROUP, k)), data.get((GROUP, k)), atol=1e-5) for k in ("loc", "scale"))
 
 
 @pytest.fixture(scope="module")
@@ -77,9 +87,7 @@ def test_collectors_run_on_both_nodes_and_act_with_the_learners_weights(cluster)
         # New weights on the learner reach the collectors: the action distributions the remote
         # actors recorded (loc, scale) are those of the learner's actor, before and after.
         def recorded_match_local(data) -> bool:
-            with torch.no_grad():
-                local = actor.module[0](data.select((GROUP, "observation")).clone())
-            return all(torch.allclose(local.get((GROUP, k)), data.get((GROUP, k)), atol=1e-5) for k in ("loc", "scale"))
+            return acted_with(actor, data)
 
         assert recorded_match_local(first)
         with torch.no_grad():
@@ -96,3 +104,53 @@ def test_collectors_run_on_both_nodes_and_act_with_the_learners_weights(cluster)
             assert 0.0 <= e["success_rate"] <= 1.0
     finally:
         collector.shutdown()
+
+
+def test_a_training_on_the_cluster_writes_a_checkpoint_and_says_where_it_collected(cluster, tmp_path):
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "envopt.train", "--ray", cluster.address, "--collectors", "2", "--worlds", str(WORLDS)]
+    cmd += ["--steps-per-batch", str(STEPS), "--frames", "3200", "--epochs", "2", "--out", str(out), "--no-progress"]
+    run = subprocess.run(cmd, env={**os.environ, "ENVOPT_BIN": str(BIN)}, capture_output=True, text=True, timeout=420, check=False)
+    assert run.returncode == 0, run.stderr[-4000:]
+    assert "collectors: 2 on 2 nodes" in run.stdout, run.stdout
+    with open(out / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    # 2 collectors × 4 worlds × 40 steps a batch: 10 iterations to 3 200 frames.
+    assert [int(r["frames"]) for r in rows] == [320 * (k + 1) for k in range(10)]
+    assert {(r["collectors"], r["nodes"]) for r in rows} == {("2", "2")}
+    counts = [int(part.split("=")[1]) for part in rows[-1]["frames_by_node"].split()]
+    assert counts == [1600, 1600]
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert state["frames"] == 3200 and state["episode_seeds"] is None
+
+
+def test_the_trainer_sends_its_updated_weights_to_the_collectors(cluster, tmp_path):
+    config = C.TrainConfig(worlds=WORLDS, steps_per_batch=STEPS, epochs=2, frames=640, out=str(tmp_path)).validate()
+    trainer = Trainer(config, ray=RaySettings(cluster.address, collectors=2))
+    try:
+        before = [p.detach().clone() for p in trainer.policy.parameters()]
+        with deadline(180, "two iterations on the cluster"):
+            rows = trainer.train(progress=False)
+        assert len(rows) == 2 and rows[-1]["nodes"] == 2
+        assert any(not torch.equal(a, b) for a, b in zip(before, trainer.policy.parameters(), strict=True))
+        # The batch after training was collected with the weights of the last update.
+        with deadline(120, "a batch after training"):
+            data = next(iter(trainer.collectors[0]))
+        assert acted_with(trainer.actor, data)
+    finally:
+        trainer.close()
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--collectors", "2"], "need --ray ADDRESS"),
+        (["--ray", "auto", "--collectors", "0"], "at least 1"),
+        (["--ray", "auto", "--collectors", "2", "--collector-endpoints", "tcp/127.0.0.1:1"], "one per collector"),
+    ],
+)
+def test_bad_ray_arguments_are_refused_before_anything_starts(args, says, capsys):
+    from envopt.learn.train import main
+
+    assert main(args) == 2
+    assert says in capsys.readouterr().err

@@ -19,12 +19,14 @@ the episodes that ended on a step (NaN where none did).
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import math
 import os
 import sys
 from collections import Counter
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
 
 # Where the collectors' extra entries live in the data, and which episode metrics they carry.
 KEY = "collector"
-EPISODE_METRICS = ("spl", "pct_speed", "success_rate")
+EPISODE_METRICS = ("spl", "pct_speed", "success_rate", "obstacle_travel")
 
 
 def node_tag(node_id: str) -> int:
@@ -146,9 +148,7 @@ def ray_collector(
         env_factory(config, counts[0], config.worlds, config.seed + k * seed_stride, None if endpoints is None else endpoints[k], transform)
         for k in range(collectors)
     ]
-    remote: dict[str, Any] = {"num_cpus": 1, "num_gpus": 0, "memory": 0}
-    if os.environ.get("ENVOPT_BIN"):  # a checkout's daemon, not a wheel's: the collectors need its path
-        remote["runtime_env"] = {"env_vars": {"ENVOPT_BIN": os.environ["ENVOPT_BIN"]}}
+    remote = _remote_options()
     return RayCollector(
         factories,
         policy=actor,
@@ -180,3 +180,98 @@ def node_names() -> dict[int, str]:
     import ray
 
     return {node_tag(n["NodeID"]): n.get("NodeManagerAddress", n["NodeID"]) for n in ray.nodes() if n.get("Alive")}
+
+
+@dataclass
+class RaySettings:
+    """``--ray``, ``--collectors`` and ``--collector-endpoints`` of ``envopt.train``."""
+
+    address: str
+    collectors: int = 1
+    endpoints: Sequence[str] | None = None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("collection on a Ray cluster (the ray extra)")
+    g.add_argument("--ray", metavar="ADDRESS", help="collect on the Ray cluster at ADDRESS (auto: this machine's cluster); the learner stays in this process")
+    g.add_argument("--collectors", type=int, default=1, help="with --ray: collectors, one CPU each, each with --worlds worlds (default 1)")
+    g.add_argument(
+        "--collector-endpoints", metavar="E1,E2,…", help="with --ray: the daemon endpoint of each collector (default: each starts a daemon on its own node)"
+    )
+
+
+def from_arguments(args: argparse.Namespace) -> RaySettings | None:
+    """The Ray settings of parsed arguments, or None without ``--ray``; ValueError names a bad one."""
+    endpoints = [e.strip() for e in args.collector_endpoints.split(",") if e.strip()] if args.collector_endpoints else None
+    if args.ray is None:
+        if endpoints is not None or args.collectors != 1:
+            raise ValueError("--collectors and --collector-endpoints need --ray ADDRESS")
+        return None
+    if args.collectors < 1:
+        raise ValueError(f"--collectors must be at least 1, got {args.collectors}")
+    if endpoints is not None and len(endpoints) != args.collectors:
+        raise ValueError(f"--collector-endpoints names {len(endpoints)} endpoints for {args.collectors} collectors: give one per collector")
+    return RaySettings(args.ray, args.collectors, endpoints)
+
+
+def _probe_spec(config_toml: str, obstacles: int, endpoint: str | None) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {"num_worlds": 1, "obstacles": obstacles, "config": config_toml}
+    kwargs |= {"spawn_daemon": True} if endpoint is None else {"endpoint": endpoint}
+    env = EnvOptEnv(**kwargs)
+    try:
+        return env.world_spec
+    finally:
+        env.close()
+
+
+def _remote_options() -> dict[str, Any]:
+    remote: dict[str, Any] = {"num_cpus": 1, "num_gpus": 0, "memory": 0}
+    if os.environ.get("ENVOPT_BIN"):  # a checkout's daemon, not a wheel's: the collectors need its path
+        remote["runtime_env"] = {"env_vars": {"ENVOPT_BIN": os.environ["ENVOPT_BIN"]}}
+    return remote
+
+
+class RayRun:
+    """The Ray side of a training run: the connection, the world spec, the collector, and the
+    frames each node collected (for metrics.csv and the log)."""
+
+    def __init__(self, config: TrainConfig, settings: RaySettings) -> None:
+        import ray
+
+        if config.scenario != "online":
+            raise ValueError("--ray collects the online scenario (the offline designer's env is not distributed yet)")
+        if len(config.counts()) != 1:
+            raise ValueError(f"--ray takes one obstacle count; the settings ask for {config.counts()}")
+        self.config, self.settings = config, settings
+        if not ray.is_initialized():
+            try:
+                ray.init(address=settings.address, log_to_driver=False)
+            except (ConnectionError, ValueError, RuntimeError) as e:
+                raise ValueError(f"--ray {settings.address}: no Ray cluster to connect to ({e})") from e
+        options: dict[str, Any] = {**_remote_options(), "num_cpus": 0}
+        endpoint = None if settings.endpoints is None else settings.endpoints[0]
+        probe = ray.remote(**options)(_probe_spec)
+        self.spec: dict[str, Any] = ray.get(probe.remote(config.rewards_toml(), config.counts()[0], endpoint), timeout=120)
+        self.frames: Counter[int] = Counter()
+
+    def collector(self, actor: Any, transform: Callable[[Any], Any]) -> RayCollector:  # noqa: ANN401 (the trainer's actor)
+        return ray_collector(self.config, actor, self.settings.collectors, transform, self.settings.endpoints)
+
+    def columns(self, datas: Sequence[TensorDictBase]) -> dict[str, Any]:
+        """metrics.csv's Ray columns for an iteration's batches (and the running totals)."""
+        for d in datas:
+            self.frames.update(frames_by_node(d))
+        names = node_names()
+        return {
+            "collectors": self.settings.collectors,
+            "nodes": len(self.frames),
+            "frames_by_node": " ".join(f"{names.get(t, hex(t))}={n}" for t, n in sorted(self.frames.items(), key=lambda kv: names.get(kv[0], ""))),
+        }
+
+    def summary(self) -> str:
+        names = node_names()
+        parts = ", ".join(f"{names.get(t, hex(t))}: {n} frames" for t, n in sorted(self.frames.items(), key=lambda kv: names.get(kv[0], "")))
+        return f"collectors: {self.settings.collectors} on {len(self.frames)} nodes ({parts})"
+
+
+RAY_COLUMNS = ["collectors", "nodes", "frames_by_node"]

@@ -17,6 +17,7 @@ counts, the optimizer and the random generators from a checkpoint.
 
 import argparse
 import csv
+import functools
 import json
 import os
 import sys
@@ -43,6 +44,7 @@ from ..client import DEFAULT_ENDPOINT  # noqa: E402
 from ..daemon import SpawnedDaemon  # noqa: E402
 from ..errors import EnvOptError  # noqa: E402
 from . import config as C  # noqa: E402
+from . import distributed  # noqa: E402
 from .checkpoint import build_networks, load_checkpoint  # noqa: E402, F401 (both also re-exported for callers of envopt.train)
 
 if TYPE_CHECKING:
@@ -88,7 +90,14 @@ METRICS = [
 class Trainer:
     """Builds env, networks, collector and loss from a :class:`~envopt.config.TrainConfig`."""
 
-    def __init__(self, config: C.TrainConfig, endpoint: str = DEFAULT_ENDPOINT, spawn_daemon: bool = False, state: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        config: C.TrainConfig,
+        endpoint: str = DEFAULT_ENDPOINT,
+        spawn_daemon: bool = False,
+        state: dict[str, Any] | None = None,
+        ray: distributed.RaySettings | None = None,
+    ) -> None:
         self.config = config.validate()
         cpu.pin_torch()
         torch.set_num_threads(config.threads)
@@ -97,8 +106,11 @@ class Trainer:
         # and one update learns from all (``update``). The first is the env of a single count.
         self.base_envs: list[Any] = []
         self._daemon: SpawnedDaemon | None = None
+        self.ray: distributed.RayRun | None = None
         try:
-            if config.scenario == "online":
+            if ray is not None:  # collection on the cluster (envopt.learn.distributed): no env here
+                self.ray = distributed.RayRun(config, ray)
+            elif config.scenario == "online":
                 from ..torchrl import EnvOptEnv
 
                 if spawn_daemon and len(config.counts()) > 1:  # one private daemon for every count's env
@@ -119,23 +131,26 @@ class Trainer:
                         offline=config.offline_toml(),
                     )
                 )
-            self.base_env = self.base_envs[0]
+            self.base_env = self.base_envs[0] if self.base_envs else None
+            self.world_spec = self.ray.spec if self.ray is not None else self.base_envs[0].world_spec
             self.envs = [self._transformed(b) for b in self.base_envs]
             for k, env in enumerate(self.envs):
                 env.set_seed(config.seed + MIX_SEED_STRIDE * k)
-            self.env = self.envs[0]
-            self.policy, self.critic = build_networks(config, self.base_env.world_spec)
-            self.actor = make_actor(config, self.base_env.world_spec, self.policy)
+            self.env = self.envs[0] if self.envs else None
+            self.policy, self.critic = build_networks(config, self.world_spec)
+            self.actor = make_actor(config, self.world_spec, self.policy)
             self.value = make_value(config, self.critic)
             self.loss = make_loss(config, self.actor, self.value)
             self.optim = torch.optim.Adam(self.loss.parameters(), lr=config.lr, fused=True)
             self.iteration, self.frames, self.seconds, self.sim_steps = 0, 0, 0.0, 0
             if state is not None:
                 self.load_state(state)
-            self.collectors = [
+            self.collectors: list[Any] = [
                 Collector(env, self.actor, frames_per_batch=len(b.worlds) * config.steps_per_batch, total_frames=-1)
                 for env, b in zip(self.envs, self.base_envs, strict=True)
             ]
+            if self.ray is not None:
+                self.collectors = [self.ray.collector(self.actor, functools.partial(transformed, config))]
             self.collector = self.collectors[0]
         except BaseException:
             for b in self.base_envs:
@@ -145,13 +160,7 @@ class Trainer:
             raise
 
     def _transformed(self, base: Any) -> Any:  # noqa: ANN401 (an EnvOptEnv or OfflineEnvOptEnv, and the TransformedEnv over it)
-        config = self.config
-        transforms: list[Transform] = []
-        if config.action_repeat > 1:
-            transforms.append(FrameSkipTransform(config.action_repeat))
-        if config.reward_scale != 1.0:
-            transforms.append(RewardScaling(0.0, config.reward_scale, in_keys=[base.reward_key]))
-        return TransformedEnv(base, Compose(transforms)) if transforms else base
+        return transformed(self.config, base)
 
     # -- checkpoints --------------------------------------------------------------------------
 
@@ -159,7 +168,7 @@ class Trainer:
         return {
             "format": "envopt-checkpoint-1",
             "config": self.config.as_dict(),
-            "world_spec": self.base_env.world_spec,
+            "world_spec": self.world_spec,
             "policy": self.policy.state_dict(),
             "critic": self.critic.state_dict(),
             "optimizer": self.optim.state_dict(),
@@ -168,7 +177,8 @@ class Trainer:
             "sim_steps": self.sim_steps,
             "seconds": self.seconds,
             "torch_rng": torch.get_rng_state(),
-            "episode_seeds": self.base_env._seeds.bit_generator.state,
+            # None on Ray: the collectors' seed streams stay on their nodes.
+            "episode_seeds": None if self.base_env is None else self.base_env._seeds.bit_generator.state,
             # obstacle_mix: the other counts' envs' seed streams, in the order of TrainConfig.counts
             "episode_seeds_mix": [b._seeds.bit_generator.state for b in self.base_envs[1:]],
             "cpu": cpu.status(),
@@ -182,7 +192,10 @@ class Trainer:
         # Checkpoints written before world-steps were counted: the upper bound.
         self.sim_steps = state.get("sim_steps", self.frames * self.config.action_repeat)
         torch.set_rng_state(state["torch_rng"])
-        self.base_env._seeds.bit_generator.state = state["episode_seeds"]
+        if self.base_env is None:  # on Ray: the collectors seed their episodes from the settings' seed
+            return
+        if state["episode_seeds"] is not None:
+            self.base_env._seeds.bit_generator.state = state["episode_seeds"]
         saved = C.TrainConfig.saved(state.get("config", {}), "the checkpoint").counts()
         if saved != self.config.counts():
             raise ValueError(f"the checkpoint was trained on obstacle counts {saved}, the settings ask for {self.config.counts()}")
@@ -214,7 +227,7 @@ class Trainer:
         if not new_csv:
             _keep_rows_up_to(csv_path, self.iteration)
         with open(csv_path, "w" if new_csv else "a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=METRICS)
+            w = csv.DictWriter(fh, fieldnames=METRICS + (distributed.RAY_COLUMNS if self.ray is not None else []))
             if new_csv:
                 w.writeheader()
             its = [iter(c) for c in self.collectors]
@@ -226,13 +239,18 @@ class Trainer:
                 losses = self.update(datas)
                 t2 = time.perf_counter()
                 for c in self.collectors:
-                    c.update_policy_weights_()
+                    if self.ray is not None:
+                        c.update_policy_weights_(self.actor)
+                    else:
+                        c.update_policy_weights_()
                 self.iteration += 1
                 numel = sum(d.numel() for d in datas)
                 self.frames += numel
                 # Simulated world-steps: fewer than frames × action_repeat when an episode ends
                 # inside a held decision.
                 self.sim_steps += self._timing().get("world_steps", 0) - timing.get("world_steps", 0)
+                if self.ray is not None:  # the collectors' envs count theirs: here the upper bound
+                    self.sim_steps += numel * cfg.action_repeat
                 self.seconds += t2 - t0
                 row = self.row(datas, losses, t1 - t0, t2 - t1, timing)
                 rows.append(row)
@@ -311,6 +329,8 @@ class Trainer:
     def row(self, datas: "Sequence[TensorDictBase]", losses: dict[str, float], collect_s: float, train_s: float, timing_before: dict[str, float]) -> Row:
         reward_key = ("next", GROUP, "reward") if self.config.scenario == "online" else ("next", "reward")
         episodes = [s for b in self.base_envs for _, s in b.finished]
+        if self.ray is not None:
+            episodes += [e for d in datas for e in distributed.finished_episodes(d)]
         for b in self.base_envs:
             b.finished.clear()
         rewards = [d.get(reward_key) for d in datas]
@@ -339,6 +359,7 @@ class Trainer:
             "request_s": round(spent.get("request_s", float("nan")), 4),
             "env_s": round(spent.get("step_s", float("nan")), 4),
             "train_s": round(train_s, 4),
+            **(self.ray.columns(datas) if self.ray is not None else {}),
         }
 
     def close(self) -> None:
@@ -360,6 +381,16 @@ class _First(torch.nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)[self.index]
+
+
+def transformed(config: C.TrainConfig, base: Any) -> Any:  # noqa: ANN401 (an EnvOptEnv or OfflineEnvOptEnv, and the TransformedEnv over it)
+    """``base`` with the settings' transforms: decisions held for ``action_repeat`` steps, rewards scaled."""
+    transforms: list[Transform] = []
+    if config.action_repeat > 1:
+        transforms.append(FrameSkipTransform(config.action_repeat))
+    if config.reward_scale != 1.0:
+        transforms.append(RewardScaling(0.0, config.reward_scale, in_keys=[base.reward_key]))
+    return TransformedEnv(base, Compose(transforms)) if transforms else base
 
 
 def make_actor(config: C.TrainConfig, spec: "JSONObject", policy: torch.nn.Module) -> ProbabilisticActor:
@@ -458,6 +489,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--resume", help="checkpoint to continue from (its settings, overridden by flags given)")
     connection.add_arguments(p, namespace=False, spawn_daemon=True, endpoint_help=f"daemon endpoint (default: {DEFAULT_ENDPOINT})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    distributed.add_arguments(p)
     args = p.parse_args(argv)
     state = None
     try:
@@ -471,11 +503,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 config.out = os.path.dirname(os.path.abspath(args.resume))
         else:
             config = C.from_arguments(args)
+        ray = distributed.from_arguments(args)
     except (ValueError, OSError) as e:
         print(f"envopt.train: {e}", file=sys.stderr)
         return 2
     try:
-        trainer = Trainer(config, args.endpoint, args.spawn_daemon, state)
+        trainer = Trainer(config, args.endpoint, args.spawn_daemon, state, ray)
     except EnvOptError as e:
         print(f"envopt.train: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
@@ -494,6 +527,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         trainer.close()
     last = rows[-1] if rows else {}
+    if trainer.ray is not None:
+        print(trainer.ray.summary())
     print(
         f"trained {trainer.frames} frames in {trainer.seconds:.0f} s; last SPL {last.get('spl', float('nan')):.3f}; checkpoint {os.path.join(config.out, 'checkpoint.pt')}"
     )
