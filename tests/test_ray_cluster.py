@@ -8,9 +8,11 @@ Every wait has a deadline: the cluster's start, and each batch (an alarm raises 
 import contextlib
 import csv
 import os
+import pathlib
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import ray  # the ray extra: make setup installs it
@@ -154,3 +156,80 @@ def test_bad_ray_arguments_are_refused_before_anything_starts(args, says, capsys
 
     assert main(args) == 2
     assert says in capsys.readouterr().err
+
+
+@pytest.fixture
+def own_cluster():
+    """A two-node cluster of the test's own, for the tests that break it."""
+    from ray.cluster_utils import Cluster
+
+    with deadline(120, "the Ray cluster's start"):
+        c = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+        worker = c.add_node(num_cpus=1)
+        c.wait_for_nodes(timeout=60)
+    yield c, worker
+    c.shutdown()
+
+
+def start_training(address: str, out: pathlib.Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "envopt.train", "--ray", address, "--collectors", "2", "--worlds", str(WORLDS)]
+    cmd += ["--steps-per-batch", str(STEPS), "--frames", "1000000", "--epochs", "1", "--checkpoint-every", "1", "--out", str(out), "--no-progress"]
+    return subprocess.Popen(cmd, env={**os.environ, "ENVOPT_BIN": str(BIN)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_rows(proc: subprocess.Popen, out: pathlib.Path, rows: int, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise AssertionError(f"the training ended early: {proc.communicate()[1][-3000:]}")
+        try:
+            with open(out / "metrics.csv", newline="") as fh:
+                if len(list(csv.DictReader(fh))) >= rows:
+                    return
+        except FileNotFoundError:
+            pass
+        time.sleep(0.5)
+    raise AssertionError(f"no {rows} rows of metrics within {seconds} s")
+
+
+def stopped_with(proc: subprocess.Popen, seconds: float) -> tuple[int, str]:
+    try:
+        _, err = proc.communicate(timeout=seconds)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        raise AssertionError(f"the training did not stop within {seconds} s of the fault: {err[-3000:]}") from None
+    return proc.returncode, err
+
+
+def test_a_lost_node_stops_the_training_naming_it_and_keeps_the_checkpoint(own_cluster, tmp_path):
+    cluster, worker = own_cluster
+    proc = start_training(cluster.address, tmp_path)
+    try:
+        wait_for_rows(proc, tmp_path, 2, 180)
+        cluster.remove_node(worker)
+        code, err = stopped_with(proc, 120)
+    finally:
+        proc.kill()
+    assert code == 1, err[-3000:]
+    assert "a collector was lost" in err and f"/{worker.node_id[:6]} left the cluster" in err, err[-3000:]
+    state = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    assert state["iteration"] >= 2 and state["frames"] == 320 * state["iteration"]
+
+
+def test_a_collectors_daemon_killed_stops_the_training_with_the_daemons_error(own_cluster, tmp_path):
+    cluster, worker = own_cluster
+    proc = start_training(cluster.address, tmp_path)
+    try:
+        wait_for_rows(proc, tmp_path, 1, 180)
+        # The collectors' daemons: envopt serve processes started by the cluster's workers.
+        daemons = subprocess.run(["pgrep", "-f", f"^{BIN} serve"], capture_output=True, text=True, check=False).stdout.split()
+        assert len(daemons) == 2, daemons
+        os.kill(int(daemons[0]), signal.SIGKILL)
+        code, err = stopped_with(proc, 120)
+    finally:
+        proc.kill()
+    assert code == 1, err[-3000:]
+    assert "a collector's rollout failed: " in err, err[-3000:]
+    assert any(f"/{n.node_id[:6]})" in err for n in (cluster.head_node, worker)), err[-3000:]
+    assert any(kind in err for kind in ("DaemonUnavailable", "Timeout")), err[-3000:]

@@ -33,6 +33,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Composite, Unbounded
 
+from ..errors import EnvOptError
 from ..torchrl import EnvOptEnv
 
 if TYPE_CHECKING:
@@ -56,6 +57,14 @@ def _this_node() -> str:
     return ray.get_runtime_context().get_node_id() if ray.is_initialized() else "local"
 
 
+class RolloutFailed(RuntimeError):
+    """A collector's env failed (its daemon gone, say), named with the node. Under
+    ``RayCollector`` (torchrl 0.15, Ray 2.61) an exception raised in a collector's rollout kills
+    the actor's worker (Ray's storing of the task error fails with a TypeError) rather than
+    reaching the learner as a task error; the worker's traceback, with this message, reaches it
+    in the actor's death report, which :meth:`RayRun.next` reads."""
+
+
 class ClusterEnvOptEnv(EnvOptEnv):
     """An :class:`~envopt.torchrl.EnvOptEnv` whose steps also carry ``(collector, node)`` (int64
     [B, 1]: :func:`node_tag` of the Ray node it runs on) and, per episode metric,
@@ -66,8 +75,8 @@ class ClusterEnvOptEnv(EnvOptEnv):
     def __init__(self, *args: Any, **kwargs: Any) -> None:  # noqa: ANN401 (EnvOptEnv's own arguments)
         super().__init__(*args, **kwargs)
         B = self.batch_size[0]
-        self.node = _this_node()
-        self._tag = node_tag(self.node)
+        self._tag = node_tag(_this_node())
+        self.node = node_names().get(self._tag, _this_node()) if _this_node() != "local" else "local"
         self._pending: dict[int, dict[str, Any]] = {}
         specs = {"node": Unbounded(shape=torch.Size((B, 1)), dtype=torch.int64, device=self.device)}
         specs |= {m: Unbounded(shape=torch.Size((B, 1)), dtype=torch.float32, device=self.device) for m in EPISODE_METRICS}
@@ -89,12 +98,18 @@ class ClusterEnvOptEnv(EnvOptEnv):
         return TensorDict(out, batch_size=(B,), device=self.device)
 
     def _step(self, tensordict: TensorDict) -> TensorDict:
-        out = super()._step(tensordict)
+        try:
+            out = super()._step(tensordict)
+        except EnvOptError as e:
+            raise RolloutFailed(f"{type(e).__name__}: {e} (on node {self.node})") from None
         out.set(KEY, self._entries())
         return out
 
     def _reset(self, tensordict: TensorDict | None = None, **kwargs: object) -> TensorDict:
-        out = super()._reset(tensordict, **kwargs)
+        try:
+            out = super()._reset(tensordict, **kwargs)
+        except EnvOptError as e:
+            raise RolloutFailed(f"{type(e).__name__}: {e} (on node {self.node})") from None
         B = self.batch_size[0]
         if tensordict is not None and "_reset" in tensordict.keys():
             reset = torch.nonzero(tensordict.get("_reset").reshape(B, -1).any(-1)).reshape(-1).tolist()
@@ -176,10 +191,11 @@ def finished_episodes(data: TensorDictBase) -> list[dict[str, float]]:
 
 
 def node_names() -> dict[int, str]:
-    """The tags of the cluster's live nodes, with each node's address."""
+    """The tags of the cluster's live nodes, each with its name: the node's address and the
+    start of its id (nodes of one machine share the address)."""
     import ray
 
-    return {node_tag(n["NodeID"]): n.get("NodeManagerAddress", n["NodeID"]) for n in ray.nodes() if n.get("Alive")}
+    return {node_tag(n["NodeID"]): f"{n.get('NodeManagerAddress', '?')}/{n['NodeID'][:6]}" for n in ray.nodes() if n.get("Alive")}
 
 
 @dataclass
@@ -224,6 +240,15 @@ def _probe_spec(config_toml: str, obstacles: int, endpoint: str | None) -> dict[
         env.close()
 
 
+def _task_node(error: Any, names: dict[int, str]) -> str:  # noqa: ANN401 (a RayTaskError)
+    """The address of the node a failed Ray task ran on, as far as the error says."""
+    node = getattr(error, "node_id", None) or getattr(getattr(error, "cause", None), "node_id", None)
+    if isinstance(node, str) and node:
+        return names.get(node_tag(node), node)
+    ip = getattr(error, "ip", None)
+    return str(ip) if ip else "(unknown)"
+
+
 def _remote_options() -> dict[str, Any]:
     remote: dict[str, Any] = {"num_cpus": 1, "num_gpus": 0, "memory": 0}
     if os.environ.get("ENVOPT_BIN"):  # a checkout's daemon, not a wheel's: the collectors need its path
@@ -253,6 +278,7 @@ class RayRun:
         probe = ray.remote(**options)(_probe_spec)
         self.spec: dict[str, Any] = ray.get(probe.remote(config.rewards_toml(), config.counts()[0], endpoint), timeout=120)
         self.frames: Counter[int] = Counter()
+        self._names: dict[int, str] = node_names()
 
     def collector(self, actor: Any, transform: Callable[[Any], Any]) -> RayCollector:  # noqa: ANN401 (the trainer's actor)
         return ray_collector(self.config, actor, self.settings.collectors, transform, self.settings.endpoints)
@@ -268,6 +294,30 @@ class RayRun:
             "frames_by_node": " ".join(f"{names.get(t, hex(t))}={n}" for t, n in sorted(self.frames.items(), key=lambda kv: names.get(kv[0], ""))),
         }
 
+    def next(self, it: Any) -> TensorDictBase:  # noqa: ANN401 (the collector's iterator)
+        """The collector's next batch, or :class:`CollectorLost` naming the node that failed."""
+        import ray.exceptions as E
+
+        known = node_names() if not self.frames else {t: a for t, a in self._names.items() if t in self.frames}
+        try:
+            data = next(it)
+        except (E.RayActorError, E.NodeDiedError, E.WorkerCrashedError, E.ObjectLostError, E.OwnerDiedError) as e:
+            # An env's error kills its actor (see RolloutFailed); the actor's death report
+            # carries the worker's traceback, and so the error.
+            failed = next((line.split("RolloutFailed:", 1)[1].strip() for line in str(e).splitlines() if "RolloutFailed:" in line), None)
+            if failed:
+                raise CollectorLost(f"a collector's rollout failed: {failed}") from e
+            alive = node_names()
+            gone = sorted(a for t, a in known.items() if t not in alive)
+            where = f"node {', '.join(gone)} left the cluster" if gone else "its node is still in the cluster"
+            said = "; ".join(line.strip() for line in str(e).splitlines() if line.strip())[:600]
+            raise CollectorLost(f"a collector was lost ({where}): {type(e).__name__}: {said}") from e
+        except E.RayTaskError as e:
+            cause = getattr(e, "cause", None) or e
+            raise CollectorLost(f"a collector's rollout failed on node {_task_node(e, self._names)}: {type(cause).__name__}: {cause}") from e
+        self._names |= node_names()
+        return data
+
     def summary(self) -> str:
         names = node_names()
         parts = ", ".join(f"{names.get(t, hex(t))}: {n} frames" for t, n in sorted(self.frames.items(), key=lambda kv: names.get(kv[0], "")))
@@ -275,3 +325,9 @@ class RayRun:
 
 
 RAY_COLUMNS = ["collectors", "nodes", "frames_by_node"]
+
+
+class CollectorLost(RuntimeError):
+    """A collector's batch did not come: its node died, its actor died, or its env failed (its
+    daemon gone, say). Training stops here, naming the node; the checkpoint of the iterations
+    done is kept, and ``--resume`` continues from it."""

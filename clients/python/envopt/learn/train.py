@@ -234,7 +234,7 @@ class Trainer:
             while self.frames < frames and (deadline is None or time.monotonic() < deadline):
                 timing = self._timing()
                 t0 = time.perf_counter()
-                datas = [next(it) for it in its]
+                datas = [next(it) for it in its] if self.ray is None else [self.ray.next(it) for it in its]
                 t1 = time.perf_counter()
                 losses = self.update(datas)
                 t2 = time.perf_counter()
@@ -524,6 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         trainer.save(os.path.join(config.out, "checkpoint.pt"))
         print(f"interrupted; checkpoint at {os.path.join(config.out, 'checkpoint.pt')}", file=sys.stderr)
         return 130
+    except distributed.CollectorLost as e:
+        trainer.save(os.path.join(config.out, "checkpoint.pt"))
+        print(f"envopt.train: {e}; the {trainer.iteration} iterations done are in {os.path.join(config.out, 'checkpoint.pt')} (--resume)", file=sys.stderr)
+        return 1
     finally:
         trainer.close()
     last = rows[-1] if rows else {}
