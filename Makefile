@@ -137,6 +137,7 @@ bench: setup build
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/shards.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/netns_lockstep.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/learning.py
+	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/ray_collect.py
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.
 fixtures:

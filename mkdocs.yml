@@ -66,6 +66,7 @@ nav:
       - TLS, mutual TLS and access control: tls-acl.md
       - Leases and quotas: leases.md
       - Worlds over several daemons: spreading.md
+      - Training on a cluster (Ray): cluster.md
       - "Measured: TLS, spreading, lockstep": measured.md
   - Python:
       - The Python client: python-client.md

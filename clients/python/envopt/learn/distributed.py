@@ -249,10 +249,16 @@ def _task_node(error: Any, names: dict[int, str]) -> str:  # noqa: ANN401 (a Ray
     return str(ip) if ip else "(unknown)"
 
 
+# Passed on to the collectors when the learner has them: a checkout's daemon binary (not a
+# wheel's), and the zenoh configuration (TLS) of every client (a path that must exist on every node).
+PASSED_ON = ("ENVOPT_BIN", "ENVOPT_ZENOH_CONFIG")
+
+
 def _remote_options() -> dict[str, Any]:
     remote: dict[str, Any] = {"num_cpus": 1, "num_gpus": 0, "memory": 0}
-    if os.environ.get("ENVOPT_BIN"):  # a checkout's daemon, not a wheel's: the collectors need its path
-        remote["runtime_env"] = {"env_vars": {"ENVOPT_BIN": os.environ["ENVOPT_BIN"]}}
+    env_vars = {k: os.environ[k] for k in PASSED_ON if os.environ.get(k)}
+    if env_vars:
+        remote["runtime_env"] = {"env_vars": env_vars}
     return remote
 
 
