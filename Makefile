@@ -9,7 +9,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SETUP_STAMP := $(VENV)/.envopt-setup
 
-.PHONY: all build setup demo experiments test test-python benchmarl-overlay wheel wheel-check examples lint bench fixtures fixtures-check clean
+.PHONY: all build setup demo experiments test test-python benchmarl-overlay rllib-overlay wheel wheel-check examples lint bench fixtures fixtures-check clean
 
 all: build
 
@@ -52,11 +52,17 @@ BENCHMARL_OVERLAY := target/benchmarl-overlay
 benchmarl-overlay: setup
 	scripts/benchmarl_overlay.sh $(BENCHMARL_OVERLAY) $(PY)
 
+# RLlib wants gymnasium 1.2 (the base install has 1.4): the `rllib` extra, laid over .venv's ray
+# in its own folder (442 MB, about 15 s; redone only when the extra changes).
+RLLIB_OVERLAY := target/rllib-overlay
+rllib-overlay: setup
+	scripts/overlay.sh rllib $(RLLIB_OVERLAY) $(PY) 'import ray.rllib, gymnasium; print("rllib_overlay: ray", ray.__version__, "gymnasium", gymnasium.__version__)' ray==
+
 # The Python tests start their own daemons from target/release/envopt; tests/ holds the
 # end-to-end ones across processes (daemon binary, worker processes, launcher). The TorchRL
 # envs, the recipe, learning and BenchMARL run again on torchrl 0.11 (the range's other end).
-test-python: setup build benchmarl-overlay
-	$(PY) -m pytest -q clients/python/tests
+test-python: setup build benchmarl-overlay rllib-overlay
+	ENVOPT_RLLIB_OVERLAY=$(RLLIB_OVERLAY) $(PY) -m pytest -q clients/python/tests
 	PYTHONPATH=$(BENCHMARL_OVERLAY) ENVOPT_BIN=$(BIN) $(PY) -m pytest -q clients/python/tests/test_torchrl.py clients/python/tests/test_torchrl_mappo.py clients/python/tests/test_learning.py clients/python/tests/test_models.py clients/python/tests/test_policy.py clients/python/tests/test_benchmarl.py
 	ENVOPT_BIN=$(BIN) $(PY) -m pytest -q tests
 	ENVOPT_BIN=$(BIN) timeout 120 $(PY) clients/python/examples/random_rollout.py --spawn

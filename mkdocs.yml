@@ -75,6 +75,7 @@ nav:
       - CleanRL: recipes/cleanrl.md
       - TorchRL: recipes/torchrl.md
       - BenchMARL: recipes/benchmarl.md
+      - RLlib: recipes/rllib.md
       - The live view: recipes/live-view.md
   - Learning:
       - Learning: learning.md

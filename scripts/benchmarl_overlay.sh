@@ -5,25 +5,12 @@
 # (PYTHONPATH). It is .venv's torch 2.15.0 underneath, which torchrl 0.11.1 allows: a second venv
 # with its own torch would cost 7.3 GB of disk and about 5 minutes, and a CI machine short of
 # disk failed there. With the overlay the tests see torchrl 0.11.1 and BenchMARL; without it,
-# torchrl 0.15.0: the two ends of envopt.torchrl's range. Redone only when the extra changes (a
-# stamp holds its hash).
+# torchrl 0.15.0: the two ends of envopt.torchrl's range. Redone only when the extra changes
+# (scripts/overlay.sh).
 #
 #     scripts/benchmarl_overlay.sh [DIR] [PYTHON]     # defaults: target/benchmarl-overlay .venv/bin/python
 set -euo pipefail
 cd "$(dirname "$0")/.."
-
-DIR=${1:-target/benchmarl-overlay}
-PY=${2:-.venv/bin/python}
-# The extra's pins, but torch: .venv has it (the torch extra).
-mapfile -t PINS < <("$PY" -c 'import sys, tomllib; print(*(r for r in tomllib.load(open(sys.argv[1], "rb"))["project"]["optional-dependencies"]["benchmarl"] if not r.startswith("torch==")), sep="\n")' clients/python/pyproject.toml)
-STAMP=$DIR/.envopt-benchmarl
-KEY=$(printf '%s\n' "${PINS[@]}" | sha256sum | cut -d' ' -f1)
-if [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$KEY" ]; then
-    echo "benchmarl_overlay: $DIR is up to date"
-    exit 0
-fi
-echo "benchmarl_overlay: installing ${PINS[*]} into $DIR"
-rm -rf "$DIR"
-"$PY" -m pip install --quiet --disable-pip-version-check --no-deps --target "$DIR" "${PINS[@]}"
-PYTHONPATH=$DIR "$PY" -W ignore -c 'import benchmarl, torchrl, tensordict, torch; from benchmarl.experiment import Experiment; print("benchmarl_overlay: torchrl", torchrl.__version__, "tensordict", tensordict.__version__, "torch", torch.__version__)'
-echo "$KEY" >"$STAMP"
+exec scripts/overlay.sh benchmarl "${1:-target/benchmarl-overlay}" "${2:-.venv/bin/python}" \
+    'import benchmarl, torchrl, tensordict, torch; from benchmarl.experiment import Experiment; print("benchmarl_overlay: torchrl", torchrl.__version__, "tensordict", tensordict.__version__, "torch", torch.__version__)' \
+    torch==

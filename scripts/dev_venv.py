@@ -3,7 +3,7 @@ package put on the path by a .pth file (what an editable install does), without 
 wheel. The wheel compiles and carries the daemon (see clients/python/pyproject.toml); a
 checkout uses its own `target/release/envopt` instead, built by `make build`.
 
-    python scripts/dev_venv.py clients/python test,torch,sb3
+    python scripts/dev_venv.py clients/python test,torch,sb3,ray
 """
 
 import pathlib
