@@ -233,3 +233,19 @@ def test_a_collectors_daemon_killed_stops_the_training_with_the_daemons_error(ow
     assert "a collector's rollout failed: " in err, err[-3000:]
     assert any(f"/{n.node_id[:6]})" in err for n in (cluster.head_node, worker)), err[-3000:]
     assert any(kind in err for kind in ("DaemonUnavailable", "Timeout")), err[-3000:]
+
+
+def test_the_offline_designer_trains_on_the_cluster_too(cluster, tmp_path):
+    out = tmp_path / "offline"
+    cmd = [sys.executable, "-m", "envopt.train", "--scenario", "offline", "--ray", cluster.address, "--collectors", "2", "--worlds", str(WORLDS)]
+    cmd += ["--steps-per-batch", "10", "--frames", "240", "--epochs", "1", "--out", str(out), "--no-progress"]
+    run = subprocess.run(cmd, env={**os.environ, "ENVOPT_BIN": str(BIN)}, capture_output=True, text=True, timeout=420, check=False)
+    assert run.returncode == 0, run.stderr[-4000:]
+    assert "collectors: 2 on 2 nodes" in run.stdout, run.stdout
+    with open(out / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    # 2 collectors × 4 worlds × 10 design turns a batch.
+    assert [int(r["frames"]) for r in rows] == [80, 160, 240]
+    assert rows[-1]["nodes"] == "2"
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert state["frames"] == 240 and state["config"]["scenario"] == "offline"

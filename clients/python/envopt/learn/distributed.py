@@ -34,7 +34,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Composite, Unbounded
 
 from ..errors import EnvOptError
-from ..torchrl import EnvOptEnv
+from ..torchrl import EnvOptEnv, OfflineEnvOptEnv
+from ..torchrl._batch import WorldBatch
 
 if TYPE_CHECKING:
     from torchrl.collectors.distributed import RayCollector
@@ -65,15 +66,14 @@ class RolloutFailed(RuntimeError):
     in the actor's death report, which :meth:`RayRun.next` reads."""
 
 
-class ClusterEnvOptEnv(EnvOptEnv):
-    """An :class:`~envopt.torchrl.EnvOptEnv` whose steps also carry ``(collector, node)`` (int64
-    [B, 1]: :func:`node_tag` of the Ray node it runs on) and, per episode metric,
-    ``(collector, metric)`` (f32 [B, 1]: the value of the episode that ended on this step, NaN
-    elsewhere). The finished episodes are taken out of ``finished`` as they are reported, so
-    that a remote env nobody drains does not grow."""
+class _Cluster(WorldBatch):
+    """What a batched env of either scenario adds on a cluster: the steps also carry
+    ``(collector, node)`` (int64 [B, 1]: :func:`node_tag` of the Ray node it runs on) and, per
+    episode metric, ``(collector, metric)`` (f32 [B, 1]: the value of the episode that ended,
+    NaN elsewhere). The finished episodes are taken out of ``finished`` as they are reported,
+    so that a remote env nobody drains does not grow."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:  # noqa: ANN401 (EnvOptEnv's own arguments)
-        super().__init__(*args, **kwargs)
+    def _cluster_init(self) -> None:
         B = self.batch_size[0]
         self._tag = node_tag(_this_node())
         self.node = node_names().get(self._tag, _this_node()) if _this_node() != "local" else "local"
@@ -92,14 +92,14 @@ class ClusterEnvOptEnv(EnvOptEnv):
         values = {m: torch.full((B, 1), math.nan, dtype=torch.float32) for m in EPISODE_METRICS}
         for k, summary in self._pending.items():
             for m in EPISODE_METRICS:
-                values[m][k, 0] = float(summary[m])
+                values[m][k, 0] = float(summary.get(m, math.nan))
         out = {"node": torch.full((B, 1), self._tag, dtype=torch.int64, device=self.device)}
         out |= {m: v.to(self.device) for m, v in values.items()}
         return TensorDict(out, batch_size=(B,), device=self.device)
 
     def _step(self, tensordict: TensorDict) -> TensorDict:
         try:
-            out = super()._step(tensordict)
+            out = super()._step(tensordict)  # pyright: ignore[reportAbstractUsage] -- the scenario's env, next in the MRO
         except EnvOptError as e:
             raise RolloutFailed(f"{type(e).__name__}: {e} (on node {self.node})") from None
         out.set(KEY, self._entries())
@@ -107,7 +107,7 @@ class ClusterEnvOptEnv(EnvOptEnv):
 
     def _reset(self, tensordict: TensorDict | None = None, **kwargs: object) -> TensorDict:
         try:
-            out = super()._reset(tensordict, **kwargs)
+            out = super()._reset(tensordict, **kwargs)  # pyright: ignore[reportAbstractUsage] -- the scenario's env, next in the MRO
         except EnvOptError as e:
             raise RolloutFailed(f"{type(e).__name__}: {e} (on node {self.node})") from None
         B = self.batch_size[0]
@@ -121,16 +121,32 @@ class ClusterEnvOptEnv(EnvOptEnv):
         return out
 
 
+class ClusterEnvOptEnv(_Cluster, EnvOptEnv):
+    """An :class:`~envopt.torchrl.EnvOptEnv` (online) with the entries of :class:`_Cluster`."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:  # noqa: ANN401 (EnvOptEnv's own arguments)
+        super().__init__(*args, **kwargs)
+        self._cluster_init()
+
+
+class ClusterOfflineEnvOptEnv(_Cluster, OfflineEnvOptEnv):
+    """An :class:`~envopt.torchrl.OfflineEnvOptEnv` (the designer's) with the entries of :class:`_Cluster`."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:  # noqa: ANN401 (OfflineEnvOptEnv's own arguments)
+        super().__init__(*args, **kwargs)
+        self._cluster_init()
+
+
 def env_factory(config: TrainConfig, obstacles: int, worlds: int, seed: int, endpoint: str | None, transform: Callable[[Any], Any]) -> Callable[[], Any]:
-    """What a collector calls on its node: the env of ``worlds`` worlds with ``obstacles``
-    obstacles, on the daemon at ``endpoint`` or (None) on one it starts there, seeded with
-    ``seed`` and wrapped by ``transform`` (the trainer's transforms)."""
-    toml = config.rewards_toml()
+    """What a collector calls on its node: the env of the settings' scenario with ``worlds``
+    worlds of ``obstacles`` obstacles, on the daemon at ``endpoint`` or (None) on one it starts
+    there, seeded with ``seed`` and wrapped by ``transform`` (the trainer's transforms)."""
+    toml, offline = config.rewards_toml(), config.offline_toml() if config.scenario == "offline" else None
 
     def make() -> Any:  # noqa: ANN401 (a TransformedEnv or the env itself)
         kwargs: dict[str, Any] = {"num_worlds": worlds, "obstacles": obstacles, "config": toml}
         kwargs |= {"spawn_daemon": True} if endpoint is None else {"endpoint": endpoint}
-        env = transform(ClusterEnvOptEnv(**kwargs))
+        env = transform(ClusterEnvOptEnv(**kwargs) if offline is None else ClusterOfflineEnvOptEnv(offline=offline, **kwargs))
         env.set_seed(seed)
         return env
 
@@ -230,10 +246,10 @@ def from_arguments(args: argparse.Namespace) -> RaySettings | None:
     return RaySettings(args.ray, args.collectors, endpoints)
 
 
-def _probe_spec(config_toml: str, obstacles: int, endpoint: str | None) -> dict[str, Any]:
+def _probe_spec(config_toml: str, obstacles: int, endpoint: str | None, offline: str | None) -> dict[str, Any]:
     kwargs: dict[str, Any] = {"num_worlds": 1, "obstacles": obstacles, "config": config_toml}
     kwargs |= {"spawn_daemon": True} if endpoint is None else {"endpoint": endpoint}
-    env = EnvOptEnv(**kwargs)
+    env = EnvOptEnv(**kwargs) if offline is None else OfflineEnvOptEnv(offline=offline, **kwargs)
     try:
         return env.world_spec
     finally:
@@ -269,8 +285,6 @@ class RayRun:
     def __init__(self, config: TrainConfig, settings: RaySettings) -> None:
         import ray
 
-        if config.scenario != "online":
-            raise ValueError("--ray collects the online scenario (the offline designer's env is not distributed yet)")
         if len(config.counts()) != 1:
             raise ValueError(f"--ray takes one obstacle count; the settings ask for {config.counts()}")
         self.config, self.settings = config, settings
@@ -282,7 +296,8 @@ class RayRun:
         options: dict[str, Any] = {**_remote_options(), "num_cpus": 0}
         endpoint = None if settings.endpoints is None else settings.endpoints[0]
         probe = ray.remote(**options)(_probe_spec)
-        self.spec: dict[str, Any] = ray.get(probe.remote(config.rewards_toml(), config.counts()[0], endpoint), timeout=120)
+        offline = config.offline_toml() if config.scenario == "offline" else None
+        self.spec: dict[str, Any] = ray.get(probe.remote(config.rewards_toml(), config.counts()[0], endpoint, offline), timeout=120)
         self.frames: Counter[int] = Counter()
         self._names: dict[int, str] = node_names()
 
