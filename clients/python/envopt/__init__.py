@@ -63,7 +63,8 @@ Learning (needs the ``torch`` extra):
   protocol, tables and figures; with ``--policy``, a policy file without torch), ``learn.export``
   (a checkpoint to a policy file of either kind),
   ``learn.report`` (the demo's ``REPORT.md``), ``learn.energy`` (the energy-saving sweep),
-  ``learn.seeds`` (the spread over training seeds).
+  ``learn.seeds`` (the spread over training seeds), ``learn.distributed`` (collection on a Ray
+  cluster: ``python -m envopt.train --ray``; needs the ``ray`` extra).
 - ``torchrl`` (needs torch): batched TorchRL environments, ``torchrl.env``
   (:class:`EnvOptEnv`, online) and ``torchrl.offline`` (:class:`OfflineEnvOptEnv`) over
   ``torchrl._batch``, the worlds' shared bookkeeping.
