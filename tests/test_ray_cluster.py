@@ -110,7 +110,7 @@ def test_collectors_run_on_both_nodes_and_act_with_the_learners_weights(cluster)
 
 def test_a_training_on_the_cluster_writes_a_checkpoint_and_says_where_it_collected(cluster, tmp_path):
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "envopt.train", "--ray", cluster.address, "--collectors", "2", "--worlds", str(WORLDS)]
+    cmd = [sys.executable, "-m", "envopt.train", "--ray", cluster.address, "--collectors", "2", "--spawn-daemon", "--worlds", str(WORLDS)]
     cmd += ["--steps-per-batch", str(STEPS), "--frames", "3200", "--epochs", "2", "--out", str(out), "--no-progress"]
     run = subprocess.run(cmd, env={**os.environ, "ENVOPT_BIN": str(BIN)}, capture_output=True, text=True, timeout=420, check=False)
     assert run.returncode == 0, run.stderr[-4000:]
@@ -172,7 +172,7 @@ def own_cluster():
 
 
 def start_training(address: str, out: pathlib.Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "envopt.train", "--ray", address, "--collectors", "2", "--worlds", str(WORLDS)]
+    cmd = [sys.executable, "-m", "envopt.train", "--ray", address, "--collectors", "2", "--spawn-daemon", "--worlds", str(WORLDS)]
     cmd += ["--steps-per-batch", str(STEPS), "--frames", "1000000", "--epochs", "1", "--checkpoint-every", "1", "--out", str(out), "--no-progress"]
     return subprocess.Popen(cmd, env={**os.environ, "ENVOPT_BIN": str(BIN)}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -237,7 +237,20 @@ def test_a_collectors_daemon_killed_stops_the_training_with_the_daemons_error(ow
 
 def test_the_offline_designer_trains_on_the_cluster_too(cluster, tmp_path):
     out = tmp_path / "offline"
-    cmd = [sys.executable, "-m", "envopt.train", "--scenario", "offline", "--ray", cluster.address, "--collectors", "2", "--worlds", str(WORLDS)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "envopt.train",
+        "--scenario",
+        "offline",
+        "--ray",
+        cluster.address,
+        "--collectors",
+        "2",
+        "--spawn-daemon",
+        "--worlds",
+        str(WORLDS),
+    ]
     cmd += ["--steps-per-batch", "10", "--frames", "240", "--epochs", "1", "--out", str(out), "--no-progress"]
     run = subprocess.run(cmd, env={**os.environ, "ENVOPT_BIN": str(BIN)}, capture_output=True, text=True, timeout=420, check=False)
     assert run.returncode == 0, run.stderr[-4000:]
@@ -249,3 +262,15 @@ def test_the_offline_designer_trains_on_the_cluster_too(cluster, tmp_path):
     assert rows[-1]["nodes"] == "2"
     state = torch.load(out / "checkpoint.pt", weights_only=False)
     assert state["frames"] == 240 and state["config"]["scenario"] == "offline"
+
+
+def test_without_spawn_daemon_the_collectors_use_the_endpoint_from_their_nodes(cluster, daemon, tmp_path):
+    # Both "nodes" are this machine: the test's daemon, at --endpoint, serves both collectors. No
+    # binary to start one from (ENVOPT_BIN names none): a collector that tried would fail.
+    out = tmp_path / "endpoint"
+    cmd = [sys.executable, "-m", "envopt.train", "--ray", cluster.address, "--collectors", "2", "--endpoint", daemon.endpoint, "--worlds", str(WORLDS)]
+    cmd += ["--steps-per-batch", "20", "--frames", "320", "--epochs", "1", "--out", str(out), "--no-progress"]
+    env = {**os.environ, "ENVOPT_BIN": str(tmp_path / "no-such-envopt")}
+    run = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=420, check=False)
+    assert run.returncode == 0, run.stderr[-4000:]
+    assert "collectors: 2 on 2 nodes" in run.stdout, run.stdout

@@ -216,7 +216,8 @@ def node_names() -> dict[int, str]:
 
 @dataclass
 class RaySettings:
-    """``--ray``, ``--collectors`` and ``--collector-endpoints`` of ``envopt.train``."""
+    """``--ray``, ``--collectors`` and ``--collector-endpoints`` of ``envopt.train``. ``endpoints``:
+    the daemon of each collector, or None for a daemon each collector starts on its node."""
 
     address: str
     collectors: int = 1
@@ -228,7 +229,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--ray", metavar="ADDRESS", help="collect on the Ray cluster at ADDRESS (auto: this machine's cluster); the learner stays in this process")
     g.add_argument("--collectors", type=int, default=1, help="with --ray: collectors, one CPU each, each with --worlds worlds (default 1)")
     g.add_argument(
-        "--collector-endpoints", metavar="E1,E2,…", help="with --ray: the daemon endpoint of each collector (default: each starts a daemon on its own node)"
+        "--collector-endpoints",
+        metavar="E1,E2,…",
+        help="with --ray: the daemon endpoint of each collector (default: --endpoint, seen from each collector's node, or with --spawn-daemon a daemon each collector starts there)",
     )
 
 
@@ -243,6 +246,10 @@ def from_arguments(args: argparse.Namespace) -> RaySettings | None:
         raise ValueError(f"--collectors must be at least 1, got {args.collectors}")
     if endpoints is not None and len(endpoints) != args.collectors:
         raise ValueError(f"--collector-endpoints names {len(endpoints)} endpoints for {args.collectors} collectors: give one per collector")
+    if endpoints is None and not args.spawn_daemon:
+        # As without Ray: --endpoint, here from each collector's node (the default, a loopback
+        # address, is the daemon of that node).
+        endpoints = [args.endpoint] * args.collectors
     return RaySettings(args.ray, args.collectors, endpoints)
 
 
