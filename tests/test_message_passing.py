@@ -5,6 +5,7 @@ masked out after the round deadline."""
 import collections
 import queue
 import threading
+import time
 
 import numpy as np
 from envopt import Client
@@ -180,3 +181,82 @@ def test_each_worker_hears_only_the_neighbours_it_lists(daemon, tmp_path):
         assert r["missing_messages"] == 0, r
         assert r["messages_received"] == r["expected_messages"] == listed[j], (j, r, listed[j])
     assert any(r["messages_received"] < (m - 1) * r["rounds"] for r in seen.values()), seen
+
+
+class Forger:
+    """Worker 5 gone hostile: at every observation it puts, on its own sender key
+    ``…/msg/<to>/5/1`` (what the ACL lets worker 5 publish), round-1 messages whose bodies claim
+    to come from obstacles 0–4, to every inbox, for a few milliseconds (so that some land after
+    the real ones, which a trusting mailbox would let them overwrite)."""
+
+    def __init__(self, endpoint: str, world: str, m: int) -> None:
+        self.client = Client(endpoint)
+        self.world, self.m, self.sent = world, m, 0
+        self._latest: tuple[int, int] | None = None
+        self._stop = threading.Event()
+        s = self.client.session
+        self._pubs = {to: s.declare_publisher(P.message_key("default", world, to, 5, 1)) for to in range(m)}
+        self._sub = s.declare_subscriber(f"envopt/default/{world}/obs/*", self._on_obs)
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _on_obs(self, sample) -> None:
+        f = P.decode(sample.payload.to_bytes())
+        self._latest = (f.episode, f.step)
+
+    def _run(self) -> None:
+        hidden = np.full(POLICY_HIDDEN, 25.0, np.float32)
+        done: tuple[int, int] | None = None
+        while not self._stop.is_set():
+            latest = self._latest
+            if latest is None or latest == done:
+                self._stop.wait(0.001)
+                continue
+            until = time.monotonic() + 0.02
+            while time.monotonic() < until and not self._stop.is_set():
+                for to, pub in self._pubs.items():
+                    for claimed in range(5):
+                        if claimed != to:
+                            body = {"kind": "message", "obstacle": claimed, "layer": 1}
+                            pub.put(P.encode(P.Frame(self.world, latest[0], latest[1], body, {"hidden": hidden, "position": np.zeros(2, np.float32)})))
+                            self.sent += 1
+                self._stop.wait(0.002)
+            done = latest
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        self._sub = None
+        self._pubs = {}
+        self.client.close()
+
+
+POLICY_HIDDEN = 16
+
+
+def test_a_worker_forging_its_neighbours_messages_changes_no_decision(daemon, tmp_path):
+    """K = 2 in lockstep, six workers, while a seventh session forges worker 5's messages as
+    coming from obstacles 0–4 (the probe of issue 28): every decision still equals the centralized
+    forward pass within 1e-5, and the workers counted the forgeries as refused."""
+    m = 6
+    spec = online_spec(daemon.endpoint, m)
+    path = random_policy_file(tmp_path / "p.npz", spec, seed=5, layers=2, hidden=POLICY_HIDDEN)
+    policy = PolicyFile.load(path)
+    # Every obstacle within everyone's radius: each lists the others, so each round waits for all.
+    config = "max_steps = 40\ncommunication_radius = 50.0\n"
+    launcher = Launcher(str(path), m, daemon.endpoint, deadline_ms=5_000, config=config)
+    monitor = Monitor(daemon.endpoint, launcher.world)
+    forger = Forger(daemon.endpoint, launcher.world, m)
+    try:
+        row = launcher.episode(5, timeout=120.0)
+    finally:
+        forger.close()
+        monitor.close()
+        launcher.close()
+    assert row["defaulted"] == 0, row
+    assert forger.sent > 100, forger.sent
+    worst, steps, _ = compare(policy, monitor, m)
+    assert steps >= 40 // policy.action_repeat - 1, steps
+    assert worst <= 1e-5, f"a forged message changed a decision by {worst}"
+    seen = reports(launcher, m)
+    assert sum(r["refused_messages"] for r in seen.values()) > 0, seen

@@ -138,3 +138,129 @@ async fn oversized_requests_are_refused_and_oversized_actions_dropped() {
     assert_eq!(report.oversized, 2, "{report:?}");
     assert_eq!(report.actions, 1, "only the normal action reached the loop: {report:?}");
 }
+
+/// A navigation of about a second inside one step request, within the default `--max-work`
+/// (14 bodies × 280 000 steps = 3.92 M body-steps).
+const CRAWL: &str =
+    "[offline]\nrounds = 0\nagent_max_speed = 0.0000001\nagent_pref_speed = 0.0000001\nmax_steps = 280000\n";
+
+/// Sends a request without waiting for its reply; the receiver gets the one reply.
+async fn send(
+    s: &zenoh::Session,
+    key: &str,
+    frame: &Frame,
+) -> zenoh::handlers::FifoChannelHandler<zenoh::query::Reply> {
+    s.get(key)
+        .payload(encode(frame))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .timeout(Duration::from_secs(90))
+        .await
+        .unwrap()
+}
+
+async fn reply_of(r: zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>) -> Frame {
+    let reply = tokio::time::timeout(Duration::from_secs(90), r.recv_async()).await.expect("a reply in time").unwrap();
+    decode(&reply.result().expect("a reply, not an error").payload().to_bytes()).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_clients_pipelined_steps_do_not_hold_up_another_clients_requests() {
+    let daemon = Daemon::start(ServeConfig::default()).await;
+    let hostile = client(&daemon.endpoint).await;
+    let calm = client(&daemon.endpoint).await;
+    wait_for_daemon(&hostile, "default").await;
+    wait_for_daemon(&calm, "default").await;
+    let ns = keys::namespace_ctl("default");
+    // The probe: 20 offline worlds, each step of which runs a navigation of ~1 s, stepped at
+    // once by one client; and 5 more steps pipelined on one world (reset, step, reset, …).
+    let mut episodes = vec![];
+    for k in 0..21 {
+        let w = format!("slow{k}");
+        let c = requests::create(&w, "offline_grid").with_config(CRAWL);
+        assert!(matches!(request(&hostile, &ns, &c.frame()).await.header.body, Body::Created { .. }));
+        episodes.push(request(&hostile, &keys::world_ctl("default", &w), &requests::reset(&w, k)).await.header.episode);
+    }
+    let c = requests::create("mine", "online_continuous");
+    assert!(matches!(request(&calm, &ns, &c.frame()).await.header.body, Body::Created { .. }));
+    let mine = keys::world_ctl("default", "mine");
+    let reset = request(&calm, &mine, &requests::reset("mine", 0)).await;
+    let t0 = Instant::now();
+    let mut pending = vec![];
+    for (k, episode) in episodes.iter().enumerate().take(20) {
+        let w = format!("slow{k}");
+        pending
+            .push(send(&hostile, &keys::world_ctl("default", &w), &requests::step(&w, *episode, 0, &[0.0], 1)).await);
+    }
+    let one = keys::world_ctl("default", "slow20");
+    for (k, episode) in (episodes[20]..).take(5).enumerate() {
+        pending.push(send(&hostile, &one, &requests::step("slow20", episode, 0, &[0.0], 1)).await);
+        pending.push(send(&hostile, &one, &requests::reset("slow20", 100 + k as u64)).await);
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let mut worst_hello = Duration::ZERO;
+    for _ in 0..3 {
+        worst_hello = worst_hello.max(hello_latency(&calm, "default").await);
+    }
+    // Another world's step waits its turn behind the 20 worlds' lanes (per-world fairness; the
+    // 5 queued on slow20 count once): it is answered, not starved.
+    let t = Instant::now();
+    let frame = requests::step("mine", reset.header.episode, 0, &[0.0; 20], 2);
+    let stepped = envopt::client::call(&calm, &mine, &frame, Duration::from_secs(90)).await.unwrap();
+    let calm_step = t.elapsed();
+    assert!(matches!(stepped.header.body, Body::StepReply { .. }), "{stepped:?}");
+    let mut answered = 0;
+    for r in pending {
+        let f = reply_of(r).await;
+        assert!(!matches!(f.header.body, Body::Error { .. }), "{f:?}");
+        answered += 1;
+    }
+    let busy = t0.elapsed();
+    eprintln!(
+        "30 pipelined requests (25 steps of ~1 s) took {busy:?}; meanwhile another client's hello: worst \
+         {worst_hello:?}, its step: {calm_step:?}"
+    );
+    assert_eq!(answered, 30, "every pipelined request is answered");
+    assert!(busy > Duration::from_secs(8), "the steps were too short to tell ({busy:?})");
+    assert!(worst_hello <= Duration::from_millis(1500), "a hello waited {worst_hello:?} behind another client's steps");
+    daemon.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_flood_of_junk_owner_tokens_is_capped_and_requests_keep_being_answered() {
+    let limits = Limits { owner_tokens: 4096, ..Limits::default() };
+    let daemon = Daemon::start(ServeConfig { limits, ..ServeConfig::default() }).await;
+    let junk = client(&daemon.endpoint).await;
+    let calm = client(&daemon.endpoint).await;
+    wait_for_daemon(&calm, "default").await;
+    // A third session watches the tokens (one that subscribes to them waits for zenoh to route
+    // each to it; the calm client does not).
+    let watcher = client(&daemon.endpoint).await;
+    let seen = watcher.liveliness().declare_subscriber(keys::all_owner_tokens("default")).await.unwrap();
+    let flood = tokio::spawn(async move {
+        let t = Instant::now();
+        let mut tokens = Vec::new();
+        for k in 0..6000 {
+            let key = keys::owner_token("default", &format!("junk{k}"), "s");
+            tokens.push(junk.liveliness().declare_token(key).await.unwrap());
+        }
+        (t.elapsed(), tokens, junk)
+    });
+    let mut worst = Duration::ZERO;
+    while !flood.is_finished() {
+        worst = worst.max(hello_latency(&calm, "default").await);
+    }
+    let (took, tokens, junk) = tokio::time::timeout(Duration::from_secs(60), flood).await.unwrap().unwrap();
+    // The daemon (the router) has taken in the tokens once this client has seen them all:
+    // declarations reach subscribers seconds after they were made.
+    for _ in 0..6000 {
+        tokio::time::timeout(Duration::from_secs(60), seen.recv_async()).await.expect("every token is routed").unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    worst = worst.max(hello_latency(&calm, "default").await);
+    eprintln!("6 000 junk owner tokens declared in {took:?}; hello meanwhile: worst {worst:?}");
+    assert!(worst < Duration::from_secs(1), "a hello waited {worst:?} during the token flood");
+    let report = daemon.stop().await;
+    drop(tokens);
+    drop(junk);
+    assert_eq!(report.refused_tokens, 6000 - 4096, "{report:?}");
+}

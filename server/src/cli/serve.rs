@@ -99,6 +99,9 @@ pub struct LimitArgs {
     /// Body-steps (bodies × simulation steps, summed over worlds) one request may simulate.
     #[arg(long, default_value_t = Limits::default().work_per_request)]
     pub max_work: u64,
+    /// Owner liveliness tokens tracked per namespace (beyond, new ones are ignored and logged).
+    #[arg(long, default_value_t = Limits::default().owner_tokens)]
+    pub max_owner_tokens: usize,
 }
 
 impl LimitArgs {
@@ -114,6 +117,7 @@ impl LimitArgs {
             ("--max-action-bytes", self.max_action_bytes as u64),
             ("--max-queued-bytes", self.max_queued_bytes as u64),
             ("--max-work", self.max_work),
+            ("--max-owner-tokens", self.max_owner_tokens as u64),
         ];
         if let Some((flag, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(SimError::config(*flag, "must be at least 1"));
@@ -143,6 +147,7 @@ impl LimitArgs {
             action_bytes: self.max_action_bytes,
             queued_bytes: self.max_queued_bytes,
             work_per_request: self.max_work,
+            owner_tokens: self.max_owner_tokens,
         })
     }
 }

@@ -21,6 +21,8 @@ pub struct ServeReport {
     /// Episodes recorded (`--record`), and recordings that could not be written.
     pub recorded: u64,
     pub unrecorded: u64,
+    /// Owner tokens ignored beyond `--max-owner-tokens`.
+    pub refused_tokens: u64,
 }
 
 /// Counters and the queue budget, shared by the zenoh callbacks and the loops.
@@ -35,6 +37,7 @@ pub(super) struct Shared {
     pub(super) states: AtomicU64,
     pub(super) recorded: AtomicU64,
     pub(super) unrecorded: AtomicU64,
+    pub(super) refused_tokens: AtomicU64,
     /// Bytes of the requests and actions in every queue now.
     pub(super) queued_bytes: AtomicUsize,
 }
@@ -52,6 +55,7 @@ impl Shared {
             states: get(&self.states),
             recorded: get(&self.recorded),
             unrecorded: get(&self.unrecorded),
+            refused_tokens: get(&self.refused_tokens),
         }
     }
 

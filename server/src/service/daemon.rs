@@ -88,7 +88,7 @@ impl Daemon {
             registry.cancel = cancel.clone();
             registry.record = config.record.is_some();
             registry.lease_grace = config.lease_grace;
-            let owners = Arc::new(OwnerTable::default());
+            let owners = Arc::new(OwnerTable::new(config.limits.owner_tokens));
             let (table, name) = (owners.clone(), ns.clone());
             subscribers.push(
                 session
@@ -145,7 +145,7 @@ impl Daemon {
                 None
             };
             tokens.push(session.liveliness().declare_token(keys::daemon_token(ns)).await.map_err(zerr)?);
-            namespaces.push(Namespace { registry, owners, rx, state_interest });
+            namespaces.push(Namespace { registry, owners, rx, lanes: Default::default(), state_interest });
             info!(namespace = %ns, listen = ?config.listen, connect = ?config.connect, "serving");
         }
         let (publish, mut pub_rx) = mpsc::channel::<Publication>(PUBLISH_CAPACITY);
@@ -216,12 +216,17 @@ impl Daemon {
             if let Some(p) = ns.state_interest.take() {
                 p.undeclare().await.map_err(zerr)?;
             }
-            while let Ok(incoming) = ns.rx.try_recv() {
+            let queued = ns.lanes.drain().into_iter().map(|w| w.incoming);
+            let arrived = std::iter::from_fn(|| ns.rx.try_recv().ok());
+            for incoming in queued.chain(arrived).collect::<Vec<_>>() {
                 if let Incoming::Query { scope, query, .. } = incoming {
                     let e = RequestError::new(ErrorCode::ShuttingDown, "the daemon is shutting down");
                     let _ = query.reply(query.key_expr().clone(), encode(&e.frame(scope.world(), 0, 0))).await;
                 }
             }
+        }
+        for ns in &self.namespaces {
+            self.shared.refused_tokens.fetch_add(ns.owners.refused(), Ordering::Relaxed);
         }
         let report = self.shared.report();
         info!(
@@ -232,6 +237,7 @@ impl Daemon {
             overloaded = report.overloaded,
             oversized = report.oversized,
             states = report.states,
+            refused_tokens = report.refused_tokens,
             "shutting down"
         );
         drop(self.publish);

@@ -44,6 +44,10 @@ pub struct Limits {
     /// navigation (run to its end inside the last design step) could exceed it is refused at
     /// creation; a batched step beyond it is refused before any world steps.
     pub work_per_request: u64,
+    /// Owner liveliness tokens tracked per namespace (default: 16 384, one per learner session
+    /// is usual). Beyond it new tokens are ignored, counted and logged: a flood of junk tokens
+    /// costs the daemon O(log n) each and cannot grow its memory without bound.
+    pub owner_tokens: usize,
 }
 
 impl Default for Limits {
@@ -61,6 +65,7 @@ impl Default for Limits {
             action_bytes: 64 << 10,
             queued_bytes: 64 << 20,
             work_per_request: 4_000_000,
+            owner_tokens: 16_384,
         }
     }
 }

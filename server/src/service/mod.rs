@@ -5,15 +5,15 @@
 //! declares a liveliness token, the namespace and world control queryables, and a subscriber for
 //! decentralized actions. Everything that arrives for a namespace goes through its own bounded
 //! queue into its own loop, which owns that namespace's worlds: requests are handled one at a
-//! time, in arrival order, no locks, and a step in flight always finishes before shutdown.
+//! time, in arrival order per world and in turns between worlds (`lanes`), no locks, and a step in flight always finishes before shutdown.
 //! Namespaces run apart, so a long request in one does not hold up another.
 //!
 //! ## Layout (dependencies point down only)
 //! - [`daemon`]: the [`Daemon`]: zenoh declarations, the loops, shutdown and drain;
 //!   [`run_blocking`] with its signals.
 //! - [`config`]: [`ServeConfig`] and the zenoh configuration made of it.
-//! - `namespace`: one namespace's loop; `ingress`: the zenoh callbacks' queues; `owners`: the
-//!   live owner tokens; `publisher`: encoding and putting publications (declared publishers);
+//! - `namespace`: one namespace's loop; `ingress`: the zenoh callbacks' queues; `lanes`: the
+//!   fair order in which a loop serves what waits (per world); `owners`: the live owner tokens; `publisher`: encoding and putting publications (declared publishers);
 //!   [`counters`]: what the daemon counts ([`ServeReport`]).
 //! - [`registry`]: the only place that turns requests, actions and ticks into replies and
 //!   publications (no network): admission and leases, the batched step, the decentralized path.
@@ -27,6 +27,7 @@ pub mod counters;
 pub mod daemon;
 pub mod decentralized;
 mod ingress;
+mod lanes;
 pub mod limits;
 mod namespace;
 mod owners;

@@ -6,12 +6,13 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Instant;
 
-use envopt_protocol::{decode, encode, Body, ErrorCode};
+use envopt_protocol::{decode, encode, Body, DecodeError, ErrorCode, Frame};
 use tokio::sync::{mpsc, watch};
 use tracing::{debug, warn};
 
 use super::counters::Shared;
-use super::ingress::Incoming;
+use super::ingress::{Incoming, QUEUE_CAPACITY};
+use super::lanes::{Lane, Lanes};
 use super::owners::OwnerTable;
 use super::registry::{OnAction, Registry};
 use super::request::{Publication, Reply, RequestError, Scope};
@@ -21,6 +22,8 @@ pub(super) struct Namespace {
     pub(super) registry: Registry,
     pub(super) owners: Arc<OwnerTable>,
     pub(super) rx: mpsc::Receiver<Incoming>,
+    /// What was taken from `rx` and waits for its turn (see [`lanes`](super::lanes)).
+    pub(super) lanes: Lanes<Work>,
     /// Declared for its matching status only (puts go to each world's own key): states are
     /// built and sent only while somebody subscribes.
     pub(super) state_interest: Option<zenoh::pubsub::Publisher<'static>>,
@@ -81,7 +84,52 @@ impl LoopContext {
     }
 }
 
+/// One piece of work in its lane: requests are decoded on arrival, to find their lane (light,
+/// or the world they create or step first), and handled from that decoding.
+pub(super) struct Work {
+    pub(super) incoming: Incoming,
+    decoded: Option<Result<Frame, DecodeError>>,
+}
+
+impl Work {
+    fn new(incoming: Incoming) -> (Lane, Work) {
+        let (lane, decoded) = match &incoming {
+            Incoming::Query { scope, query, .. } => {
+                // Decoded once, here: the lane depends on the request's kind and worlds. A
+                // queued request thus holds its payload and its decoding (both within
+                // --max-queued-bytes twice over).
+                let decoded = query.payload().map(|p| decode(&p.to_bytes()));
+                let lane = match (scope, decoded.as_ref().map(|d| d.as_ref().map(|f| &f.header.body))) {
+                    (_, None | Some(Err(_))) => Lane::Light,
+                    (
+                        _,
+                        Some(Ok(Body::Hello { .. } | Body::List {} | Body::Spec {} | Body::State {} | Body::Close {})),
+                    ) => Lane::Light,
+                    (Scope::World(w), _) => Lane::World(w.clone()),
+                    (Scope::Namespace, Some(Ok(Body::Create { world, .. }))) => Lane::World(world.clone()),
+                    (Scope::Namespace, Some(Ok(Body::Step { worlds }))) if !worlds.is_empty() => {
+                        Lane::World(worlds[0].world.clone())
+                    }
+                    (Scope::Namespace, _) => Lane::Namespace,
+                };
+                (lane, decoded)
+            }
+            Incoming::Action { world, .. } => (Lane::World(world.clone()), None),
+        };
+        (lane, Work { incoming, decoded })
+    }
+}
+
 impl Namespace {
+    /// Moves what arrived into the lanes (as much as they may hold).
+    fn take_arrivals(&mut self) {
+        while self.lanes.len() < QUEUE_CAPACITY {
+            let Ok(incoming) = self.rx.try_recv() else { break };
+            let (lane, work) = Work::new(incoming);
+            self.lanes.push(lane, work);
+        }
+    }
+
     pub(super) async fn run(mut self, mut ctx: LoopContext) -> Namespace {
         loop {
             // Due deadlines and ticks once per turn, then one request or action: neither a
@@ -92,6 +140,21 @@ impl Namespace {
                 let publications = ctx.compute(|| self.registry.on_timer(now));
                 ctx.write_recordings(&mut self.registry);
                 ctx.enqueue(publications).await;
+            }
+            if self.owners.dirty() {
+                self.registry.owners_changed(self.owners.take_changes(), Instant::now());
+            }
+            self.take_arrivals();
+            if let Some((lane, work)) = self.lanes.pop() {
+                if ctx.stop.has_changed().unwrap_or(true) {
+                    self.lanes.push(lane, work);
+                    break;
+                }
+                self.handle(work, &ctx).await;
+                // What arrived meanwhile goes ahead of this lane's next item.
+                self.take_arrivals();
+                self.lanes.served(lane);
+                continue;
             }
             let due = self.registry.next_due();
             let sleep = async {
@@ -104,26 +167,28 @@ impl Namespace {
                 biased;
                 _ = ctx.stop.changed() => break,
                 incoming = self.rx.recv() => match incoming {
-                    Some(incoming) => self.handle(incoming, &ctx).await,
+                    Some(incoming) => {
+                        let (lane, work) = Work::new(incoming);
+                        self.lanes.push(lane, work);
+                    }
                     None => break,
                 },
-                () = self.owners.changed.notified() => {
-                    self.registry.update_leases(self.owners.present(), Instant::now());
-                }
+                () = self.owners.changed.notified() => {}
                 _ = sleep => {}
             }
         }
         self
     }
 
-    async fn handle(&mut self, incoming: Incoming, ctx: &LoopContext) {
+    async fn handle(&mut self, work: Work, ctx: &LoopContext) {
+        let Work { incoming, decoded } = work;
         ctx.shared.release(incoming.bytes());
         match incoming {
             Incoming::Query { scope, query, .. } => {
                 ctx.shared.requests.fetch_add(1, Ordering::Relaxed);
                 self.refresh_state_interest().await;
                 let registry = &mut self.registry;
-                let (reply, publications) = ctx.compute(|| handle_query(registry, &scope, &query));
+                let (reply, publications) = ctx.compute(|| handle_query(registry, &scope, &query, decoded));
                 let bytes = if !envopt_protocol::codec::within_limits(&reply.bytes) {
                     ctx.shared.errors.fetch_add(1, Ordering::Relaxed);
                     let message = format!(
@@ -178,14 +243,19 @@ impl Namespace {
 }
 
 /// Decodes and handles one query: exactly one reply frame.
-fn handle_query(registry: &mut Registry, scope: &Scope, query: &zenoh::query::Query) -> (Reply, Vec<Publication>) {
+fn handle_query(
+    registry: &mut Registry,
+    scope: &Scope,
+    query: &zenoh::query::Query,
+    decoded: Option<Result<Frame, DecodeError>>,
+) -> (Reply, Vec<Publication>) {
     let world = scope.world();
     let error = |code, message: String| (RequestError::new(code, message).frame(world, 0, 0).into(), Vec::new());
-    let Some(payload) = query.payload() else {
+    let decoded = decoded.or_else(|| query.payload().map(|p| decode(&p.to_bytes())));
+    let Some(decoded) = decoded else {
         return error(ErrorCode::Malformed, "the request has no payload".into());
     };
-    let bytes = payload.to_bytes();
-    let frame = match decode(&bytes) {
+    let frame = match decoded {
         Ok(f) => f,
         Err(envopt_protocol::DecodeError::VersionMismatch { peer, ours }) => {
             return error(

@@ -12,7 +12,25 @@ impl Registry {
     /// is not among them is closed `lease_grace` after it was first missed (by
     /// [`Registry::on_timer`]); one whose owner is back keeps running.
     pub fn update_leases(&mut self, present: BTreeSet<String>, now: Instant) {
-        self.owners_present = present;
+        let mut changes: Vec<(String, bool)> =
+            self.owners_present.difference(&present).map(|o| (o.clone(), false)).collect();
+        changes.extend(present.difference(&self.owners_present).map(|o| (o.clone(), true)));
+        self.owners_changed(changes, now);
+    }
+
+    /// Tells the registry which owners came (`true`) or went (`false`); see
+    /// [`Registry::update_leases`]. Costs O(log n) per change plus one pass over the worlds.
+    pub fn owners_changed(&mut self, changes: Vec<(String, bool)>, now: Instant) {
+        if changes.is_empty() {
+            return;
+        }
+        for (owner, present) in &changes {
+            if *present {
+                self.owners_present.insert(owner.clone());
+            } else {
+                self.owners_present.remove(owner);
+            }
+        }
         let grace = self.lease_grace;
         for e in self.worlds.values_mut() {
             let Some(owner) = &e.owner else { continue };
