@@ -49,6 +49,9 @@ pub enum ErrorCode {
     UnexpectedMessage,
     /// No world with that id.
     WorldNotFound,
+    /// The world was closed because its owner held no liveliness token for the lease grace
+    /// (`envopt serve --lease-grace-ms`); the message names the owner and the grace.
+    LeaseExpired,
     /// A world with that id exists already.
     WorldExists,
     /// Bad ids, bad scenario config.

@@ -246,6 +246,17 @@ fn a_world_is_closed_a_grace_period_after_its_owner_is_gone_unless_the_owner_com
     let left: Vec<&String> = r.worlds.keys().collect();
     assert_eq!(left, ["b", "free"], "alice's worlds are closed, bob's and the unowned one stay");
     assert_eq!(r.expired, 2);
+    // A request on one of them says why it is gone, at its key and in a batch.
+    let (code, message) = error_of(&at(&mut r, "a1", requests::reset("a1", 0)));
+    assert_eq!(code, ErrorCode::LeaseExpired, "{message}");
+    assert!(message.contains("\"alice\"") && message.contains("10000 ms") && message.contains("--lease-grace-ms"), "{message}");
+    let batch = requests::step_batch(&[WorldRef { world: "a2".into(), episode: 1, step: 0 }], &[0.0; 20], 2);
+    assert_eq!(error_of(&ns(&mut r, batch)).0, ErrorCode::LeaseExpired);
+    // A name never used is just not found; a re-created name forgets its expiry.
+    assert_eq!(error_of(&at(&mut r, "never", requests::reset("never", 0))).0, ErrorCode::WorldNotFound);
+    created(&ns(&mut r, requests::create("a1", "online_continuous").frame()));
+    assert!(matches!(at(&mut r, "a1", requests::close("a1")).header.body, Body::Closed {}));
+    assert_eq!(error_of(&at(&mut r, "a1", requests::reset("a1", 0))).0, ErrorCode::WorldNotFound);
     // A later absence of bob starts a new grace period from then.
     r.update_leases(present(&[]), t0 + Duration::from_secs(20));
     assert_eq!(r.next_due(), Some(t0 + Duration::from_secs(30)));

@@ -18,10 +18,46 @@ HOLDER = Path(__file__).with_name("holder.py")
 GRACE_S = 2.0
 
 
-def holder(endpoint: str, owner: str, n: int, prefix: str) -> subprocess.Popen:
-    p = subprocess.Popen([sys.executable, str(HOLDER), endpoint, owner, str(n), prefix], stdout=subprocess.PIPE, text=True)
+def holder(endpoint: str, owner: str, n: int, prefix: str, *extra: str, env: dict | None = None) -> subprocess.Popen:
+    stdin = subprocess.PIPE if extra else None
+    p = subprocess.Popen([sys.executable, str(HOLDER), endpoint, owner, str(n), prefix, *extra], stdin=stdin, stdout=subprocess.PIPE, text=True, env=env)
     assert p.stdout.readline().strip() == "ready"
     return p
+
+
+def test_a_paused_learner_finds_its_worlds_closed_by_a_typed_lease_expired(leased):
+    """SIGSTOP for longer than the learner's zenoh link lease (1 s here) plus the grace (2 s):
+    its worlds are closed meanwhile, and after SIGCONT its step gets LeaseExpired, naming the
+    owner and --lease-grace-ms; a pause within the link lease loses nothing."""
+    import os
+    import signal
+
+    env = {**os.environ, "ENVOPT_ZENOH_LEASE_MS": "1000"}
+    p = holder(leased.endpoint, "paused", 2, "p", "--commands", env=env)
+    watcher = Client(leased.endpoint, owner=False)
+
+    def step() -> str:
+        p.stdin.write("step\n")
+        p.stdin.flush()
+        return p.stdout.readline().strip()
+
+    try:
+        assert step() == "ok"
+        p.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)
+        p.send_signal(signal.SIGCONT)
+        assert step() == "ok", "a pause within the link lease loses nothing"
+        p.send_signal(signal.SIGSTOP)
+        wait_for(lambda: watcher.worlds() == [], 1.0 + GRACE_S + 5.0, "the paused learner's worlds closed")
+        p.send_signal(signal.SIGCONT)
+        said = step()
+        assert said.startswith("LeaseExpired: "), said
+        assert "'paused'" in said or '"paused"' in said, said
+        assert "lease grace of 2000 ms" in said and "--lease-grace-ms" in said, said
+    finally:
+        watcher.close()
+        p.kill()
+        p.wait(10)
 
 
 @pytest.fixture

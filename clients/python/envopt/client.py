@@ -93,6 +93,11 @@ def check_endpoint(endpoint: str) -> str:
 
 # A zenoh configuration file (JSON5) every client of this process starts from, when none is given.
 ZENOH_CONFIG_ENV = "ENVOPT_ZENOH_CONFIG"
+# zenoh's link lease (transport/link/tx/lease) this client announces, in ms (zenoh's default:
+# 10 000). The daemon's router drops a client's liveliness tokens, and so starts the lease grace
+# of its worlds, once the client has been silent for this long (a SIGSTOP, a debugger's break):
+# a world then outlives a pause of this lease plus the daemon's --lease-grace-ms.
+ZENOH_LEASE_ENV = "ENVOPT_ZENOH_LEASE_MS"
 
 
 def _insert_json5(conf: zenoh.Config, key: str, value: str) -> None:
@@ -123,6 +128,11 @@ def zenoh_config(endpoint: str, config_file: "str | os.PathLike[str] | None" = N
     except zenoh.ZError as e:
         raise ValueError(f"endpoint {endpoint!r}: {zenoh_reason(e)}") from None
     _insert_json5(conf, "scouting/multicast/enabled", "false")
+    lease = os.environ.get(ZENOH_LEASE_ENV)
+    if lease:
+        if not lease.isdigit() or int(lease) < 100:
+            raise ValueError(f"${ZENOH_LEASE_ENV} = {lease!r}: the link lease must be a whole number of milliseconds, at least 100")
+        _insert_json5(conf, "transport/link/tx/lease", lease)
     return conf
 
 
@@ -142,7 +152,10 @@ class Client:
     id). The client holds the liveliness token ``envopt/<ns>/owner/<owner>/<zid>`` while its
     session is open; once no session holds a token of that owner, the daemon closes the
     owner's worlds after its grace period (``serve --lease-grace-ms``, 30 s by default). A
-    process that restarts with the same ``owner`` within the grace period keeps them.
+    process that restarts with the same ``owner`` within the grace period keeps them. A paused
+    process (SIGSTOP, a debugger) loses its token once zenoh's link lease runs out
+    (``$ENVOPT_ZENOH_LEASE_MS``, 10 s by default), and its worlds the grace period after; a step
+    on one of them then raises :class:`LeaseExpired`.
     ``owner=False`` creates worlds without a lease: they live until closed.
     """
 

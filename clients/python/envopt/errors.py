@@ -26,6 +26,13 @@ class WorldNotFound(EnvOptError):
     """No world with that id in the namespace."""
 
 
+class LeaseExpired(WorldNotFound):
+    """The world was closed because its owner held no liveliness token for the daemon's lease
+    grace (``envopt serve --lease-grace-ms``): a learner paused (SIGSTOP, a debugger, a long
+    update) for longer than that loses its worlds. A :class:`WorldNotFound`, so code that
+    recreates missing worlds handles it too."""
+
+
 class Timeout(EnvOptError):
     """A reply did not arrive before the deadline."""
 
@@ -55,6 +62,7 @@ _BY_CODE: dict[str | None, type[EnvOptError]] = {
     "malformed": ProtocolMismatch,
     "invalid_action": InvalidAction,
     "world_not_found": WorldNotFound,
+    "lease_expired": LeaseExpired,
     "shutting_down": DaemonUnavailable,
     "limit_exceeded": LimitExceeded,
     # A reply that would exceed the frame limits is a limit too (use smaller batches).

@@ -51,7 +51,10 @@ impl Registry {
             .map(|(k, _)| k.clone())
             .collect();
         for w in &gone {
-            self.close_world(w);
+            if let Some(e) = self.close_world(w) {
+                let owner = e.owner.unwrap_or_default();
+                self.retired.leases.insert(w.clone(), (owner, self.lease_grace, now));
+            }
             self.expired += 1;
         }
         gone

@@ -50,6 +50,9 @@ pub(super) struct Retired {
     /// Names in the order they were closed (oldest first), for pruning.
     pub(super) order: VecDeque<String>,
     pub(super) floor: u64,
+    /// Names closed because their owner's lease ran out (the owner, the grace, when), kept
+    /// as long as the name: a request on one gets `lease_expired` rather than `world_not_found`.
+    pub(super) leases: BTreeMap<String, (String, std::time::Duration, std::time::Instant)>,
 }
 
 impl Retired {
@@ -62,12 +65,14 @@ impl Retired {
                 if let Some(e) = self.last_episode.remove(&old) {
                     self.floor = self.floor.max(e);
                 }
+                self.leases.remove(&old);
             }
         }
     }
 
     /// The episode id a (re-)created world starts from; forgets the name.
     pub(super) fn take(&mut self, world: &str) -> u64 {
+        self.leases.remove(world);
         match self.last_episode.remove(world) {
             Some(e) => {
                 self.order.retain(|w| w != world);
@@ -149,6 +154,19 @@ impl Registry {
     }
 
     pub(super) fn not_found(&self, world: &str) -> RequestError {
+        if let Some((owner, grace, when)) = self.retired.leases.get(world) {
+            return RequestError::new(
+                ErrorCode::LeaseExpired,
+                format!(
+                    "world {world:?} in namespace {:?} was closed {:.1} s ago: its owner {owner:?} held no liveliness \
+                     token for the lease grace of {} ms (a learner paused longer than that loses its worlds; \
+                     raise envopt serve --lease-grace-ms)",
+                    self.namespace,
+                    when.elapsed().as_secs_f64(),
+                    grace.as_millis()
+                ),
+            );
+        }
         RequestError::new(ErrorCode::WorldNotFound, format!("no world {world:?} in namespace {:?}", self.namespace))
     }
 
