@@ -246,6 +246,11 @@ pub enum Body {
         capabilities: Vec<String>,
         namespace: String,
         worlds: Vec<String>,
+        /// The largest request the daemon takes (`--max-request-bytes`): clients refuse a larger
+        /// one before sending it, with the daemon's own `limit_exceeded` message. Absent from
+        /// daemons before it (0: unknown).
+        #[serde(default)]
+        max_request_bytes: u64,
     },
     /// Create a world (namespace ctl). `config` is TOML text as for `envopt --config`.
     Create {

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     _Pending = tuple[threading.Event, list[zenoh.Reply]]
 
 from . import protocol as P
-from .errors import DaemonUnavailable, EnvOptError, ForkedProcess, ProtocolMismatch, Timeout, from_reply
+from .errors import DaemonUnavailable, EnvOptError, ForkedProcess, LimitExceeded, ProtocolMismatch, Timeout, from_reply
 from .state import WorldState
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -176,6 +176,8 @@ class Client:
         self.owner: str | None = None
         self._owner_token: zenoh.LivelinessToken | None = None
         self._held: list[zenoh.LivelinessToken] = []  # tokens that live as long as this client (hold)
+        # The largest request sent (the daemon's, from its hello reply; the frame limit before).
+        self.max_request_bytes = P.MAX_FRAME_BYTES
         if owner is not None and owner is not False and (error := P.id_error("owner", owner)) is not None:
             raise ValueError(error)
         conf = _config(endpoint, zenoh_config)  # a malformed endpoint is a ValueError, not a missing daemon
@@ -195,6 +197,8 @@ class Client:
             self._wait_for_daemon(max(deadline - time.monotonic(), 0.5))
             hello = P.Frame("", 0, 0, {"kind": "hello", "client": "envopt-python", "capabilities": []})
             self.hello_reply: P.Frame = self.request(P.namespace_ctl(namespace), hello)
+            # The daemon's --max-request-bytes (older daemons do not say: the frame limit).
+            self.max_request_bytes = int(self.hello_reply.body.get("max_request_bytes") or P.MAX_FRAME_BYTES)
         except BaseException:
             self.close()
             raise
@@ -271,7 +275,16 @@ class Client:
         handler = zenoh.handlers.Callback(on_reply, got.set, indirect=False)
         if self.session is None:
             raise DaemonUnavailable(f"{key}: the client is closed")
-        self.session.get(key, payload=P.encode(frame), timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK, handler=handler)
+        payload = P.encode(frame)
+        if len(payload) > self.max_request_bytes:
+            # Refused here, with the daemon's own message: beyond zenoh's message limit a request
+            # would be dropped on the way, and the caller would only see a timeout.
+            raise LimitExceeded(
+                f"request size in bytes: {len(payload)} is beyond the daemon's limit --max-request-bytes = {self.max_request_bytes}"
+                " (refused before sending: use smaller batches)",
+                "limit_exceeded",
+            )
+        self.session.get(key, payload=payload, timeout=timeout, congestion_control=zenoh.CongestionControl.BLOCK, handler=handler)
         return got, box
 
     @staticmethod

@@ -147,3 +147,32 @@ def test_spawn_daemon_without_a_binary_is_one_line_not_a_traceback(argv, tmp_pat
     assert out.returncode == 2, out.stderr
     assert "Traceback" not in out.stderr and out.stderr.strip().count("\n") == 0, out.stderr
     assert "no envopt binary" in out.stderr and "ENVOPT_BIN" in out.stderr, out.stderr
+
+
+def test_a_request_beyond_the_daemons_limit_is_refused_before_it_is_sent():
+    """The hello reply carries --max-request-bytes; a larger request (2 MiB of config against
+    1 MiB, and 65 MiB, beyond zenoh's own message limit, which used to time out after the client's
+    timeout) is a LimitExceeded at once, with the daemon's message; the daemon never saw it."""
+    import envopt
+
+    d = start_daemon("--max-request-bytes", str(1 << 20))
+    try:
+        with Client(d.endpoint, owner=False) as c:
+            assert c.max_request_bytes == 1 << 20
+            for size in (2 << 20, 65 << 20):
+                t = time.monotonic()
+                with pytest.raises(LimitExceeded) as e:
+                    c.create("big", "online_continuous", config="#" * size)
+                assert time.monotonic() - t < 1.0
+                assert "--max-request-bytes = 1048576" in str(e.value) and "before sending" in str(e.value), e.value
+            # Just under the limit reaches the daemon (a config of comments only is valid TOML).
+            c.create("fits", "online_continuous", config="#" * ((1 << 20) - 4096))
+            assert c.worlds() == ["fits"]
+            # A client that does not know the limit (an older daemon's hello) sends, and the
+            # daemon refuses it by the same message.
+            c.max_request_bytes = envopt.protocol.MAX_FRAME_BYTES
+            with pytest.raises(LimitExceeded) as e:
+                c.create("big", "online_continuous", config="#" * (2 << 20))
+            assert "--max-request-bytes = 1048576" in str(e.value) and "before sending" not in str(e.value), e.value
+    finally:
+        assert d.stop() == 0

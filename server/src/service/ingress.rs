@@ -44,9 +44,7 @@ pub(super) fn queue_query(
     let refuse = |query: &zenoh::query::Query, scope: &Scope, e: RequestError| {
         let _ = query.reply(query.key_expr().clone(), encode(&e.frame(scope.world(), 0, 0))).wait();
     };
-    if let Err(e) = Limits::check("--max-request-bytes", limits.request_bytes as u64, bytes as u64, || {
-        "request size in bytes".to_string()
-    }) {
+    if let Err(e) = Limits::check_request_bytes(limits.request_bytes, bytes) {
         shared.oversized.fetch_add(1, Ordering::Relaxed);
         return refuse(&query, &scope, e);
     }

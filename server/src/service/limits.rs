@@ -71,6 +71,12 @@ impl Default for Limits {
 }
 
 impl Limits {
+    /// Fails with `limit_exceeded` for a request of `bytes` beyond `--max-request-bytes` (the
+    /// message clients repeat when they refuse such a request before sending it).
+    pub fn check_request_bytes(limit: usize, bytes: usize) -> Result<(), RequestError> {
+        Self::check("--max-request-bytes", limit as u64, bytes as u64, || "request size in bytes".to_string())
+    }
+
     /// Fails with `limit_exceeded` when `asked` exceeds `limit` (named by its `serve` flag).
     pub fn check(flag: &str, limit: u64, asked: u64, what: impl FnOnce() -> String) -> Result<(), RequestError> {
         if asked > limit {

@@ -49,6 +49,7 @@ impl Registry {
                         capabilities: CAPABILITIES.iter().map(|s| s.to_string()).collect(),
                         namespace: self.namespace.clone(),
                         worlds: self.worlds.keys().cloned().collect(),
+                        max_request_bytes: self.limits.request_bytes as u64,
                     },
                 ),
                 none(),
