@@ -97,7 +97,7 @@ pub enum RunError {
     Io(#[from] std::io::Error),
 }
 
-fn phase_name(s: &AnyScenario) -> &'static str {
+pub(crate) fn phase_name(s: &AnyScenario) -> &'static str {
     match s {
         AnyScenario::Offline(o) if matches!(o.phase(), Phase::Design { .. }) => "design",
         _ => "navigate",
@@ -111,7 +111,19 @@ pub fn run_episode<'r>(
     controller: &mut dyn Controller,
     episode: u32,
     seed: u64,
+    recorder: Option<&mut (dyn Recorder + 'r)>,
+) -> Result<EpisodeSummary, RunError> {
+    run_episode_observed(scenario, controller, episode, seed, recorder, &mut |_| {})
+}
+
+/// [`run_episode`], calling `after_step` after every step (the CLI's progress line).
+pub fn run_episode_observed<'r>(
+    scenario: &mut AnyScenario,
+    controller: &mut dyn Controller,
+    episode: u32,
+    seed: u64,
     mut recorder: Option<&mut (dyn Recorder + 'r)>,
+    after_step: &mut dyn FnMut(&AnyScenario),
 ) -> Result<EpisodeSummary, RunError> {
     scenario.as_dyn_mut().reset(seed)?;
     controller.reset(scenario, seed);
@@ -128,6 +140,7 @@ pub fn run_episode<'r>(
         if let Some(r) = recorder.as_deref_mut() {
             r.frame(episode, phase_name(scenario), scenario.as_dyn().world())?;
         }
+        after_step(scenario);
     }
     if let Some(r) = recorder {
         r.end()?;

@@ -366,3 +366,27 @@ fn full_disk_for_the_trajectory_is_refused() {
         &["trajectory", "/dev/full", "No space left"],
     );
 }
+
+#[test]
+fn a_long_offline_navigation_shows_progress_and_is_bounded_by_max_work() {
+    // 14 bodies × 1 000 000 steps of crawling agents: about 3 s here.
+    let crawl =
+        "[offline]\nrounds = 0\nagent_max_speed = 0.0000001\nagent_pref_speed = 0.0000001\nmax_steps = 1000000\n";
+    let config = temp_config("crawl.toml", crawl);
+    let args = ["simulate", "--scenario", "offline_grid", "--config", &config];
+    // Beyond the default --max-work (4 000 000, as the daemon's): refused before running, saying
+    // how to raise it.
+    assert_bad_input(&args, &["--max-work", "14 × 1000000 = 14000000", "raise it with --max-work 14000000"]);
+    let out = envopt(&[&args[..], &["--max-work", "14000000", "--json"]].concat());
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("envopt: episode 0, navigate step ")).collect();
+    assert!(lines.len() >= 2, "a progress line about every second: {stderr}");
+    assert!(lines[0].contains("of at most 1000000"), "{}", lines[0]);
+    // The summary on stdout is unchanged by the progress lines.
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(stdout.lines().count(), 2, "{stdout}");
+    // --quiet: none.
+    let out = envopt(&[&args[..], &["--max-work", "14000000", "--quiet"]].concat());
+    assert!(out.status.success() && out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+}

@@ -249,7 +249,10 @@ fn a_world_is_closed_a_grace_period_after_its_owner_is_gone_unless_the_owner_com
     // A request on one of them says why it is gone, at its key and in a batch.
     let (code, message) = error_of(&at(&mut r, "a1", requests::reset("a1", 0)));
     assert_eq!(code, ErrorCode::LeaseExpired, "{message}");
-    assert!(message.contains("\"alice\"") && message.contains("10000 ms") && message.contains("--lease-grace-ms"), "{message}");
+    assert!(
+        message.contains("\"alice\"") && message.contains("10000 ms") && message.contains("--lease-grace-ms"),
+        "{message}"
+    );
     let batch = requests::step_batch(&[WorldRef { world: "a2".into(), episode: 1, step: 0 }], &[0.0; 20], 2);
     assert_eq!(error_of(&ns(&mut r, batch)).0, ErrorCode::LeaseExpired);
     // A name never used is just not found; a re-created name forgets its expiry.

@@ -37,7 +37,7 @@ pub fn run(args: CompareArgs, out: &mut dyn Write) -> Result<(), CliError> {
             if kind == ScenarioKind::OnlineContinuous && controller == ControllerKind::HeuristicCorridor {
                 continue; // online it acts exactly as `heuristic`
             }
-            let all = run_many(kind, controller, &config, args.seed, args.episodes, None, |_, _, _| Ok(()))?;
+            let all = run_many(kind, controller, &config, args.seed, args.episodes, None, None, |_, _, _| Ok(()))?;
             let summary = summary_json(kind, controller, &all);
             let line = if args.json { summary.to_string() } else { table_row(&summary) };
             writeln!(out, "{line}").map_err(io)?;

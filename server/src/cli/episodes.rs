@@ -6,7 +6,7 @@ use serde_json::json;
 use super::error::CliError;
 use crate::controllers::ControllerKind;
 use crate::metrics::{mean_std, metric_fields, EpisodeSummary};
-use crate::runner::{run_episode, Recorder};
+use crate::runner::{run_episode_observed, Recorder};
 use crate::scenarios::{AnyScenario, ScenarioConfig, ScenarioKind};
 use crate::sim::SimError;
 
@@ -46,8 +46,73 @@ pub fn summary_json(scenario: ScenarioKind, controller: ControllerKind, all: &[E
     serde_json::Value::Object(obj)
 }
 
+/// Body-steps (agents plus obstacles, times simulation steps) an offline navigation may take,
+/// as the daemon's `--max-work` bounds the navigation run inside one request; beyond it the
+/// command refuses the config before running and says how to raise the bound.
+pub(super) fn check_work(kind: ScenarioKind, config: &ScenarioConfig, max_work: u64) -> Result<(), CliError> {
+    if max_work == 0 {
+        return Err(SimError::config("--max-work", "must be at least 1").into());
+    }
+    if kind != ScenarioKind::OfflineGrid {
+        return Ok(());
+    }
+    let c = &config.offline;
+    let work = (c.agents.saturating_add(c.obstacles) as u64).saturating_mul(u64::from(c.max_steps.max(1)));
+    if work > max_work {
+        return Err(SimError::config(
+            "--max-work",
+            format!(
+                "the offline navigation may take (agents + obstacles) × max_steps = {} × {} = {work} body-steps, \
+                 beyond --max-work = {max_work} (about a second per 4 000 000 here); raise it with --max-work {work}",
+                c.agents + c.obstacles,
+                c.max_steps
+            ),
+        )
+        .into());
+    }
+    Ok(())
+}
+
+/// Says on stderr, about once a second, how far a long episode got (nothing for episodes that
+/// end within a second).
+pub(super) struct Progress {
+    started: std::time::Instant,
+    last: std::time::Instant,
+    steps: u64,
+    /// Seconds between lines.
+    pub(super) every: f64,
+}
+
+impl Progress {
+    pub(super) fn new() -> Self {
+        let now = std::time::Instant::now();
+        Self { started: now, last: now, steps: 0, every: 1.0 }
+    }
+
+    fn restart(&mut self) {
+        *self = Self { every: self.every, ..Self::new() };
+    }
+
+    fn after_step(&mut self, episode: u32, scenario: &AnyScenario, max: u32) {
+        self.steps += 1;
+        // The clock is read every 1 024 steps only: an episode's own steps cost microseconds.
+        if self.steps % 1024 != 0 || self.last.elapsed().as_secs_f64() < self.every {
+            return;
+        }
+        self.last = std::time::Instant::now();
+        let phase = crate::runner::phase_name(scenario);
+        let step = scenario.as_dyn().world().step_index;
+        eprintln!(
+            "envopt: episode {episode}, {phase} step {step} of at most {max} ({:.0} %), {:.1} s",
+            100.0 * f64::from(step) / f64::from(max.max(1)),
+            self.started.elapsed().as_secs_f64()
+        );
+    }
+}
+
 /// Runs `episodes` episodes; `each` sees every episode's metrics as it ends, and an error it
-/// returns ends the run.
+/// returns ends the run. `progress` (if any) prints how far a long episode got.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn run_many<'r>(
     kind: ScenarioKind,
     controller: ControllerKind,
@@ -55,6 +120,7 @@ pub(super) fn run_many<'r>(
     seed: u64,
     episodes: u32,
     mut recorder: Option<&mut (dyn Recorder + 'r)>,
+    mut progress: Option<&mut Progress>,
     mut each: impl FnMut(u32, u64, &EpisodeSummary) -> Result<(), CliError>,
 ) -> Result<Vec<EpisodeSummary>, CliError> {
     let mut scenario = AnyScenario::new(kind, config)?;
@@ -62,7 +128,19 @@ pub(super) fn run_many<'r>(
     let mut all = Vec::new();
     for e in 0..episodes {
         let s = seed.wrapping_add(e as u64);
-        let m = run_episode(&mut scenario, ctrl.as_mut(), e, s, recorder.as_deref_mut())?;
+        if let Some(p) = progress.as_deref_mut() {
+            p.restart();
+        }
+        let max = match kind {
+            ScenarioKind::OfflineGrid => config.offline.max_steps,
+            ScenarioKind::OnlineContinuous => config.online.max_steps,
+        };
+        let mut after = |sc: &AnyScenario| {
+            if let Some(p) = progress.as_deref_mut() {
+                p.after_step(e, sc, max);
+            }
+        };
+        let m = run_episode_observed(&mut scenario, ctrl.as_mut(), e, s, recorder.as_deref_mut(), &mut after)?;
         each(e, s, &m)?;
         all.push(m);
     }

@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use serde_json::json;
 
-use super::episodes::{check_episodes, metrics_json, run_many, summary_json, table_header, table_row};
+use super::episodes::{
+    check_episodes, check_work, metrics_json, run_many, summary_json, table_header, table_row, Progress,
+};
 use super::error::CliError;
 use super::scenario_args::{load_config, ScenarioArgs};
 use crate::controllers::ControllerKind;
@@ -35,6 +37,13 @@ pub struct SimulateArgs {
     /// Write every body's positions per step to this file (JSON Lines).
     #[arg(long)]
     pub trajectory: Option<PathBuf>,
+    /// Body-steps ((agents + obstacles) × max_steps) an offline navigation may take, as in
+    /// `envopt serve` (about a second per 4 000 000 here); a config beyond it is refused.
+    #[arg(long, default_value_t = crate::service::Limits::default().work_per_request)]
+    pub max_work: u64,
+    /// No progress lines on stderr (a long episode prints one about every second).
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// A write to the trajectory file that failed.
@@ -46,6 +55,10 @@ fn trajectory_write_error(path: &Path, e: std::io::Error) -> CliError {
 pub fn run(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
     check_episodes(args.episodes)?;
     let config = load_config(&args.common, Some(args.scenario))?;
+    // Validated first (absurd counts are refused by name), then its work bounded.
+    crate::scenarios::AnyScenario::new(args.scenario, &config)?;
+    check_work(args.scenario, &config, args.max_work)?;
+    let mut progress = Progress::new();
     let mut file = match &args.trajectory {
         Some(p) => Some(JsonlRecorder::new(BufWriter::new(
             File::create(p).map_err(|e| CliError::File(format!("trajectory: {}", p.display()), e))?,
@@ -60,6 +73,7 @@ pub fn run(args: SimulateArgs, out: &mut dyn Write) -> Result<(), CliError> {
         args.seed,
         args.episodes,
         file.as_mut().map(|r| r as &mut dyn Recorder),
+        (!args.quiet).then_some(&mut progress),
         |e, s, m| {
             let line = if json {
                 let mut v = metrics_json(m);
