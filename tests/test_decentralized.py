@@ -299,12 +299,14 @@ def test_killed_worker_is_defaulted_and_the_recorded_episode_replays(endpoint, t
     # Change one recorded action: the replay fails at that step.
     from envopt import protocol as P
 
-    f = P.decode(faulty.read_bytes())
+    chunks = P.read_recording(faulty)
+    f = chunks[0]
+    assert f.step == 0 and f.arrays["actions"].shape[0] > 7, (f.step, f.arrays["actions"].shape)
     actions = f.arrays["actions"].copy()
     actions[7, 0, 0] = np.float32(-actions[7, 0, 0] if actions[7, 0, 0] else 0.05)
     f.arrays["actions"] = actions
     tampered = tmp_path / "tampered.eorec"
-    tampered.write_bytes(P.encode(f))
+    P.write_recording(tampered, [f, *chunks[1:]])
     bad = subprocess.run([str(BIN), "replay", str(tampered)], check=False, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1, (bad.stdout, bad.stderr)
     assert "step 7" in bad.stderr, bad.stderr

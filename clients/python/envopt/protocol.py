@@ -8,6 +8,7 @@ no per-element Python loops.
 
 import json
 import math
+import os
 import re
 import struct
 from collections.abc import Mapping, Sequence
@@ -402,6 +403,40 @@ def _remember(text: bytes, metas: list[JSONObject], checked: list[tuple[str, np.
     if len(_LAYOUTS) >= _LAYOUTS_MAX:
         _LAYOUTS.clear()
     _LAYOUTS[tail] = (tuple(checked), checked[0][4], last, MappingProxyType({c[0]: c[3] for c in checked}))
+
+
+# What a recording file (``envopt serve --record``) starts with; then frames, each after its
+# length (u32, little-endian). A file without it is one frame (recordings before streaming).
+RECORDING_MAGIC = b"EOREC\x02\r\n"
+
+
+def read_recording(path: "str | os.PathLike[str]") -> list[Frame]:
+    """The frames of a recording, in order: each a chunk of steps (``actions`` f32 [steps, rows,
+    width], ``state_hash`` u64 [steps]; the header's step is the chunk's first)."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if not data.startswith(RECORDING_MAGIC):
+        return [decode(data)]
+    frames, at = [], len(RECORDING_MAGIC)
+    while at < len(data):
+        if at + 4 > len(data):
+            raise DecodeError(f"{path}: a chunk's length is cut short")
+        (n,) = struct.unpack_from("<I", data, at)
+        if at + 4 + n > len(data):
+            raise DecodeError(f"{path}: a chunk is cut short ({len(data) - at - 4} of {n} bytes)")
+        frames.append(decode(data[at + 4 : at + 4 + n]))
+        at += 4 + n
+    return frames
+
+
+def write_recording(path: "str | os.PathLike[str]", frames: Sequence[Frame]) -> None:
+    """Writes ``frames`` as a recording file (tools, tests)."""
+    with open(path, "wb") as fh:
+        fh.write(RECORDING_MAGIC)
+        for f in frames:
+            b = encode(f)
+            fh.write(struct.pack("<I", len(b)))
+            fh.write(b)
 
 
 class StepInfo(TypedDict):

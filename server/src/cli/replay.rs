@@ -20,7 +20,7 @@ pub struct ReplayArgs {
 /// Runs `envopt replay`.
 pub fn run(a: ReplayArgs, out: &mut dyn Write) -> Result<(), CliError> {
     let file = |what: &str, p: &std::path::Path, e| CliError::File(format!("{what} {}", p.display()), e);
-    let bytes = std::fs::read(&a.file).map_err(|e| file("reading the recording", &a.file, e))?;
+    let input = std::fs::File::open(&a.file).map_err(|e| file("reading the recording", &a.file, e))?;
     let mut trajectory = match &a.trajectory {
         Some(p) => {
             Some(std::io::BufWriter::new(std::fs::File::create(p).map_err(|e| file("creating the trajectory", p, e))?))
@@ -28,7 +28,7 @@ pub fn run(a: ReplayArgs, out: &mut dyn Write) -> Result<(), CliError> {
         None => None,
     };
     let sink = trajectory.as_mut().map(|w| w as &mut dyn Write);
-    let replayed = crate::replay::replay(&bytes, sink).map_err(|e| match e {
+    let replayed = crate::replay::replay_from(std::io::BufReader::new(input), sink).map_err(|e| match e {
         crate::replay::ReplayError::Unreadable(m) => CliError::Input(SimError::config(a.file.display().to_string(), m)),
         crate::replay::ReplayError::Differs { .. } => CliError::Replay(e.to_string()),
         crate::replay::ReplayError::Io(io) => {

@@ -55,6 +55,11 @@ pub struct ServeArgs {
     /// `envopt replay`.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+    /// Keep the recordings this daemon writes within this many bytes: the oldest are removed
+    /// first, and one that alone would go beyond is dropped (logged and counted). Default: no
+    /// bound.
+    #[arg(long, value_name = "BYTES", requires = "record")]
+    pub record_max_bytes: Option<u64>,
     #[command(flatten)]
     pub limits: LimitArgs,
 }
@@ -189,6 +194,7 @@ pub fn run(a: ServeArgs) -> Result<(), CliError> {
         shared_memory: !a.no_shared_memory,
         limits: a.limits.limits()?,
         record: a.record,
+        record_max_bytes: a.record_max_bytes,
     };
     crate::service::run_blocking(config).map(|_| ()).map_err(|e| match e {
         crate::service::ServeError::Config(m) => CliError::Input(SimError::config("serve", m)),

@@ -40,6 +40,9 @@ pub struct ServeConfig {
     pub limits: Limits,
     /// `--record DIR`: one file per finished episode (see [`recording`]).
     pub record: Option<std::path::PathBuf>,
+    /// `--record-max-bytes`: the recordings this daemon keeps in `record`, at most (the oldest
+    /// are removed first; `None`: no bound).
+    pub record_max_bytes: Option<u64>,
 }
 
 impl Default for ServeConfig {
@@ -59,6 +62,7 @@ impl Default for ServeConfig {
             shared_memory: true,
             limits: Limits::default(),
             record: None,
+            record_max_bytes: None,
         }
     }
 }

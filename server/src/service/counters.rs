@@ -23,6 +23,8 @@ pub struct ServeReport {
     pub unrecorded: u64,
     /// Owner tokens ignored beyond `--max-owner-tokens`.
     pub refused_tokens: u64,
+    /// Complete recordings removed to stay within `--record-max-bytes`.
+    pub rotated: u64,
 }
 
 /// Counters and the queue budget, shared by the zenoh callbacks and the loops.
@@ -38,6 +40,7 @@ pub(super) struct Shared {
     pub(super) recorded: AtomicU64,
     pub(super) unrecorded: AtomicU64,
     pub(super) refused_tokens: AtomicU64,
+    pub(super) rotated: AtomicU64,
     /// Bytes of the requests and actions in every queue now.
     pub(super) queued_bytes: AtomicUsize,
 }
@@ -56,6 +59,7 @@ impl Shared {
             recorded: get(&self.recorded),
             unrecorded: get(&self.unrecorded),
             refused_tokens: get(&self.refused_tokens),
+            rotated: get(&self.rotated),
         }
     }
 

@@ -17,6 +17,7 @@ use super::ingress::{literal, queue_action, queue_query, Incoming, QUEUE_CAPACIT
 use super::namespace::{LoopContext, Namespace};
 use super::owners::OwnerTable;
 use super::publisher::Publishers;
+use super::recording::Writer;
 use super::registry::{Registry, WorldDefaults};
 use super::request::{Publication, RequestError, Scope};
 
@@ -52,8 +53,8 @@ pub struct Daemon {
     /// Only with several namespaces do the loops step off the runtime's workers
     /// (`block_in_place`), so that one namespace's long request cannot hold up another's.
     isolate: bool,
-    /// Where finished episodes are recorded (`--record`).
-    record: Option<Arc<std::path::PathBuf>>,
+    /// Writes the recordings (`--record`), for every namespace.
+    record: Option<Arc<std::sync::Mutex<Writer>>>,
 }
 
 impl Daemon {
@@ -69,6 +70,7 @@ impl Daemon {
             std::fs::create_dir_all(dir)
                 .and_then(|()| tempfile_probe(dir))
                 .map_err(|e| ServeError::Config(format!("--record {}: {e}", dir.display())))?;
+            remove_partials(dir);
         }
         let session = zenoh::open(zenoh_config(config)?).await.map_err(zerr)?;
         let shared = Arc::new(Shared::default());
@@ -159,7 +161,8 @@ impl Daemon {
             })
         };
         let isolate = namespaces.len() > 1;
-        let record = config.record.clone().map(Arc::new);
+        let record =
+            config.record.clone().map(|dir| Arc::new(std::sync::Mutex::new(Writer::new(dir, config.record_max_bytes))));
         Ok(Daemon {
             session,
             namespaces,
@@ -228,6 +231,10 @@ impl Daemon {
         for ns in &self.namespaces {
             self.shared.refused_tokens.fetch_add(ns.owners.refused(), Ordering::Relaxed);
         }
+        if let Some(w) = self.record.take() {
+            let w = w.lock().unwrap_or_else(|p| p.into_inner());
+            self.shared.rotated.fetch_add(w.rotated, Ordering::Relaxed);
+        }
         let report = self.shared.report();
         info!(
             requests = report.requests,
@@ -253,6 +260,21 @@ impl Daemon {
 /// Runs the daemon until `shutdown` resolves; then drains it (see [`Daemon`]).
 pub async fn serve(config: ServeConfig, shutdown: impl Future<Output = ()>) -> Result<ServeReport, ServeError> {
     Daemon::declare(&config).await?.run(shutdown).await
+}
+
+/// Removes what a daemon that was killed left half written in `dir` (`*.eorec.partial`).
+fn remove_partials(dir: &std::path::Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let suffix = format!(".{}.{}", super::recording::EXTENSION, super::recording::PARTIAL);
+    let mut removed = 0;
+    for e in entries.flatten() {
+        if e.file_name().to_string_lossy().ends_with(&suffix) && std::fs::remove_file(e.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    if removed > 0 {
+        info!(dir = %dir.display(), removed, "removed recordings a previous daemon left unfinished");
+    }
 }
 
 /// Fails unless files can be created in `dir` (checked at start, so that a read-only folder is

@@ -14,6 +14,7 @@ use super::counters::Shared;
 use super::ingress::{Incoming, QUEUE_CAPACITY};
 use super::lanes::{Lane, Lanes};
 use super::owners::OwnerTable;
+use super::recording::Outcome;
 use super::registry::{OnAction, Registry};
 use super::request::{Publication, Reply, RequestError, Scope};
 
@@ -35,7 +36,7 @@ pub(super) struct LoopContext {
     pub(super) publish: mpsc::Sender<Publication>,
     pub(super) shared: Arc<Shared>,
     pub(super) isolate: bool,
-    pub(super) record: Option<Arc<std::path::PathBuf>>,
+    pub(super) record: Option<Arc<std::sync::Mutex<super::recording::Writer>>>,
 }
 
 impl LoopContext {
@@ -51,21 +52,30 @@ impl LoopContext {
         }
     }
 
-    /// Writes the episodes the registry finished recording (a few tens of KB each; a failed
-    /// write is logged and counted, and the daemon goes on).
+    /// Hands the registry's recording pieces to the writer (a chunk of at most ~1 MiB each; a
+    /// recording that cannot be completed is removed, logged and counted, and the daemon goes
+    /// on).
     fn write_recordings(&self, registry: &mut Registry) {
-        let Some(dir) = &self.record else { return };
-        for (name, frame) in registry.recordings.drain(..) {
-            let path = dir.join(name);
-            match std::fs::write(&path, encode(&frame)) {
-                Ok(()) => {
+        let Some(writer) = &self.record else {
+            registry.recordings.clear();
+            return;
+        };
+        if registry.recordings.is_empty() {
+            return;
+        }
+        let mut w = writer.lock().unwrap_or_else(|p| p.into_inner());
+        for (name, piece) in registry.recordings.drain(..) {
+            match w.piece(&name, piece) {
+                Outcome::Pending => {}
+                Outcome::Recorded(path) => {
                     self.shared.recorded.fetch_add(1, Ordering::Relaxed);
                     debug!(path = %path.display(), "recorded");
                 }
-                Err(e) => {
+                Outcome::Dropped(why) => {
                     self.shared.unrecorded.fetch_add(1, Ordering::Relaxed);
-                    warn!(path = %path.display(), error = %e, "recording not written");
+                    warn!(recording = %name.display(), "recording dropped: {why}");
                 }
+                Outcome::Aborted => debug!(recording = %name.display(), "recording aborted: its episode will not end"),
             }
         }
     }

@@ -38,10 +38,13 @@ pub struct WorldEntry {
     pub kind: ScenarioKind,
     /// The whole scenario config the world was built from (recordings store it).
     pub config: ScenarioConfig,
-    /// Whether episodes are recorded; the current one, and the last one to end.
+    /// Whether episodes are recorded; the current one, and the pieces of recordings waiting for
+    /// the registry (chunks of [`recording::CHUNK_BYTES`](super::recording::CHUNK_BYTES)).
     pub record: bool,
     recording: Option<Recording>,
-    pub finished_recording: Option<Recording>,
+    pub recording_pieces: Vec<RecordingPiece>,
+    /// Bytes of actions gathered before a chunk is handed over.
+    pub record_chunk_bytes: usize,
     /// The lease holder named at creation (`None`: no lease).
     pub owner: Option<String>,
     /// When the world is closed unless its owner shows a token again (`None`: the owner is
@@ -86,13 +89,31 @@ pub struct Checked {
     values: Vec<f32>,
 }
 
-/// The episode being recorded (`envopt serve --record`): every action applied and the state
-/// hash after it.
+/// The episode being recorded (`envopt serve --record`): every action applied since the last
+/// chunk was handed over and the state hash after it.
 #[derive(Clone, Debug, Default)]
 pub struct Recording {
     pub seed: u64,
     pub actions: Vec<f32>,
     pub hashes: Vec<u64>,
+    /// The episode's step at which `actions` starts.
+    pub first_step: u64,
+    /// Chunks handed over so far.
+    pub handed: u64,
+}
+
+/// What a world hands the registry for its recording (see [`recording`](super::recording)).
+#[derive(Clone, Debug)]
+pub enum RecordingPiece {
+    Chunk {
+        episode: u64,
+        chunk: Recording,
+        last: bool,
+    },
+    /// The episode's recording was started on disk and will not end.
+    Abort {
+        episode: u64,
+    },
 }
 
 impl LastStep {
@@ -130,7 +151,8 @@ impl WorldEntry {
             config: config.clone(),
             record: false,
             recording: None,
-            finished_recording: None,
+            recording_pieces: Vec::new(),
+            record_chunk_bytes: super::recording::CHUNK_BYTES,
             owner: None,
             lease_expires: None,
             meter: Meter::default(),
@@ -152,6 +174,7 @@ impl WorldEntry {
     pub fn reset(&mut self, seed: u64) -> Result<Vec<f32>, RequestError> {
         let start = Instant::now();
         self.scenario.as_dyn_mut().reset(seed)?;
+        self.abort_recording();
         self.meter = Meter::default();
         self.meter.0.reset(start.elapsed());
         self.episode += 1;
@@ -162,6 +185,15 @@ impl WorldEntry {
         // A decentralized world's reset reply carries rows too, but its workers act on the
         // observation messages, which are what its meter counts.
         Ok(if self.decentral.is_some() { self.observations() } else { self.timed_observations() })
+    }
+
+    /// Drops the episode being recorded; its chunks already handed over are aborted.
+    pub fn abort_recording(&mut self) {
+        if let Some(r) = self.recording.take() {
+            if r.handed > 0 {
+                self.recording_pieces.push(RecordingPiece::Abort { episode: self.episode });
+            }
+        }
     }
 
     /// [`observations`](Self::observations), timed.
@@ -400,8 +432,21 @@ impl WorldEntry {
         if let Some(r) = self.recording.as_mut() {
             r.actions.extend_from_slice(&action.values);
             r.hashes.push(info.state_hash);
-            if t.terminated || t.truncated {
-                self.finished_recording = self.recording.take();
+            let last = t.terminated || t.truncated;
+            if last || r.actions.len() * 4 >= self.record_chunk_bytes {
+                let chunk = Recording {
+                    seed: r.seed,
+                    actions: std::mem::take(&mut r.actions),
+                    hashes: std::mem::take(&mut r.hashes),
+                    first_step: r.first_step,
+                    handed: 0,
+                };
+                r.first_step += chunk.hashes.len() as u64;
+                r.handed += 1;
+                self.recording_pieces.push(RecordingPiece::Chunk { episode: self.episode, chunk, last });
+                if last {
+                    self.recording = None;
+                }
             }
         }
         Ok(WorldStep {

@@ -68,6 +68,7 @@ impl Registry {
         let mut entry = WorldEntry::new(world, kind, &config, mode)?;
         entry.episode = self.retired.take(world);
         entry.record = self.record;
+        entry.record_chunk_bytes = self.record_chunk_bytes;
         // An owner whose token the daemon has not seen yet has the grace period to show it.
         if let Some(o) = &owner {
             if !self.owners_present.contains(o) {

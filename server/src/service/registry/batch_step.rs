@@ -127,8 +127,9 @@ impl Registry {
         }
         let reply = self.step_reply(scope, refs);
         if self.record {
-            for (w, _) in &finished {
-                self.collect_recording(w);
+            // Any stepped world may have a chunk ready, not only those whose episode ended.
+            for r in refs.iter() {
+                self.collect_recording(&r.world);
             }
         }
         let publications = finished.into_iter().flat_map(|(w, summary)| self.after_step(w, summary)).collect();

@@ -110,6 +110,8 @@ impl Registry {
             publications.extend(observation_publications(&ns, e));
         }
         publications.extend(self.after_step(world, None));
+        // A reset mid-episode aborts the recording in progress.
+        self.collect_recording(world);
         Ok((reply, publications))
     }
 }

@@ -6,14 +6,14 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use envopt_protocol::{ErrorCode, Frame, Mode};
+use envopt_protocol::{ErrorCode, Mode};
 
 use crate::scenarios::ScenarioConfig;
 use crate::service::decentralized::{DEFAULT_DEADLINE, DEFAULT_PERIOD};
 use crate::service::limits::Limits;
 use crate::service::recording;
 use crate::service::request::RequestError;
-use crate::service::world_entry::WorldEntry;
+use crate::service::world_entry::{RecordingPiece, WorldEntry};
 
 /// How long a world outlives its owner's last token by default: three times zenoh's
 /// transport lease (10 s), after which zenoh has declared a silent link dead.
@@ -53,6 +53,20 @@ pub(super) struct Retired {
     /// Names closed because their owner's lease ran out (the owner, the grace, when), kept
     /// as long as the name: a request on one gets `lease_expired` rather than `world_not_found`.
     pub(super) leases: BTreeMap<String, (String, std::time::Duration, std::time::Instant)>,
+}
+
+/// Moves the world's ready recording pieces into `out`, as (file name, piece).
+fn take_pieces(namespace: &str, e: &mut WorldEntry, out: &mut Vec<(std::path::PathBuf, recording::Piece)>) {
+    for p in std::mem::take(&mut e.recording_pieces) {
+        let (episode, piece) = match p {
+            RecordingPiece::Chunk { episode, chunk, last } => (
+                episode,
+                recording::Piece::Chunk { frame: Box::new(recording::frame(namespace, e, episode, &chunk)), last },
+            ),
+            RecordingPiece::Abort { episode } => (episode, recording::Piece::Abort),
+        };
+        out.push((recording::file_name(namespace, &e.id, episode), piece));
+    }
 }
 
 impl Retired {
@@ -100,8 +114,10 @@ pub struct Registry {
     pub cancel: Arc<AtomicBool>,
     /// `serve --record`: worlds record their episodes.
     pub record: bool,
-    /// Finished episodes' recordings, (file name, frame), for the daemon to write.
-    pub recordings: Vec<(std::path::PathBuf, Frame)>,
+    /// Pieces of recordings, (file name, piece), for the daemon to write.
+    pub recordings: Vec<(std::path::PathBuf, recording::Piece)>,
+    /// Bytes of actions a world gathers before it hands a chunk over (tests make it small).
+    pub record_chunk_bytes: usize,
     /// How long a world outlives its owner's last token (see [`Registry::update_leases`]).
     pub lease_grace: Duration,
     /// Owners with at least one live token, as last told by [`Registry::update_leases`].
@@ -124,6 +140,7 @@ impl Registry {
             cancel: Arc::default(),
             record: false,
             recordings: Vec::new(),
+            record_chunk_bytes: recording::CHUNK_BYTES,
             lease_grace: DEFAULT_LEASE_GRACE,
             owners_present: BTreeSet::new(),
             expired: 0,
@@ -132,19 +149,18 @@ impl Registry {
 
     /// Closes a world: its bodies are given back and its name is remembered.
     pub(super) fn close_world(&mut self, w: &str) -> Option<WorldEntry> {
-        let e = self.worlds.remove(w)?;
+        let mut e = self.worlds.remove(w)?;
+        e.abort_recording();
+        take_pieces(&self.namespace, &mut e, &mut self.recordings);
         self.bodies -= e.bodies();
         self.retired.insert(w, e.episode, self.limits.worlds_per_namespace);
         Some(e)
     }
 
-    /// Takes the recording of the world's episode if it just ended.
+    /// Takes the pieces of the world's recordings that are ready.
     pub(super) fn collect_recording(&mut self, world: &str) {
         if let Some(e) = self.worlds.get_mut(world) {
-            if let Some(r) = e.finished_recording.take() {
-                let name = recording::file_name(&self.namespace, world, e.episode);
-                self.recordings.push((name, recording::frame(&self.namespace, e, &r)));
-            }
+            take_pieces(&self.namespace, e, &mut self.recordings);
         }
     }
 
