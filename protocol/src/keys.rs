@@ -12,6 +12,7 @@
 //! | `envopt/<ns>/<world>/events` | put | rejected actions, deadline defaults (decentralized mode) |
 //! | `envopt/<ns>/daemon` | liveliness | the daemon is up |
 //! | `envopt/<ns>/owner/<owner>/<session>` | liveliness | a client holding the lease of the worlds it created as `owner` |
+//! | `envopt/<ns>/owner/<owner>/ctl` | queryable | what `envopt/<ns>/ctl` takes, as `owner`: its `create`s are `owner`'s (the key the ACL can bind to a certificate) |
 //!
 //! Ids are 1–64 characters of ASCII letters, digits, `-`, `_` and `.`; anything that zenoh
 //! treats specially (`*`, `$`, `/`, `?`, `#`, whitespace) is refused.
@@ -113,6 +114,25 @@ pub fn daemon_token(ns: &str) -> String {
 /// The liveliness token a client session declares for the worlds it creates as `owner`.
 pub fn owner_token(ns: &str, owner: &str, session: &str) -> String {
     format!("{ROOT}/{ns}/owner/{owner}/{session}")
+}
+
+/// Where `owner` sends its namespace requests: a `create` there belongs to `owner`, whatever
+/// its body says, so that an ACL that lets a certificate query only its own owner's key binds
+/// the owner to the certificate (`envopt serve --bind-owners`).
+pub fn owner_ctl(ns: &str, owner: &str) -> String {
+    format!("{ROOT}/{ns}/owner/{owner}/ctl")
+}
+
+/// Every owner's control key of a namespace.
+pub fn all_owner_ctl(ns: &str) -> String {
+    format!("{ROOT}/{ns}/owner/*/ctl")
+}
+
+/// The owner of an owner control key of namespace `ns`.
+pub fn parse_owner_ctl<'a>(ns: &str, key: &'a str) -> Option<&'a str> {
+    let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(ns)?.strip_prefix("/owner/")?;
+    let owner = rest.strip_suffix("/ctl")?;
+    validate("owner", owner).is_ok().then_some(owner)
 }
 
 /// Every owner token of a namespace.

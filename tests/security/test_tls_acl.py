@@ -175,11 +175,11 @@ def refused(session: zenoh.Session, key: str, frame: P.Frame) -> bool:
 
 def test_each_role_is_refused_what_its_rules_do_not_allow(acl_daemon):
     d = acl_daemon
-    with Client(d.endpoint, zenoh_config=d.files["learner"]) as learner:
+    with Client(d.endpoint, zenoh_config=d.files["learner"], owner="learner") as learner:
         learner.create("w0", "online_continuous", SHORT)
         # The learner's rules are for its namespace only.
         with pytest.raises(DaemonUnavailable, match="namespace 'other'.*access control"):
-            Client(d.endpoint, "other", connect_timeout=3.0, zenoh_config=d.files["learner"])
+            Client(d.endpoint, "other", connect_timeout=3.0, zenoh_config=d.files["learner"], owner="learner")
         with raw_session(d, "learner") as s:
             create = P.Frame("", 0, 0, {"kind": "create", "world": "elsewhere", "scenario": "online_continuous"})
             assert refused(s, P.namespace_ctl("other"), create)
@@ -255,3 +255,55 @@ def test_a_worker_sends_round_messages_as_itself_and_hears_only_its_inbox(acl_da
         for sub in subs:
             sub.undeclare()
     assert got == {"inbox": [P.message_key("default", "w0", 1, 0, 1)], "other": []}, got
+
+
+# -- owners bound to certificates -----------------------------------------------------------
+
+
+@pytest.fixture
+def owners_daemon(pki, tmp_path):
+    """Mutual TLS, the ACL of learners alice and bob (and the test's admin), ``--bind-owners``
+    and a 1 s lease grace."""
+    ep = tls_endpoint()
+    acl = access_control("default", learners=["alice", "bob"])
+    acl["rules"].append({"id": "admin", "permission": "allow", "flows": ["ingress", "egress"], "messages": ["query", "reply", "liveliness_query", "liveliness_token"], "key_exprs": ["envopt/**"]})
+    acl["subjects"].append({"id": "admin", "cert_common_names": ["admin"]})
+    acl["policies"].append({"id": "admin-policy", "rules": ["admin"], "subjects": ["admin"]})
+    conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))
+    files = {cn: client_file(pki, cn) for cn in ("alice", "bob", "admin")}
+    d = tls_daemon(write(tmp_path / "owners.json5", conf), ep, tmp_path / "daemon.log", files["admin"], "--bind-owners", "--lease-grace-ms", "1000")
+    d.files = files
+    yield d
+    d.stop()
+
+
+def test_an_owner_is_its_certificate_and_no_other_learner_can_act_for_it(owners_daemon):
+    """Issue 28's probes, under mutual TLS: bob cannot create worlds as alice (on her key the ACL
+    refuses; on the namespace key the daemon refuses, naming --bind-owners), and his token for
+    alice is refused by the ACL, so alice's worlds close one grace period after she leaves."""
+    d = owners_daemon
+    with Client(d.endpoint, zenoh_config=d.files["admin"], owner=False) as admin:
+        alice = Client(d.endpoint, zenoh_config=d.files["alice"], owner="alice")
+        alice.create("a0", "online_continuous", SHORT)
+        with raw_session(d, "bob") as bob:
+            create = P.Frame("", 0, 0, {"kind": "create", "world": "forged", "scenario": "online_continuous", "owner": "alice"})
+            assert refused(bob, P.owner_ctl("default", "alice"), create), "the ACL lets bob query alice's key"
+            replies = list(bob.get(P.namespace_ctl("default"), payload=P.encode(create), timeout=3.0))
+            (reply,) = [P.decode(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
+            assert reply.body["code"] == "invalid_request" and "--bind-owners" in reply.body["message"], reply.body
+            token = bob.liveliness().declare_token(P.owner_token("default", "alice", "bob-session"))
+            # Bob's own owner works as usual.
+            with Client(d.endpoint, zenoh_config=d.files["bob"], owner="bob") as b:
+                b.create("b0", "online_continuous", SHORT)
+            assert admin.worlds() == ["a0", "b0"]
+            alice.close()
+            left = time.monotonic()
+            wait_for(lambda: "a0" not in admin.worlds(), 10.0, "alice's world closed although bob declared her token")
+            assert time.monotonic() - left >= 0.9
+            token.undeclare()
+    assert "forged" not in "".join(admin_worlds_after(d))
+
+
+def admin_worlds_after(d) -> list[str]:
+    with Client(d.endpoint, zenoh_config=d.files["admin"], owner=False) as admin:
+        return admin.worlds()

@@ -7,9 +7,13 @@ what a client may send and declare. On egress every subject may receive what it 
 subscribed to or asked for in the namespace.
 
 - **learner**: queries on ``envopt/<ns>/ctl`` and ``envopt/<ns>/<world>/ctl``, so it can create,
-  step, reset, list and close worlds; the owner tokens of its leases; subscriptions to
-  ``state``, ``episode`` and ``events``; liveliness queries in the namespace (the daemon's
-  token, the workers' tokens).
+  step, reset, list and close worlds; subscriptions to ``state``, ``episode`` and ``events``;
+  liveliness queries in the namespace (the daemon's token, the workers' tokens). Its owner is
+  its common name: it may query ``envopt/<ns>/owner/<CN>/ctl`` and declare the owner tokens
+  ``envopt/<ns>/owner/<CN>/*``, no other owner's. With ``envopt serve --bind-owners`` (a create
+  naming an owner is taken on that owner's key only) no learner can create worlds as another,
+  use up another's quota, or keep another's worlds alive. Learners then use
+  ``Client(owner=<CN>)``.
 - **worker** for obstacle ``j`` of world ``w``: subscribes to its own ``w/obs/j`` and
   publishes on its own ``w/act/j``. With K > 1 it also puts its messages to its listeners i on
   ``w/msg/*/j/*`` (receiver, sender j, round: it cannot speak for another sender) and subscribes
@@ -37,6 +41,7 @@ import sys
 from collections.abc import Iterable, Sequence
 
 from . import connection
+from . import protocol as P
 
 _ALL = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
 
@@ -54,7 +59,6 @@ def access_control(namespace: str, learners: Sequence[str] = (), workers: Sequen
         _rule("receive", _ALL, [f"{ns}/**"], flows=["egress"]),
         _rule("see-daemon", ["liveliness_query", "declare_liveliness_subscriber"], [f"{ns}/daemon"]),
         _rule("learner", ["query"], [f"{ns}/ctl", f"{ns}/*/ctl"]),
-        _rule("learner-tokens", ["liveliness_token"], [f"{ns}/owner/**"]),
         _rule("learner-watch", ["liveliness_query", "declare_liveliness_subscriber"], [f"{ns}/**"]),
         _rule("streams", ["declare_subscriber"], streams),
     ]
@@ -65,7 +69,16 @@ def access_control(namespace: str, learners: Sequence[str] = (), workers: Sequen
         policies.append({"id": f"{sid}-policy", "rules": ["receive", "see-daemon", *rule_ids], "subjects": [sid]})
 
     if learners:
-        subject("learners", learners, ["learner", "learner-tokens", "learner-watch", "streams"])
+        subject("learners", learners, ["learner", "learner-watch", "streams"])
+    for cn in learners:
+        # Each learner acts as its own owner only (its common name is the owner id).
+        if (error := P.id_error("owner", cn)) is not None:
+            raise ValueError(f"learner common name: {error}")
+        rid = f"owner-{cn}"
+        rules.append(_rule(f"{rid}-ctl", ["query"], [f"{ns}/owner/{cn}/ctl"]))
+        rules.append(_rule(f"{rid}-tokens", ["liveliness_token"], [f"{ns}/owner/{cn}/*"]))
+        subjects.append({"id": rid, "cert_common_names": [cn]})
+        policies.append({"id": f"{rid}-policy", "rules": [f"{rid}-ctl", f"{rid}-tokens"], "subjects": [rid]})
     if monitors:
         subject("monitors", monitors, ["streams"])
     for world, j, cn in workers:

@@ -347,7 +347,10 @@ class Client:
         """The ``(key, frame)`` of :meth:`create` (for :func:`request_across`)."""
         body = {"kind": "create", "world": world, "scenario": scenario, "config": config, "mode": mode, "deadline_ms": deadline_ms, "period_ms": period_ms}
         if self.owner is not None:
+            # On the owner's own key: a daemon that binds owners to keys (--bind-owners, under
+            # the ACL of envopt.acl) takes an owner's create only there.
             body["owner"] = self.owner
+            return P.owner_ctl(self.namespace, self.owner), P.Frame("", 0, 0, body)
         return P.namespace_ctl(self.namespace), P.Frame("", 0, 0, body)
 
     def create(

@@ -48,6 +48,12 @@ def daemon_token(ns: str) -> str:
     return f"envopt/{ns}/daemon"
 
 
+def owner_ctl(ns: str, owner: str) -> str:
+    """Where ``owner`` sends its namespace requests: a create there is ``owner``'s (the key an ACL
+    binds to a certificate's common name)."""
+    return f"envopt/{ns}/owner/{owner}/ctl"
+
+
 def owner_token(ns: str, owner: str, session: str) -> str:
     """The liveliness token a client holds for the worlds it creates as ``owner``."""
     return f"envopt/{ns}/owner/{owner}/{session}"

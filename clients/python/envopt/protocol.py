@@ -33,6 +33,7 @@ from .keys import inbox_key as inbox_key
 from .keys import message_key as message_key
 from .keys import namespace_ctl as namespace_ctl
 from .keys import observation_key as observation_key
+from .keys import owner_ctl as owner_ctl
 from .keys import owner_token as owner_token
 from .keys import state_key as state_key
 from .keys import valid_id as valid_id

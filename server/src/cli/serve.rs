@@ -60,6 +60,11 @@ pub struct ServeArgs {
     /// bound.
     #[arg(long, value_name = "BYTES", requires = "record")]
     pub record_max_bytes: Option<u64>,
+    /// Take a `create` naming an owner only on that owner's key, `envopt/<ns>/owner/<owner>/ctl`.
+    /// With the ACL of `python -m envopt.acl`, which lets a certificate query and declare only
+    /// its own common name's owner keys, an owner is then its certificate.
+    #[arg(long)]
+    pub bind_owners: bool,
     #[command(flatten)]
     pub limits: LimitArgs,
 }
@@ -195,6 +200,7 @@ pub fn run(a: ServeArgs) -> Result<(), CliError> {
         limits: a.limits.limits()?,
         record: a.record,
         record_max_bytes: a.record_max_bytes,
+        bind_owners: a.bind_owners,
     };
     crate::service::run_blocking(config).map(|_| ()).map_err(|e| match e {
         crate::service::ServeError::Config(m) => CliError::Input(SimError::config("serve", m)),

@@ -43,6 +43,8 @@ pub struct ServeConfig {
     /// `--record-max-bytes`: the recordings this daemon keeps in `record`, at most (the oldest
     /// are removed first; `None`: no bound).
     pub record_max_bytes: Option<u64>,
+    /// `--bind-owners`: a `create` for an owner only on that owner's key (default: false).
+    pub bind_owners: bool,
 }
 
 impl Default for ServeConfig {
@@ -63,6 +65,7 @@ impl Default for ServeConfig {
             limits: Limits::default(),
             record: None,
             record_max_bytes: None,
+            bind_owners: false,
         }
     }
 }

@@ -90,6 +90,7 @@ impl Daemon {
             registry.cancel = cancel.clone();
             registry.record = config.record.is_some();
             registry.lease_grace = config.lease_grace;
+            registry.bind_owners = config.bind_owners;
             let owners = Arc::new(OwnerTable::new(config.limits.owner_tokens));
             let (table, name) = (owners.clone(), ns.clone());
             subscribers.push(
@@ -128,6 +129,19 @@ impl Daemon {
                         let Some(world) = keys::parse(key).map(|(_, w, _)| w.to_string()) else { return };
                         if literal(key) && keys::world(&world).is_ok() {
                             queue_query(&t, &sh, &l, Scope::World(world), query);
+                        }
+                    })
+                    .await
+                    .map_err(zerr)?,
+            );
+            let (t, sh, l, name) = (tx.clone(), shared.clone(), limits.clone(), ns.clone());
+            queryables.push(
+                session
+                    .declare_queryable(keys::all_owner_ctl(ns))
+                    .callback(move |query| {
+                        let key = query.key_expr().as_str();
+                        if let Some(owner) = keys::parse_owner_ctl(&name, key).filter(|_| literal(key)) {
+                            queue_query(&t, &sh, &l, Scope::Owner(owner.to_string()), query);
                         }
                     })
                     .await

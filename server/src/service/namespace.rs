@@ -116,11 +116,9 @@ impl Work {
                         Some(Ok(Body::Hello { .. } | Body::List {} | Body::Spec {} | Body::State {} | Body::Close {})),
                     ) => Lane::Light,
                     (Scope::World(w), _) => Lane::World(w.clone()),
-                    (Scope::Namespace, Some(Ok(Body::Create { world, .. }))) => Lane::World(world.clone()),
-                    (Scope::Namespace, Some(Ok(Body::Step { worlds }))) if !worlds.is_empty() => {
-                        Lane::World(worlds[0].world.clone())
-                    }
-                    (Scope::Namespace, _) => Lane::Namespace,
+                    (_, Some(Ok(Body::Create { world, .. }))) => Lane::World(world.clone()),
+                    (_, Some(Ok(Body::Step { worlds }))) if !worlds.is_empty() => Lane::World(worlds[0].world.clone()),
+                    (Scope::Namespace | Scope::Owner(_), _) => Lane::Namespace,
                 };
                 (lane, decoded)
             }

@@ -10,6 +10,8 @@ use crate::sim::SimError;
 pub enum Scope {
     Namespace,
     World(String),
+    /// The namespace's requests sent on `envopt/<ns>/owner/<owner>/ctl`: as `owner`.
+    Owner(String),
 }
 
 impl Scope {
@@ -17,7 +19,7 @@ impl Scope {
     pub fn world(&self) -> &str {
         match self {
             Scope::World(w) => w,
-            Scope::Namespace => "",
+            Scope::Namespace | Scope::Owner(_) => "",
         }
     }
 }

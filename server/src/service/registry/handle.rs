@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use envopt_protocol::{Array, Body, ErrorCode, Frame, PROTOCOL_VERSION};
+use envopt_protocol::{keys, Array, Body, ErrorCode, Frame, PROTOCOL_VERSION};
 
 use super::admission::Creation;
 use super::publications::{observation_publications, state_frame};
@@ -16,24 +16,55 @@ pub const CAPABILITIES: [&str; 4] = ["batch_step", "lockstep", "realtime", "stat
 
 impl Registry {
     /// Handles one request; always one reply.
-    pub fn handle(&mut self, scope: &Scope, request: Frame) -> (Reply, Vec<Publication>) {
+    pub fn handle(&mut self, scope: &Scope, mut request: Frame) -> (Reply, Vec<Publication>) {
         let world = scope.world().to_string();
-        let result = match (scope, &request.header.body) {
-            (Scope::World(w), _) if !request.header.world.is_empty() && &request.header.world != w => {
-                Err(RequestError::new(
-                    ErrorCode::InvalidRequest,
-                    format!("header names world {:?} but the request was sent to {w:?}", request.header.world),
-                ))
+        let result = match self.bind_owner(scope, &mut request) {
+            Err(e) => Err(e),
+            Ok(()) => {
+                let scope = if matches!(scope, Scope::Owner(_)) { &Scope::Namespace } else { scope };
+                match (scope, &request.header.body) {
+                    (Scope::World(w), _) if !request.header.world.is_empty() && &request.header.world != w => {
+                        Err(RequestError::new(
+                            ErrorCode::InvalidRequest,
+                            format!("header names world {:?} but the request was sent to {w:?}", request.header.world),
+                        ))
+                    }
+                    // Step replies are written straight from the worlds' last steps.
+                    (_, Body::Step { .. }) => self.step(scope, &request),
+                    _ => self.dispatch(scope, request).map(|(f, p)| (f.into(), p)),
+                }
             }
-            // Step replies are written straight from the worlds' last steps.
-            (_, Body::Step { .. }) => self.step(scope, &request),
-            _ => self.dispatch(scope, request).map(|(f, p)| (f.into(), p)),
         };
         result.unwrap_or_else(|e| {
             // Let the client resynchronise: the world's current episode and step.
             let (episode, step) = self.worlds.get(&world).map(|w| (w.episode, w.step_index())).unwrap_or((0, 0));
             (e.frame(&world, episode, step).into(), Vec::new())
         })
+    }
+
+    /// A request on an owner's control key is that owner's: its `create` gets the owner (one
+    /// naming another is refused). Under `--bind-owners` a `create` naming an owner is taken on
+    /// that owner's key only.
+    fn bind_owner(&self, scope: &Scope, request: &mut Frame) -> Result<(), RequestError> {
+        let Body::Create { owner, .. } = &mut request.header.body else { return Ok(()) };
+        match (scope, owner.as_deref()) {
+            (Scope::Owner(key), Some(named)) if named != key => Err(RequestError::new(
+                ErrorCode::InvalidRequest,
+                format!("the create names owner {named:?}, but came on owner {key:?}'s key"),
+            )),
+            (Scope::Owner(key), _) => {
+                *owner = Some(key.clone());
+                Ok(())
+            }
+            (Scope::Namespace, Some(named)) if self.bind_owners => Err(RequestError::new(
+                ErrorCode::InvalidRequest,
+                format!(
+                    "this daemon binds owners to their keys (--bind-owners): create owner {named:?}'s worlds on {}",
+                    keys::owner_ctl(&self.namespace, named)
+                ),
+            )),
+            _ => Ok(()),
+        }
     }
 
     fn dispatch(&mut self, scope: &Scope, request: Frame) -> Result<(Frame, Vec<Publication>), RequestError> {
@@ -86,7 +117,7 @@ impl Registry {
                     "a {:?} message is not served at the {} control key",
                     body.kind(),
                     match scope {
-                        Scope::Namespace => "namespace",
+                        Scope::Namespace | Scope::Owner(_) => "namespace",
                         Scope::World(_) => "world",
                     }
                 ),

@@ -120,6 +120,9 @@ pub struct Registry {
     pub record_chunk_bytes: usize,
     /// How long a world outlives its owner's last token (see [`Registry::update_leases`]).
     pub lease_grace: Duration,
+    /// `--bind-owners`: a `create` for an owner is taken only on that owner's control key
+    /// (`envopt/<ns>/owner/<owner>/ctl`), which an ACL binds to a certificate.
+    pub bind_owners: bool,
     /// Owners with at least one live token, as last told by [`Registry::update_leases`].
     pub(super) owners_present: BTreeSet<String>,
     /// Worlds closed because their lease ran out, since the daemon started.
@@ -142,6 +145,7 @@ impl Registry {
             recordings: Vec::new(),
             record_chunk_bytes: recording::CHUNK_BYTES,
             lease_grace: DEFAULT_LEASE_GRACE,
+            bind_owners: false,
             owners_present: BTreeSet::new(),
             expired: 0,
         }
