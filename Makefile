@@ -9,7 +9,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 SETUP_STAMP := $(VENV)/.envopt-setup
 
-.PHONY: all build setup demo experiments test test-python benchmarl-overlay rllib-overlay wheel wheel-check examples lint bench fixtures fixtures-check clean
+.PHONY: all build setup demo experiments test test-python benchmarl-overlay rllib-overlay wheel wheel-check examples lint bench soak fixtures fixtures-check clean
 
 all: build
 
@@ -144,6 +144,14 @@ bench: setup build
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/netns_lockstep.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/learning.py
 	ENVOPT_BIN=$(BIN) $(PY) clients/python/bench/ray_collect.py
+
+# An hour of mixed load with faults against one daemon (issue 28 item 8; not in CI, as root for
+# its network namespace): learners, a lockstep rollout, realtime worlds, the live view and a
+# hostile client, with a fault every 3 minutes. Report in runs/soak/report.md; SOAK_MINUTES=5
+# for a short one.
+SOAK_MINUTES ?= 60
+soak: setup build
+	ENVOPT_BIN=$(BIN) $(PY) scripts/soak.py --minutes $(SOAK_MINUTES) --out runs/soak
 
 # Regenerate the RVO2 golden fixtures with PyPI's pyrvo (RVO2 2.0.3) in a private venv.
 fixtures:
