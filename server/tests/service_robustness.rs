@@ -10,6 +10,10 @@ use common::*;
 use envopt::service::{Limits, ServeConfig};
 use envopt_protocol::*;
 
+/// The tests here load the machine on purpose (a realtime crowd, long steps, token floods) and
+/// time hellos meanwhile: they run one at a time, so that one's load is not another's latency.
+static SERIAL: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 async fn hello_latency(s: &zenoh::Session, ns: &str) -> Duration {
     let t = Instant::now();
     let reply = request(s, &keys::namespace_ctl(ns), &requests::hello("probe")).await;
@@ -19,6 +23,7 @@ async fn hello_latency(s: &zenoh::Session, ns: &str) -> Duration {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_crowd_of_fast_realtime_worlds_does_not_starve_queries() {
+    let _serial = SERIAL.lock().await;
     // 300 000 ticks/s: far beyond the default realtime quotas (256 worlds, 2000 ticks/s),
     // which are raised here to check the loop's fairness under such a crowd.
     let limits = envopt::service::Limits { realtime_worlds: 300, tick_rate: 300_000.0, ..Default::default() };
@@ -58,6 +63,7 @@ async fn a_crowd_of_fast_realtime_worlds_does_not_starve_queries() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn long_requests_in_other_namespaces_do_not_hold_up_this_one() {
+    let _serial = SERIAL.lock().await;
     // Two namespaces busy with long requests, as many as the runtime has workers: the third
     // is still served at once.
     let busy = ["busy1", "busy2"];
@@ -112,6 +118,7 @@ async fn long_requests_in_other_namespaces_do_not_hold_up_this_one() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn oversized_requests_are_refused_and_oversized_actions_dropped() {
+    let _serial = SERIAL.lock().await;
     let limits = Limits { request_bytes: 1 << 20, action_bytes: 4096, ..Limits::default() };
     let daemon = Daemon::start(ServeConfig { limits, ..ServeConfig::default() }).await;
     let s = client(&daemon.endpoint).await;
@@ -165,6 +172,7 @@ async fn reply_of(r: zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>) -
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_clients_pipelined_steps_do_not_hold_up_another_clients_requests() {
+    let _serial = SERIAL.lock().await;
     let daemon = Daemon::start(ServeConfig::default()).await;
     let hostile = client(&daemon.endpoint).await;
     let calm = client(&daemon.endpoint).await;
@@ -227,6 +235,7 @@ async fn one_clients_pipelined_steps_do_not_hold_up_another_clients_requests() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_flood_of_junk_owner_tokens_is_capped_and_requests_keep_being_answered() {
+    let _serial = SERIAL.lock().await;
     let limits = Limits { owner_tokens: 4096, ..Limits::default() };
     let daemon = Daemon::start(ServeConfig { limits, ..ServeConfig::default() }).await;
     let junk = client(&daemon.endpoint).await;

@@ -1,7 +1,9 @@
 //! Fairness inside a namespace: what waits for the namespace's loop is kept in lanes.
 //! - The light lane: requests that cost microseconds whatever the world (hello, list, spec,
 //!   state, close, and what does not decode). It goes first, so a hello waits for at most the
-//!   one request in flight (bounded by `--max-work`), however much work is queued.
+//!   one request in flight (bounded by `--max-work`), however much work is queued; but after
+//!   [`LIGHT_BURST`] light ones in a row a waiting world goes, so that a flood of hellos cannot
+//!   starve the steps.
 //! - One lane per world: a request on a world's key, a `create` of it, a batched step whose
 //!   first world it is, an action for it. Each is answered in arrival order (so a client's
 //!   create, reset and steps of a world keep their order); between worlds the loop serves the
@@ -15,6 +17,9 @@
 //! requests, never a hello (see the README's "Limits").
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
+
+/// Light requests served in a row, at most, while a world's work waits.
+pub(super) const LIGHT_BURST: u32 = 64;
 
 /// Which lane a piece of work waits in.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -42,6 +47,7 @@ pub(super) struct Lanes<T> {
     in_service: Option<Lane>,
     stamp: u64,
     len: usize,
+    light_streak: u32,
 }
 
 impl<T> Default for Lanes<T> {
@@ -53,6 +59,7 @@ impl<T> Default for Lanes<T> {
             in_service: None,
             stamp: 0,
             len: 0,
+            light_streak: 0,
         }
     }
 }
@@ -86,11 +93,16 @@ impl<T> Lanes<T> {
     /// The next item to serve, and its lane, which stays out of turn until [`Lanes::served`].
     pub(super) fn pop(&mut self) -> Option<(Lane, T)> {
         debug_assert!(self.in_service.is_none(), "pop before the last item was served");
-        if let Some(item) = self.light.pop_front() {
+        let world_waits = !self.ready.is_empty();
+        if self.light_streak >= LIGHT_BURST && world_waits {
+            self.light_streak = 0;
+        } else if let Some(item) = self.light.pop_front() {
+            self.light_streak += 1;
             self.len -= 1;
             self.in_service = Some(Lane::Light);
             return Some((Lane::Light, item));
         }
+        self.light_streak = 0;
         let (_, lane) = self.ready.pop_first()?;
         let q = self.lanes.get_mut(&lane).expect("a ready lane exists");
         let (_, item) = q.items.pop_front().expect("a ready lane has work");
@@ -195,6 +207,22 @@ mod tests {
         l.push(Lane::Light, 100);
         l.served(lane);
         assert_eq!(l.pop().map(|(_, k)| k), Some(100));
+    }
+
+    #[test]
+    fn a_flood_of_light_requests_lets_a_world_through_every_burst() {
+        let mut l = Lanes::default();
+        l.push(w("a"), 1000);
+        for k in 0..(2 * LIGHT_BURST) {
+            l.push(Lane::Light, k);
+        }
+        let mut order = vec![];
+        while let Some((lane, k)) = l.pop() {
+            order.push(k);
+            l.served(lane);
+        }
+        assert_eq!(order.iter().position(|&k| k == 1000), Some(LIGHT_BURST as usize), "{order:?}");
+        assert_eq!(order.len(), 2 * LIGHT_BURST as usize + 1);
     }
 
     #[test]
