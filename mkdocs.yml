@@ -68,6 +68,7 @@ nav:
       - Worlds over several daemons: spreading.md
       - Training on a cluster (Ray): cluster.md
       - "Measured: TLS, spreading, lockstep": measured.md
+      - "Soak: an hour of mixed load with faults": soak.md
   - Python:
       - The Python client: python-client.md
       - Use with…: recipes/index.md
