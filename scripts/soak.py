@@ -60,6 +60,7 @@ def learner(endpoint: str, name: str, worlds: int, out: str, seconds: float) -> 
     rng = np.random.default_rng(abs(hash(name)) % 2**32)
     names = [f"{name}-{k}" for k in range(worlds)]
     errors: collections.Counter = collections.Counter()
+    said: dict[str, str] = {}  # the last message of each kind of error
     lost: list[float] = []
     lat: list[float] = []
     steps = 0
@@ -95,6 +96,7 @@ def learner(endpoint: str, name: str, worlds: int, out: str, seconds: float) -> 
             except EnvOptError as e:
                 kind = type(e).__name__ if type(e).__name__ != "EnvOptError" else (e.code or "EnvOptError")
                 errors[kind] += 1
+                said[kind] = str(e)[:300]
                 if kind == "Timeout":
                     lost.append(time.time())
                 if client is not None:
@@ -112,12 +114,13 @@ def learner(endpoint: str, name: str, worlds: int, out: str, seconds: float) -> 
                     "p50_ms": 1e3 * float(np.median(lat)) if lat else None,
                     "p99_ms": 1e3 * p99(lat) if lat else None,
                     "errors": dict(errors),
+                    "said": said,
                     "timeouts_at": lost,
                 }
                 fh.write(json.dumps(row) + "\n")
                 fh.flush()
                 lat, lost, steps, last_report = [], [], 0, time.monotonic()
-                errors = collections.Counter()
+                errors, said = collections.Counter(), {}
     if client is not None:
         client.close()
     return 0
@@ -416,6 +419,7 @@ class Soak:
     def report(self, stats: pathlib.Path) -> dict:
         rows = [json.loads(x) for x in stats.read_text().splitlines() if x.strip()]
         errors: dict = collections.defaultdict(collections.Counter)
+        said: dict = collections.defaultdict(dict)
         lost: dict = collections.Counter()
         p99_by: dict = collections.defaultdict(list)
         for r in rows:
@@ -429,6 +433,7 @@ class Soak:
                 continue
             for kind, n in r["errors"].items():
                 errors[c][kind] += n
+            said[c].update(r.get("said", {}))
             for t in r["timeouts_at"]:
                 if not self.explained(t, c):
                     lost[c] += 1
@@ -450,6 +455,7 @@ class Soak:
             "network_namespace": self.netns,
             "faults": self.faults,
             "errors_by_client": {c: dict(v) for c, v in errors.items()},
+            "error_messages": {c: dict(v) for c, v in said.items()},
             "replies_lost": dict(lost),
             "replies_lost_total": sum(lost.values()),
             "p99_ms_by_client_per_5_min": {f"{c}@{w * 5}-{w * 5 + 5}min": round(max(v), 2) for (c, w), v in sorted(p99_by.items())},
@@ -492,6 +498,7 @@ class Soak:
             "",
         ]
         md += [f"- {c}: {dict(v)}" for c, v in errors.items()]
+        md += ["", "Last message of each kind:", ""] + [f"- {c} {k}: {m}" for c, v in said.items() for k, m in v.items()]
         md += ["", "## Daemon RSS (KiB)", ""] + [f"- daemon {inc}: {v}" for inc, v in report["rss_kib_by_daemon"].items()]
         md += ["", "## p99 step latency per client per 5 minutes (ms)", ""] + [f"- {k}: {v}" for k, v in report["p99_ms_by_client_per_5_min"].items()]
         (self.out / "report.md").write_text("\n".join(md) + "\n")
