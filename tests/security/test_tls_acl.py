@@ -131,14 +131,9 @@ def test_the_client_refuses_a_daemon_whose_certificate_its_ca_did_not_sign(pki, 
 # -- access control ---------------------------------------------------------------------------
 
 
-@pytest.fixture
-def acl_daemon(pki, tmp_path):
-    """A lockstep daemon (200 ms deadline) serving namespaces ``default`` and ``other``, mutual
-    TLS and the ACL of one learner, the workers of obstacles 0 and 1 of ``w0`` and a monitor."""
-    ep = tls_endpoint()
-    acl = access_control("default", learners=["learner"], workers=[("w0", 0, "worker-w0-0"), ("w0", 1, "worker-w0-1")], monitors=["monitor"])
-    # The test's own observer, beyond the three roles: it may ask anything anywhere, to check
-    # what the daemon did with what the roles sent.
+def with_admin(acl: dict) -> None:
+    """Adds the test's own observer, beyond the three roles (common name ``admin``): it may ask
+    anything anywhere, to check what the daemon did with what the roles sent."""
     acl["rules"].append(
         {
             "id": "admin",
@@ -150,6 +145,15 @@ def acl_daemon(pki, tmp_path):
     )
     acl["subjects"].append({"id": "admin", "cert_common_names": ["admin"]})
     acl["policies"].append({"id": "admin-policy", "rules": ["admin"], "subjects": ["admin"]})
+
+
+@pytest.fixture
+def acl_daemon(pki, tmp_path):
+    """A lockstep daemon (200 ms deadline) serving namespaces ``default`` and ``other``, mutual
+    TLS and the ACL of one learner, the workers of obstacles 0 and 1 of ``w0`` and a monitor."""
+    ep = tls_endpoint()
+    acl = access_control("default", learners=["learner"], workers=[("w0", 0, "worker-w0-0"), ("w0", 1, "worker-w0-1")], monitors=["monitor"])
+    with_admin(acl)
     conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))
     files = {cn: client_file(pki, cn) for cn in ("learner", "worker-w0-0", "worker-w0-1", "monitor", "admin")}
     d = tls_daemon(
@@ -266,9 +270,7 @@ def owners_daemon(pki, tmp_path):
     and a 1 s lease grace."""
     ep = tls_endpoint()
     acl = access_control("default", learners=["alice", "bob"])
-    acl["rules"].append({"id": "admin", "permission": "allow", "flows": ["ingress", "egress"], "messages": ["query", "reply", "liveliness_query", "liveliness_token"], "key_exprs": ["envopt/**"]})
-    acl["subjects"].append({"id": "admin", "cert_common_names": ["admin"]})
-    acl["policies"].append({"id": "admin-policy", "rules": ["admin"], "subjects": ["admin"]})
+    with_admin(acl)
     conf = daemon_config(acl, [ep], str(pki.ca.cert), str(pki.daemon.cert), str(pki.daemon.key))
     files = {cn: client_file(pki, cn) for cn in ("alice", "bob", "admin")}
     d = tls_daemon(write(tmp_path / "owners.json5", conf), ep, tmp_path / "daemon.log", files["admin"], "--bind-owners", "--lease-grace-ms", "1000")

@@ -418,11 +418,12 @@ def read_recording(path: "str | os.PathLike[str]") -> list[Frame]:
         data = fh.read()
     if not data.startswith(RECORDING_MAGIC):
         return [decode(data)]
-    frames, at = [], len(RECORDING_MAGIC)
+    frames: list[Frame] = []
+    at = len(RECORDING_MAGIC)
     while at < len(data):
         if at + 4 > len(data):
             raise DecodeError(f"{path}: a chunk's length is cut short")
-        (n,) = struct.unpack_from("<I", data, at)
+        n: int = struct.unpack_from("<I", data, at)[0]
         if at + 4 + n > len(data):
             raise DecodeError(f"{path}: a chunk is cut short ({len(data) - at - 4} of {n} bytes)")
         frames.append(decode(data[at + 4 : at + 4 + n]))
