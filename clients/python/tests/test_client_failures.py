@@ -152,18 +152,22 @@ def test_spawn_daemon_without_a_binary_is_one_line_not_a_traceback(argv, tmp_pat
 def test_a_request_beyond_the_daemons_limit_is_refused_before_it_is_sent():
     """The hello reply carries --max-request-bytes; a larger request (2 MiB of config against
     1 MiB, and 65 MiB, beyond zenoh's own message limit, which used to time out after the client's
-    timeout) is a LimitExceeded at once, with the daemon's message; the daemon never saw it."""
+    timeout) is a LimitExceeded without waiting for a reply, with the daemon's message; the daemon
+    never saw it."""
     import envopt
 
     d = start_daemon("--max-request-bytes", str(1 << 20))
     try:
-        with Client(d.endpoint, owner=False) as c:
+        # A 20 s timeout: a request that went out and got no reply would take that long.
+        with Client(d.endpoint, owner=False, timeout=20.0) as c:
             assert c.max_request_bytes == 1 << 20
             for size in (2 << 20, 65 << 20):
+                config = "#" * size
                 t = time.monotonic()
                 with pytest.raises(LimitExceeded) as e:
-                    c.create("big", "online_continuous", config="#" * size)
-                assert time.monotonic() - t < 1.0
+                    c.create("big", "online_continuous", config=config)
+                # Encoding 65 MiB takes about a second on a loaded machine; no reply was waited for.
+                assert time.monotonic() - t < 5.0
                 assert "--max-request-bytes = 1048576" in str(e.value) and "before sending" in str(e.value), e.value
             # Just under the limit reaches the daemon (a config of comments only is valid TOML).
             c.create("fits", "online_continuous", config="#" * ((1 << 20) - 4096))
