@@ -264,6 +264,11 @@ async fn a_flood_of_junk_owner_tokens_is_capped_and_requests_keep_being_answered
     for _ in 0..6000 {
         tokio::time::timeout(Duration::from_secs(60), seen.recv_async()).await.expect("every token is routed").unwrap();
     }
+    // Undeclared now: at the end the 6 000 tokens go, and a subscriber nobody reads would block
+    // zenoh's thread on its full channel, and with it the sessions' close (seen once in CI: the
+    // test hung in Session::drop).
+    seen.undeclare().await.unwrap();
+    watcher.close().await.unwrap();
     tokio::time::sleep(Duration::from_millis(200)).await;
     worst = worst.max(hello_latency(&calm, "default").await);
     eprintln!("6 000 junk owner tokens declared in {took:?}; hello meanwhile: worst {worst:?}");
