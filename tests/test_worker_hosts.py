@@ -112,12 +112,15 @@ def test_a_killed_host_defaults_its_obstacles_only_and_rejoins(daemon, tmp_path)
     launcher = Launcher(str(policy), m, daemon.endpoint, deadline_ms=100, config="max_steps = 200\n", obstacles_per_worker=3)
     try:
         result = {}
-        t = threading.Thread(target=lambda: result.update(row=launcher.episode(5, timeout=120.0)))
-        t.start()
+        # The client is open before the episode starts: an episode is ~100 steps of ~5 ms, and a
+        # client opened meanwhile once saw step 93 first, with too little of the episode left.
+        # The step is read before the kill, so the kill comes at killed_at or later.
         with Client(daemon.endpoint) as c:
-            wait_for(lambda: c.state(launcher.world).step >= 20, 60.0, "step 20")
-            launcher.workers[launcher.host_of(4)].kill()
+            t = threading.Thread(target=lambda: result.update(row=launcher.episode(5, timeout=120.0)))
+            t.start()
+            wait_for(lambda: c.state(launcher.world).step >= 20, 60.0, "step 20", every=0.005)
             killed_at = c.state(launcher.world).step
+            launcher.workers[launcher.host_of(4)].kill()
             launcher.restart_worker(4)
         t.join(150)
         assert not t.is_alive(), "the episode ended"
@@ -126,6 +129,9 @@ def test_a_killed_host_defaults_its_obstacles_only_and_rejoins(daemon, tmp_path)
         assert missed[:3] == [0, 0, 0], row
         assert all(missed[j] > 0 for j in (3, 4, 5)), row
         assert max(missed[3:]) < row["steps"] - killed_at, f"the restarted host rejoined: {row}"
+        # The restarted host may come back after the episode ended: the next one starts when
+        # every worker's token is there again (it once began before, with steps defaulted).
+        wait_for(lambda: launcher.present() == m, 60.0, "the restarted host's workers")
         again = launcher.episode(6, timeout=120.0)
         assert again["defaulted"] == 0, again
     finally:

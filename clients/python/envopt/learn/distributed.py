@@ -324,11 +324,22 @@ class RayRun:
 
     def next(self, it: Any) -> TensorDictBase:  # noqa: ANN401 (the collector's iterator)
         """The collector's next batch, or :class:`CollectorLost` naming the node that failed."""
+        data = self._guarded(lambda: next(it))
+        self._names |= node_names()
+        return data
+
+    def update_weights(self, collector: RayCollector, actor: Any) -> None:  # noqa: ANN401 (the trainer's actor)
+        """Sends the learner's weights to the collectors, or :class:`CollectorLost` as for a batch:
+        a node that dies while the weights are on their way fails here (it did in CI), not in
+        :meth:`next`."""
+        self._guarded(lambda: collector.update_policy_weights_(actor))
+
+    def _guarded(self, call: Callable[[], Any]) -> Any:  # noqa: ANN401 (whatever the collector returns)
         import ray.exceptions as E
 
         known = node_names() if not self.frames else {t: a for t, a in self._names.items() if t in self.frames}
         try:
-            data = next(it)
+            return call()
         except (E.RayActorError, E.NodeDiedError, E.WorkerCrashedError, E.ObjectLostError, E.OwnerDiedError) as e:
             # An env's error kills its actor (see RolloutFailed); the actor's death report
             # carries the worker's traceback, and so the error.
@@ -343,8 +354,6 @@ class RayRun:
         except E.RayTaskError as e:
             cause = getattr(e, "cause", None) or e
             raise CollectorLost(f"a collector's rollout failed on node {_task_node(e, self._names)}: {type(cause).__name__}: {cause}") from e
-        self._names |= node_names()
-        return data
 
     def summary(self) -> str:
         names = node_names()

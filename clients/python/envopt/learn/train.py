@@ -240,7 +240,7 @@ class Trainer:
                 t2 = time.perf_counter()
                 for c in self.collectors:
                     if self.ray is not None:
-                        c.update_policy_weights_(self.actor)
+                        self.ray.update_weights(c, self.actor)
                     else:
                         c.update_policy_weights_()
                 self.iteration += 1
