@@ -90,6 +90,7 @@ from .errors import (
     NoDisplay,
     Overloaded,
     ProtocolMismatch,
+    ReplyLost,
     Timeout,
     WorldNotFound,
 )
@@ -106,6 +107,7 @@ __all__ = [
     "LimitExceeded",
     "Overloaded",
     "ProtocolMismatch",
+    "ReplyLost",
     "Timeout",
     "WorldNotFound",
     "WorldState",

@@ -22,10 +22,10 @@ from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
     # A query sent by Client._send: the event its first reply (or its completion) sets, and the box that reply lands in.
-    _Pending = tuple[threading.Event, list[zenoh.Reply]]
+    _Pending = tuple[threading.Event, list["_Received"]]
 
 from . import protocol as P
-from .errors import DaemonUnavailable, EnvOptError, ForkedProcess, LimitExceeded, ProtocolMismatch, Timeout, from_reply
+from .errors import DaemonUnavailable, EnvOptError, ForkedProcess, LimitExceeded, ProtocolMismatch, ReplyLost, Timeout, from_reply
 from .state import WorldState
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
@@ -36,6 +36,37 @@ _HOST_PORT_PROTOCOLS = {"tcp", "udp", "tls", "quic", "ws"}
 _RUST_LOCATION = re.compile(r"\s*\bat \S+\.rs:\d+\.?")
 # The payload zenoh puts in the error reply it delivers when a query's own timeout expires.
 _ZENOH_TIMEOUT = b"Timeout"
+# Requests that give the same reply when sent again: a step the daemon already answered is
+# answered again from its last reply (the same episode, step and actions), and the rest only read.
+_REPEATABLE = frozenset({"step", "spec", "state", "list", "hello"})
+
+
+def payload_bytes(payload: zenoh.ZBytes) -> bytes | None:
+    """The bytes of a received payload, or None when they came through shared memory whose
+    buffer was reclaimed before they were copied out.
+
+    zenoh hands large payloads (from 3 KB) between processes of one host through shared memory.
+    The sender takes a buffer back once the receiver's watchdog has not confirmed it for about
+    100 ms: a receiver that is stopped (SIGSTOP, a debugger) or starved of CPU while holding a
+    reply may then copy out bytes that are already another message's. The buffer is checked
+    after the copy: if it is still valid, the copy was made before any reuse."""
+    data = payload.to_bytes()
+    shm = payload.as_shm()
+    return None if shm is not None and not shm.is_valid() else data
+
+
+class _Received:
+    """A reply, copied out on zenoh's thread as soon as it arrives (see :func:`payload_bytes`)."""
+
+    __slots__ = ("err", "ok", "reclaimed")
+
+    def __init__(self, r: zenoh.Reply) -> None:
+        self.ok = self.err = None
+        if r.ok is not None:
+            self.ok = payload_bytes(r.ok.payload)
+        elif r.err is not None:
+            self.err = r.err.payload.to_bytes()
+        self.reclaimed = self.ok is None and self.err is None
 
 
 # Whether a zenoh session was opened in this process, and whether this process is a fork of one
@@ -248,9 +279,16 @@ class Client:
 
         Raises :class:`Timeout` when no reply came within ``timeout`` seconds (default: the
         client's), :class:`DaemonUnavailable` as soon as the query completes without a reply
-        (no daemon serves ``key``: it went away), or the exception of the daemon's error reply."""
+        (no daemon serves ``key``: it went away), or the exception of the daemon's error reply.
+        A reply lost in shared memory (:class:`ReplyLost`) is asked for once more when the
+        request gives the same reply again (a step, spec, state, list or hello)."""
         timeout = self.timeout if timeout is None else timeout
-        return self._receive(key, self._send(key, frame, timeout), time.monotonic() + timeout + 0.5, timeout)
+        try:
+            return self._receive(key, self._send(key, frame, timeout), time.monotonic() + timeout + 0.5, timeout)
+        except ReplyLost:
+            if frame.body.get("kind") not in _REPEATABLE:
+                raise
+            return self._receive(key, self._send(key, frame, timeout), time.monotonic() + timeout + 0.5, timeout)
 
     def request_many(self, requests: Iterable[tuple[str, P.Frame]], timeout: float | None = None) -> list[P.Frame | EnvOptError]:
         """Sends every ``(key, frame)`` before waiting for any reply, so that their round trips
@@ -265,11 +303,11 @@ class Client:
         # interruptible by Ctrl-C. The drop callback runs when zenoh completes the query: with
         # the box still empty, that is a query nobody answered.
         got = threading.Event()
-        box: list[zenoh.Reply] = []
+        box: list[_Received] = []
 
         def on_reply(r: zenoh.Reply) -> None:
             if not box:
-                box.append(r)
+                box.append(_Received(r))
                 got.set()
 
         handler = zenoh.handlers.Callback(on_reply, got.set, indirect=False)
@@ -298,14 +336,18 @@ class Client:
                     f"no daemon answered {key}: the query completed without a reply (the daemon went away, none serves this key, or the router's access control refused the query)"
                 )
             raise Timeout(f"no reply from {key} within {timeout} s")
+        if reply.reclaimed:
+            raise ReplyLost(
+                f"the reply from {key} came through shared memory, and its buffer was taken back before this process read it:"
+                " the process did not run for over ~100 ms (stopped, or starved of CPU); the request may have been carried out"
+            )
         if reply.ok is None:
-            assert reply.err is not None  # a reply is ok or an error
-            reason = reply.err.payload.to_bytes()
+            reason = reply.err or b""
             if reason == _ZENOH_TIMEOUT:  # zenoh's own deadline for the query (the same timeout)
                 raise Timeout(f"no reply from {key} within {timeout} s")
             raise DaemonUnavailable(f"{key}: {zenoh_reason(reason.decode(errors='replace'))}")
         try:
-            f = P.decode(reply.ok.payload.to_bytes())
+            f = P.decode(reply.ok)
         except P.VersionMismatch as e:
             raise ProtocolMismatch(str(e), "version_mismatch") from None
         except P.DecodeError as e:
@@ -446,11 +488,16 @@ def request_across(requests: Iterable[tuple["Client", str, P.Frame]], timeout: f
     if timeout is None:
         timeout = max((c.timeout for c, _, _ in requests), default=5.0)
     deadline = time.monotonic() + timeout + 0.5
-    pending = [(c, key, c._send(key, frame, timeout)) for c, key, frame in requests]  # pyright: ignore[reportPrivateUsage] -- Client's own plumbing, shared across clients
+    pending = [(c, key, frame, c._send(key, frame, timeout)) for c, key, frame in requests]  # pyright: ignore[reportPrivateUsage] -- Client's own plumbing, shared across clients
     out: list[P.Frame | EnvOptError] = []
-    for c, key, p in pending:
+    for c, key, frame, p in pending:
         try:
-            out.append(c._receive(key, p, deadline, timeout))  # pyright: ignore[reportPrivateUsage] -- as _send above
+            try:
+                out.append(c._receive(key, p, deadline, timeout))  # pyright: ignore[reportPrivateUsage] -- as _send above
+            except ReplyLost:
+                if frame.body.get("kind") not in _REPEATABLE:
+                    raise
+                out.append(c.request(key, frame, timeout))  # once more, on its own (as Client.request)
         except EnvOptError as e:
             out.append(e)
     return out

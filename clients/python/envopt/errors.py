@@ -37,6 +37,15 @@ class Timeout(EnvOptError):
     """A reply did not arrive before the deadline."""
 
 
+class ReplyLost(Timeout):
+    """A reply came through shared memory (zenoh's, between processes of one host), and the
+    daemon took its buffer back before this process read it: the process did not run for
+    about 100 ms or more (stopped, in a debugger, starved of CPU). The request may have been
+    carried out. The client asks once more for requests that give the same reply again (a
+    step, spec, state, list or hello); this is raised for the others, or when that fails too.
+    A :class:`Timeout`, so code that retries timeouts handles it too."""
+
+
 class LimitExceeded(EnvOptError):
     """A request beyond one of the daemon's documented limits (worlds, batch size, reply size…);
     the message names the limit and its value."""

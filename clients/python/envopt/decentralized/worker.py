@@ -57,7 +57,7 @@ import numpy as np
 import zenoh
 
 from .. import protocol as P
-from ..client import DEFAULT_ENDPOINT, check_endpoint, open_session, zenoh_config, zenoh_reason
+from ..client import DEFAULT_ENDPOINT, check_endpoint, open_session, payload_bytes, zenoh_config, zenoh_reason
 from ..protocol import check_id, worker_token
 from .faults import DelayedSender, Faults
 from .mailbox import Mailbox
@@ -164,7 +164,11 @@ class Inbox:
         for j, channel in self._channels.items():
             sample = channel.try_recv()
             while sample is not None:
-                self._pending.setdefault(j, []).append(sample.payload.to_bytes())
+                # Held in the ring since it came: one whose shared-memory buffer was taken back
+                # meanwhile (this process stopped) is not read, as if it had not come.
+                data = payload_bytes(sample.payload)
+                if data is not None:
+                    self._pending.setdefault(j, []).append(data)
                 self._last = now
                 sample = channel.try_recv()
 
