@@ -208,6 +208,14 @@ def hostile(endpoint: str, out: str, seconds: float) -> int:
     return 0
 
 
+def rss_trend(v: list) -> dict:
+    """A daemon's RSS at 2 minutes and its least-squares slope after them, from (time, KiB)."""
+    t, k = np.array([a for a, _ in v], float), np.array([b for _, b in v], float)
+    t, after = (t - t[0]) / 60, (t - t[0]) >= 120
+    slope = float(np.polyfit(t[after], k[after], 1)[0]) if after.sum() >= 3 else None
+    return {"at_2_min": float(np.interp(2.0, t, k)), "slope_kib_per_min_after_2_min": slope}
+
+
 # -- the driver -----------------------------------------------------------------------------------
 
 
@@ -466,6 +474,8 @@ class Soak:
                     "last": v[-1][1],
                     "max": max(k for _, k in v),
                     "samples": len(v),
+                    "lived_min": round((v[-1][0] - v[0][0]) / 60, 1),
+                    **rss_trend(v),
                 }
                 for inc, v in rss_by.items()
                 if v
